@@ -1,0 +1,1 @@
+"""ROS-free core of rbt_driver (no rclpy, no message types)."""

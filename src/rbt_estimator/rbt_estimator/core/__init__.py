@@ -1,0 +1,1 @@
+"""ROS-free core of rbt_estimator (no rclpy, no message types)."""

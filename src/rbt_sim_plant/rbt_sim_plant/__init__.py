@@ -1,0 +1,1 @@
+"""rbt_sim_plant."""

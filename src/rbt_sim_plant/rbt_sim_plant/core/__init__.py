@@ -1,0 +1,1 @@
+"""ROS-free core of rbt_sim_plant (no rclpy, no message types)."""
