@@ -10,6 +10,10 @@ set -euo pipefail
 . "$(dirname "$0")/_env.sh"
 cd "$RBT_ROOT"
 
+# One set-up at a time per checkout (parallel test runs and editors may call this concurrently).
+exec 9>"$RBT_ROOT/.setup.lock"
+flock 9
+
 say() { echo "[setup] $*"; }
 fail() { echo "[setup] ERROR: $*" >&2; exit 1; }
 
