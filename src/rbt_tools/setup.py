@@ -1,7 +1,5 @@
 """Install script of rbt_tools (ament_python)."""
 
-from glob import glob
-
 from setuptools import find_packages, setup
 
 package_name = "rbt_tools"
@@ -14,7 +12,6 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
-
     ],
     install_requires=["setuptools"],
     zip_safe=True,
@@ -24,7 +21,8 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-
+            "msg_probe = rbt_tools.msg_probe:main",
+            "throughput = rbt_tools.throughput:main",
         ],
     },
 )
