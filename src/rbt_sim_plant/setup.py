@@ -21,7 +21,10 @@ setup(
     zip_safe=True,
     maintainer="rbt developers",
     maintainer_email="rbt@example.org",
-    description="Simulated roller brake tester: motor, gearbox, rollers, wheel, tire and sensors; live node and offline batch.",
+    description=(
+        "Simulated roller brake tester: motor, gearbox, rollers, wheel, tire and sensors; "
+        "live node and offline batch."
+    ),
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
