@@ -1,6 +1,5 @@
 """Install script of rbt_bag (ament_python)."""
 
-from glob import glob
 
 from setuptools import find_packages, setup
 

@@ -1,0 +1,535 @@
+"""rosbag2-compatible MCAP bag writer (ROS-free).
+
+A bag is a directory ``NAME/`` with ``metadata.yaml`` (rosbag2 version 8) and ``NAME_0.mcap``
+(``NAME_1.mcap``, ... after a split). Each MCAP file uses profile ``ros2``, ``ros2msg`` schemas
+with full dependency text, ``cdr`` channels carrying ``offered_qos_profiles`` and
+``topic_type_hash``, zstd chunks with message indexes, statistics, summary offsets and a final
+``rosbag2`` metadata record holding ``serialized_metadata``, as rosbag2's MCAP plugin writes.
+
+Crash behaviour: records go straight to the file descriptor (no user-space buffer), chunks are
+closed by size (``chunk_size_bytes``) and by span of log time (``chunk_interval_s``), so a killed
+process leaves every closed chunk on disk; :func:`rbt_bag.recover.recover` rebuilds a bag from them.
+An ``rbt_custom_data`` metadata record at the start of each file keeps the custom metadata
+recoverable too.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import errno
+import os
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import TracebackType
+from typing import IO, Any, Protocol, cast
+
+import yaml
+from mcap.writer import CompressionType
+from mcap.writer import Writer as McapWriter
+
+from .errors import (
+    BagClosedError,
+    BagExistsError,
+    BagPathError,
+    BagWriteError,
+    DiskFullError,
+    TopicError,
+)
+from .qos import offered_qos_text
+from .types import msg_definition, type_hash
+
+#: rosbag2 metadata version written (read by Humble through Kilted).
+METADATA_VERSION = 8
+METADATA_FILENAME = "metadata.yaml"
+#: MCAP metadata record names.
+ROSBAG2_METADATA_RECORD = "rosbag2"
+CUSTOM_METADATA_RECORD = "rbt_custom_data"
+#: Defaults: 32 KiB chunks lose at most ~0.4 s of the cell's nominal stream on a crash.
+DEFAULT_CHUNK_SIZE_BYTES = 32 * 1024
+DEFAULT_CHUNK_INTERVAL_S = 1.0
+ROS_DISTRO = "jazzy"
+_NS_PER_S = 1_000_000_000
+_COMPRESSIONS = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE,
+                 "": CompressionType.NONE}
+_DISK_FULL_ERRNOS = (errno.ENOSPC, errno.EDQUOT)
+
+
+class RawFile(Protocol):
+    """What the writer needs from an opened output file (``open(path, 'xb', buffering=0)``)."""
+
+    def write(self, data: memoryview, /) -> int | None: ...
+    def flush(self) -> None: ...
+    def close(self) -> None: ...
+
+
+Opener = Callable[[Path], RawFile]
+
+
+def _default_opener(path: Path) -> RawFile:
+    return open(path, "xb", buffering=0)
+
+
+def _os_error(exc: OSError, what: str, path: Path) -> Exception:
+    """Map an OSError to the typed bag error with a message saying what to do."""
+    if exc.errno in _DISK_FULL_ERRNOS:
+        return DiskFullError(exc.errno, f"disk full while {what} {path}: free space or record elsewhere; "
+                                        "the bag so far can be rebuilt with `recover`")
+    if isinstance(exc, FileExistsError):
+        return BagExistsError(f"{path} already exists: bags are never overwritten, choose another --out")
+    if exc.errno in (errno.EACCES, errno.EPERM, errno.EROFS, errno.ENOTDIR, errno.ENOENT):
+        return BagPathError(exc.errno, f"cannot {what} {path}: {os.strerror(exc.errno or 0)}")
+    return BagWriteError(exc.errno, f"error while {what} {path}: {exc}")
+
+
+class _Sink:
+    """Unbuffered, position-tracking stream for mcap.Writer; maps OS errors to typed errors."""
+
+    def __init__(self, raw: RawFile, path: Path) -> None:
+        self._raw = raw
+        self._path = path
+        self._pos = 0
+
+    def write(self, data: bytes | memoryview) -> int:
+        view = memoryview(data)
+        total = len(view)
+        try:
+            while view:
+                n = self._raw.write(view)
+                n = len(view) if n is None else n
+                view = view[n:]
+        except OSError as exc:
+            raise _os_error(exc, "writing", self._path) from exc
+        self._pos += total
+        return total
+
+    def tell(self) -> int:
+        return self._pos
+
+    def flush(self) -> None:
+        try:
+            self._raw.flush()
+        except OSError as exc:
+            raise _os_error(exc, "writing", self._path) from exc
+
+    def fsync(self) -> None:
+        fileno = getattr(self._raw, "fileno", None)
+        if fileno is None:
+            return
+        try:
+            os.fsync(fileno())
+        except OSError as exc:
+            raise _os_error(exc, "syncing", self._path) from exc
+
+    def close(self) -> None:
+        try:
+            self._raw.close()
+        except OSError as exc:
+            raise _os_error(exc, "closing", self._path) from exc
+
+
+@dataclass
+class TopicStats:
+    """Per-topic counters of one bag (all files)."""
+
+    msgtype: str
+    offered_qos_profiles: str
+    message_count: int = 0
+    byte_count: int = 0
+    first_log_time_ns: int | None = None
+    last_log_time_ns: int | None = None
+
+
+@dataclass
+class _Topic:
+    name: str
+    msgtype: str
+    msgdef: str
+    type_hash: str
+    qos_text: str
+    channel_id: int = 0  # in the current file
+    sequence: int = 0
+
+
+@dataclass
+class _FileInfo:
+    path: Path
+    message_count: int = 0
+    start_ns: int | None = None
+    end_ns: int | None = None
+    closed: bool = False
+
+
+@dataclass(frozen=True)
+class WriterConfig:
+    """Validated settings of a :class:`BagWriter`."""
+
+    chunk_size_bytes: int = DEFAULT_CHUNK_SIZE_BYTES
+    compression: str = "zstd"
+    split_size_bytes: int | None = None
+    split_duration_s: float | None = None
+    chunk_interval_s: float | None = DEFAULT_CHUNK_INTERVAL_S
+    custom_metadata: Mapping[str, str] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.chunk_size_bytes, int) or not 1 <= self.chunk_size_bytes <= 2**30:
+            raise ValueError(f"chunk_size_bytes={self.chunk_size_bytes!r}: expected an integer in 1..2**30")
+        if self.compression not in _COMPRESSIONS:
+            raise ValueError(f"compression={self.compression!r}: expected one of 'zstd', 'lz4', 'none'")
+        if self.split_size_bytes is not None and (
+            not isinstance(self.split_size_bytes, int) or self.split_size_bytes < 4096
+        ):
+            raise ValueError(f"split_size_bytes={self.split_size_bytes!r}: expected None or an integer >= 4096")
+        if self.split_duration_s is not None and not self.split_duration_s > 0.0:
+            raise ValueError(f"split_duration_s={self.split_duration_s!r}: expected None or > 0 s")
+        if self.chunk_interval_s is not None and not self.chunk_interval_s > 0.0:
+            raise ValueError(f"chunk_interval_s={self.chunk_interval_s!r}: expected None or > 0 s")
+        for key, value in self.custom_metadata.items():
+            if not isinstance(key, str) or not isinstance(value, str):
+                raise ValueError(f"custom_metadata[{key!r}]={value!r}: keys and values must be strings")
+
+
+class BagWriter:
+    """Write a rosbag2 MCAP bag directory. Not thread-safe: use one writer thread.
+
+    Args:
+        path: bag directory to create; it must not exist (:class:`BagExistsError`).
+        chunk_size_bytes: uncompressed size at which a chunk is closed and written.
+        compression: chunk compression, ``'zstd'`` (default), ``'lz4'`` or ``'none'``.
+        split_size_bytes: start a new ``_N.mcap`` file once the current one is this large.
+        split_duration_s: start a new file once its messages span this much log time [s].
+        custom_metadata: rosbag2 ``custom_data`` (str -> str), also stored in every MCAP file.
+        chunk_interval_s: close a chunk once its messages span this much log time [s] (None: size only).
+        opener: opens a new file for writing (tests inject failing files); default exclusive, unbuffered.
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        *,
+        chunk_size_bytes: int = DEFAULT_CHUNK_SIZE_BYTES,
+        compression: str = "zstd",
+        split_size_bytes: int | None = None,
+        split_duration_s: float | None = None,
+        custom_metadata: Mapping[str, str] | None = None,
+        chunk_interval_s: float | None = DEFAULT_CHUNK_INTERVAL_S,
+        opener: Opener | None = None,
+    ) -> None:
+        self.config = WriterConfig(
+            chunk_size_bytes=chunk_size_bytes, compression=compression, split_size_bytes=split_size_bytes,
+            split_duration_s=split_duration_s, chunk_interval_s=chunk_interval_s,
+            custom_metadata=dict(custom_metadata or {}),
+        )
+        self.path = Path(path)
+        self._opener: Opener = opener or _default_opener
+        self._custom: dict[str, str] = dict(self.config.custom_metadata)
+        self._topics: dict[str, _Topic] = {}
+        self._stats: dict[str, TopicStats] = {}
+        self._files: list[_FileInfo] = []
+        self._mcap: McapWriter | None = None
+        self._sink: _Sink | None = None
+        self._schema_ids: dict[str, int] = {}
+        self._chunk_first_ns: int | None = None
+        self._closed = False
+        self._failed: BaseException | None = None
+        if self.path.exists() or self.path.is_symlink():
+            raise BagExistsError(f"{self.path} already exists: bags are never overwritten, choose another --out")
+        try:
+            self.path.mkdir(parents=True, exist_ok=False)
+        except OSError as exc:
+            raise _os_error(exc, "create bag directory", self.path) from exc
+        self._open_file()
+
+    # ------------------------------------------------------------------ public API
+    @property
+    def stats(self) -> dict[str, TopicStats]:
+        """Per-topic counters (a copy)."""
+        return {k: TopicStats(**vars(v)) for k, v in self._stats.items()}
+
+    @property
+    def files(self) -> list[Path]:
+        """MCAP files of the bag so far."""
+        return [f.path for f in self._files]
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    @property
+    def custom_metadata(self) -> dict[str, str]:
+        return dict(self._custom)
+
+    def set_custom_metadata(self, key: str, value: str) -> None:
+        """Add or change one ``custom_data`` entry (written at close)."""
+        if not isinstance(key, str) or not isinstance(value, str):
+            raise ValueError(f"custom_metadata[{key!r}]={value!r}: keys and values must be strings")
+        self._custom[key] = value
+
+    def add_topic(
+        self,
+        name: str,
+        msgtype: str,
+        qos: str | Sequence[Mapping[str, Any]] | None = None,
+        *,
+        msgdef: str | None = None,
+        type_description_hash: str | None = None,
+    ) -> None:
+        """Declare a topic. Adding it again with the same type is a no-op.
+
+        Args:
+            name: topic name as it should appear in the bag (e.g. ``/rbt/sensors/load_cell``).
+            msgtype: ``pkg/msg/Type``.
+            qos: offered QoS profiles: v8 YAML string, list of profile dicts, or None (unknown).
+            msgdef: ``ros2msg`` schema text; default built by :func:`rbt_bag.types.msg_definition`.
+            type_description_hash: ``RIHS01_...``; default computed from the type store.
+
+        Raises:
+            TopicError: the topic exists with a different type.
+            UnknownTypeError: no definition for ``msgtype`` and none given.
+        """
+        self._check_open()
+        if not name:
+            raise TopicError("topic name must not be empty")
+        if name in self._topics:
+            if self._topics[name].msgtype != msgtype:
+                raise TopicError(f"topic {name!r} already recorded as {self._topics[name].msgtype}, "
+                                 f"cannot add it as {msgtype}")
+            return
+        text = msgdef if msgdef is not None else msg_definition(msgtype)
+        if type_description_hash is None:
+            try:
+                type_description_hash = type_hash(msgtype)
+            except KeyError:
+                if msgdef is None:
+                    raise
+                type_description_hash = ""
+        topic = _Topic(name=name, msgtype=msgtype, msgdef=text, type_hash=type_description_hash,
+                       qos_text=offered_qos_text(qos))
+        self._topics[name] = topic
+        self._stats[name] = TopicStats(msgtype=msgtype, offered_qos_profiles=topic.qos_text)
+        self._guard(self._register, topic)
+
+    def has_topic(self, name: str) -> bool:
+        return name in self._topics
+
+    def write(self, topic: str, data: bytes | memoryview, log_time_ns: int, publish_time_ns: int) -> None:
+        """Append one serialized (CDR) message.
+
+        Raises:
+            TopicError: topic not added.
+            DiskFullError, BagWriteError: the file could not be written (the writer is then failed).
+        """
+        self._check_open()
+        try:
+            top = self._topics[topic]
+        except KeyError:
+            raise TopicError(f"topic {topic!r} was not added (add_topic first)") from None
+        current = self._files[-1]
+        if current.message_count and self._split_due(current, log_time_ns):
+            self._guard(self._split)
+            current = self._files[-1]
+        assert self._mcap is not None and self._sink is not None
+        before = self._sink.tell()
+        top.sequence += 1
+        self._guard(self._mcap.add_message, top.channel_id, log_time_ns, bytes(data), publish_time_ns,
+                    top.sequence & 0xFFFFFFFF)
+        # bookkeeping
+        current.message_count += 1
+        current.start_ns = log_time_ns if current.start_ns is None else min(current.start_ns, log_time_ns)
+        current.end_ns = log_time_ns if current.end_ns is None else max(current.end_ns, log_time_ns)
+        st = self._stats[topic]
+        st.message_count += 1
+        st.byte_count += len(data)
+        st.first_log_time_ns = log_time_ns if st.first_log_time_ns is None else min(st.first_log_time_ns,
+                                                                                        log_time_ns)
+        st.last_log_time_ns = log_time_ns if st.last_log_time_ns is None else max(st.last_log_time_ns,
+                                                                                     log_time_ns)
+        if self._sink.tell() != before:  # mcap closed the chunk (size)
+            self._chunk_first_ns = None
+        elif self._chunk_first_ns is None:
+            self._chunk_first_ns = log_time_ns
+        elif (self.config.chunk_interval_s is not None
+              and log_time_ns - self._chunk_first_ns >= self.config.chunk_interval_s * _NS_PER_S):
+            self.flush()
+
+    def flush(self, *, fsync: bool = False) -> None:
+        """Close the open chunk (if any) and push it to the OS; ``fsync`` also to the disk."""
+        self._check_open()
+        assert self._mcap is not None and self._sink is not None
+        self._guard(self._mcap.flush)
+        self._chunk_first_ns = None
+        if fsync:
+            self._guard(self._sink.fsync)
+
+    def close(self) -> None:
+        """Finish the MCAP file (summary, statistics, indexes) and write metadata.yaml. Idempotent.
+
+        Raises:
+            BagWriteError: the writer failed earlier or finishing failed; the bag needs ``recover``.
+        """
+        if self._closed:
+            return
+        self._closed = True
+        if self._failed is not None:
+            self._abort_file()
+            raise BagWriteError(errno.EIO, f"bag {self.path} is incomplete after an earlier write error "
+                                           f"({self._failed}); rebuild it with `recover`")
+        try:
+            self._finish_file()
+            self._write_metadata_yaml()
+        except BaseException:
+            self._abort_file()
+            raise
+
+    def __enter__(self) -> BagWriter:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            with contextlib.suppress(Exception):
+                self.close()
+
+    def metadata(self) -> dict[str, Any]:
+        """The ``rosbag2_bagfile_information`` mapping as it stands (what close() writes)."""
+        starts = [f.start_ns for f in self._files if f.start_ns is not None]
+        ends = [f.end_ns for f in self._files if f.end_ns is not None]
+        start = min(starts) if starts else 0
+        duration = (max(ends) - start) if ends else 0
+        return {
+            "version": METADATA_VERSION,
+            "storage_identifier": "mcap",
+            "duration": {"nanoseconds": duration},
+            "starting_time": {"nanoseconds_since_epoch": start},
+            "message_count": sum(s.message_count for s in self._stats.values()),
+            "topics_with_message_count": [
+                {
+                    "topic_metadata": {
+                        "name": t.name,
+                        "type": t.msgtype,
+                        "serialization_format": "cdr",
+                        "offered_qos_profiles": t.qos_text,
+                        "type_description_hash": t.type_hash,
+                    },
+                    "message_count": self._stats[t.name].message_count,
+                }
+                for t in self._topics.values()
+            ],
+            "compression_format": "",
+            "compression_mode": "",
+            "relative_file_paths": [f.path.name for f in self._files],
+            "files": [
+                {
+                    "path": f.path.name,
+                    "starting_time": {"nanoseconds_since_epoch": f.start_ns or 0},
+                    "duration": {"nanoseconds": (f.end_ns - f.start_ns)
+                                 if f.start_ns is not None and f.end_ns is not None else 0},
+                    "message_count": f.message_count,
+                }
+                for f in self._files
+            ],
+            "custom_data": dict(self._custom) or None,
+            "ros_distro": ROS_DISTRO,
+        }
+
+    # ------------------------------------------------------------------ internals
+    def _check_open(self) -> None:
+        if self._closed:
+            raise BagClosedError(f"bag writer for {self.path} is closed")
+        if self._failed is not None:
+            raise BagClosedError(f"bag writer for {self.path} failed earlier ({self._failed}); "
+                                 "close it and run `recover`")
+
+    def _guard(self, fn: Callable[..., Any], *args: Any) -> Any:
+        """Run a file operation; remember the first failure so the writer refuses further use."""
+        try:
+            return fn(*args)
+        except OSError as exc:
+            err = exc if isinstance(exc, BagWriteError | BagPathError) else _os_error(exc, "writing", self.path)
+            self._failed = err
+            if err is exc:
+                raise
+            raise err from exc
+
+    def _split_due(self, current: _FileInfo, log_time_ns: int) -> bool:
+        cfg = self.config
+        assert self._sink is not None
+        if cfg.split_size_bytes is not None and self._sink.tell() >= cfg.split_size_bytes:
+            return True
+        return (cfg.split_duration_s is not None and current.start_ns is not None
+                and log_time_ns - current.start_ns >= cfg.split_duration_s * _NS_PER_S)
+
+    def _open_file(self) -> None:
+        index = len(self._files)
+        fpath = self.path / f"{self.path.name}_{index}.mcap"
+        try:
+            raw = self._opener(fpath)
+        except OSError as exc:
+            raise _os_error(exc, "create", fpath) from exc
+        self._sink = _Sink(raw, fpath)
+        self._files.append(_FileInfo(path=fpath))
+        self._schema_ids = {}
+        self._chunk_first_ns = None
+        self._mcap = McapWriter(
+            cast("IO[Any]", self._sink),  # duck-typed stream: write/tell/flush
+            chunk_size=self.config.chunk_size_bytes,
+            compression=_COMPRESSIONS[self.config.compression],
+        )
+        self._mcap.start(profile="ros2", library="rbt_bag (mcap python)")
+        if self._custom:
+            self._mcap.add_metadata(CUSTOM_METADATA_RECORD, dict(self._custom))
+        for topic in self._topics.values():
+            self._register(topic)
+
+    def _register(self, topic: _Topic) -> None:
+        assert self._mcap is not None
+        schema_id = self._schema_ids.get(topic.msgtype)
+        if schema_id is None:
+            schema_id = self._mcap.register_schema(topic.msgtype, "ros2msg", topic.msgdef.encode("utf-8"))
+            self._schema_ids[topic.msgtype] = schema_id
+        meta = {"offered_qos_profiles": topic.qos_text}
+        if topic.type_hash:
+            meta["topic_type_hash"] = topic.type_hash
+        topic.channel_id = self._mcap.register_channel(topic.name, "cdr", schema_id, meta)
+
+    def _finish_file(self) -> None:
+        assert self._mcap is not None and self._sink is not None
+        serialized = yaml.safe_dump(self.metadata(), default_flow_style=False, sort_keys=False)
+        self._mcap.add_metadata(ROSBAG2_METADATA_RECORD, {"serialized_metadata": serialized.strip(),
+                                                          "ROS_DISTRO": ROS_DISTRO})
+        self._mcap.finish()  # type: ignore[no-untyped-call]
+        self._sink.fsync()
+        self._sink.close()
+        self._files[-1].closed = True
+        self._mcap = None
+        self._sink = None
+
+    def _split(self) -> None:
+        self._finish_file()
+        self._open_file()
+
+    def _abort_file(self) -> None:
+        if self._sink is not None:
+            with contextlib.suppress(OSError):
+                self._sink.close()
+        self._mcap = None
+        self._sink = None
+
+    def _write_metadata_yaml(self) -> None:
+        text = yaml.safe_dump({"rosbag2_bagfile_information": self.metadata()}, default_flow_style=False,
+                              sort_keys=False)
+        final = self.path / METADATA_FILENAME
+        tmp = self.path / (METADATA_FILENAME + ".tmp")
+        try:
+            with open(tmp, "w", encoding="utf-8") as f:
+                f.write(text)
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, final)
+        except OSError as exc:
+            raise _os_error(exc, "writing", final) from exc
+
+
+__all__ = ["METADATA_VERSION", "BagWriter", "Opener", "RawFile", "TopicStats", "WriterConfig"]
