@@ -1,0 +1,27 @@
+"""Typed exceptions of the estimator core."""
+
+from __future__ import annotations
+
+
+class EstimatorError(Exception):
+    """Base class of all estimator errors."""
+
+
+class ConfigError(EstimatorError, ValueError):
+    """A configuration value is outside its allowed range (the message names field, value, range)."""
+
+
+class InputError(EstimatorError, ValueError):
+    """A sensor block is malformed (wrong lengths, impossible sample period, ...)."""
+
+
+class IdentificationError(EstimatorError):
+    """The data cannot identify Jc; `reason` is a short machine-readable tag, str() explains."""
+
+    def __init__(self, reason: str, message: str) -> None:
+        super().__init__(message)
+        self.reason = reason
+
+
+class CalibrationFileError(EstimatorError):
+    """A persisted calibration record cannot be read or does not match the tester."""

@@ -1,0 +1,557 @@
+"""The estimator core: one block-streaming `step` for the live node and for offline processing.
+
+    state = initial_state(config, jc)
+    state, estimates = step(state, block)      # block: SpeedBlock | ForceBlock | PresenceSample
+
+Blocks of the three sensor streams may arrive in any interleaving; `step` aligns them on time
+stamps (the roller encoder defines the estimator grid; the load cell and the idler are linearly
+interpolated onto it, which also resamples streams of other rates), detects index gaps,
+duplicates and out-of-order blocks, and emits estimates for every roller sample whose partners
+have arrived (or whose partner stream has timed out). The filter is the constant-gain Kalman
+filter of `lti` (causal). Offline, `smooth` runs the steady-state RTS smoother over the filtered
+states of the same run (zero-phase). `run_batch` = `step` over a whole record.
+
+State objects are immutable (frozen dataclasses holding arrays that are never written), so
+`step` is a pure function; `Estimator` is the stateful wrapper.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import numpy.typing as npt
+
+from rbt_estimator.core import lti
+from rbt_estimator.core.config import EstimatorConfig
+from rbt_estimator.core.errors import InputError
+from rbt_estimator.core.inertia import InertiaSamples
+from rbt_estimator.core.types import (
+    IDLER,
+    ROLLER,
+    STATUS_DUPLICATE,
+    STATUS_GAP,
+    STATUS_INVALID_INPUT,
+    STATUS_LOW_SPEED,
+    STATUS_NEGATIVE_SPEED,
+    STATUS_NOT_CALIBRATED,
+    STATUS_OUT_OF_ORDER,
+    STATUS_SATURATED,
+    STATUS_SENSOR_TIMEOUT,
+    STATUS_STREAM_MISSING,
+    STATUS_WARMUP,
+    EstimateBlock,
+    ForceBlock,
+    PresenceSample,
+    SpeedBlock,
+)
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+UIntArray = npt.NDArray[np.uint32]
+BoolArray = npt.NDArray[np.bool_]
+
+_RESET = np.uint32(1 << 31)  # internal: the filter restarts at this sample (stripped from outputs)
+_PUBLIC_MASK = np.uint32((1 << 31) - 1)
+_MAX_GAP_RECORDS = 32
+_NS = 1_000_000_000
+_EMPTY_F = np.zeros(0)
+_EMPTY_I = np.zeros(0, dtype=np.int64)
+_EMPTY_U = np.zeros(0, dtype=np.uint32)
+
+
+@dataclass(frozen=True)
+class _Stream:
+    """Pending samples of one sensor stream (arrays never written in place)."""
+
+    next_index: int | None = None
+    period_s: float = 0.0
+    last_t_ns: int | None = None
+    t_ns: IntArray = field(default_factory=lambda: _EMPTY_I)  # pending samples (for the roller) / interpolation window (others)
+    value: FloatArray = field(default_factory=lambda: _EMPTY_F)  # angle [rad] or force [N]
+    omega: FloatArray = field(default_factory=lambda: _EMPTY_F)  # measured speed [rad/s] (speed streams)
+    flags: UIntArray = field(default_factory=lambda: _EMPTY_U)
+    pending_flags: int = 0  # to put on the next sample (duplicates, out of order)
+    gaps: tuple[tuple[int, int], ...] = ()  # recent missing index ranges [a, b)
+    count0: int | None = None  # first encoder count (angles are relative to it)
+    counts_per_rev: int = 0
+
+
+@dataclass(frozen=True)
+class _Filter:
+    filt: lti.SteadyStateFilter
+    z: npt.NDArray[np.complex128] | None = None  # None: (re)start at the next sample
+    since_start: int = 0
+    hold: tuple[float, ...] = ()  # last valid measurement vector (held over invalid samples)
+
+
+@dataclass(frozen=True)
+class EstimatorState:
+    config: EstimatorConfig
+    inertia_jc_kg_m2: float
+    roller: _Stream = field(default_factory=_Stream)
+    idler: _Stream = field(default_factory=_Stream)
+    force: _Stream = field(default_factory=_Stream)
+    wheel_present: bool = False
+    roller_filter: _Filter | None = None
+    idler_filter: _Filter | None = None
+    design_key: tuple[float, int, int] | None = None
+    segment: int = -1
+    emitted_index: int | None = None
+
+
+def initial_state(config: EstimatorConfig, inertia_jc_kg_m2: float = math.nan) -> EstimatorState:
+    """State before any sample; Jc NaN means not calibrated (corrected values NaN)."""
+    return EstimatorState(config, float(inertia_jc_kg_m2))
+
+
+def with_inertia(state: EstimatorState, inertia_jc_kg_m2: float) -> EstimatorState:
+    """Use a new Jc from the next sample on."""
+    return replace(state, inertia_jc_kg_m2=float(inertia_jc_kg_m2))
+
+
+# ----------------------------------------------------------------------------------- ingestion
+def _times(stamp_ns: int, n: int, period_s: float) -> IntArray:
+    return stamp_ns + np.round(np.arange(n) * (period_s * _NS)).astype(np.int64)
+
+
+def _classify_old(s: _Stream, first: int, n: int) -> int:
+    for a, b in s.gaps:
+        if first < b and first + n > a:
+            return STATUS_OUT_OF_ORDER
+    return STATUS_DUPLICATE
+
+
+def _ingest(s: _Stream, stamp_ns: int, first: int, period_s: float, values: FloatArray, omega: FloatArray,
+            flags: UIntArray, bridge_samples: int | None) -> _Stream:
+    """Append a block; bridge_samples: roller only (fill gaps up to that length, else restart)."""
+    n = len(values)
+    if n == 0:
+        return s
+    t = _times(stamp_ns, n, period_s)
+    pending = s.pending_flags
+    gaps = s.gaps
+    if s.next_index is not None:
+        if first + n <= s.next_index:
+            return replace(s, pending_flags=pending | _classify_old(s, first, n))
+        if first < s.next_index:
+            k = s.next_index - first
+            pending |= _classify_old(s, first, k)
+            t, values, omega, flags, first = t[k:], values[k:], omega[k:], flags[k:], s.next_index
+        if s.last_t_ns is not None and t[0] <= s.last_t_ns:
+            return replace(s, pending_flags=pending | STATUS_OUT_OF_ORDER)
+        flags = flags.copy()
+        if first > s.next_index:
+            missing = first - s.next_index
+            gaps = (*gaps[-(_MAX_GAP_RECORDS - 1):], (s.next_index, first))
+            flags[0] |= STATUS_GAP
+            if bridge_samples is not None and s.last_t_ns is not None and len(s.value):
+                if missing <= bridge_samples:
+                    # fill the angle linearly (counts are cumulative, so the ends are exact)
+                    tt = s.last_t_ns + np.round(np.arange(1, missing + 1) * (period_s * _NS)).astype(np.int64)
+                    a0 = float(s.value[-1])
+                    fill = a0 + (values[0] - a0) * np.arange(1, missing + 1) / (missing + 1)
+                    t = np.concatenate((tt, t))
+                    values = np.concatenate((fill, values))
+                    omega = np.concatenate((np.full(missing, np.nan), omega))
+                    flags = np.concatenate((np.full(missing, STATUS_GAP | STATUS_STREAM_MISSING, np.uint32),
+                                            flags))
+                else:
+                    flags[0] |= _RESET
+    else:
+        flags = flags.copy()
+    if pending:
+        flags[0] |= np.uint32(pending)
+    return replace(s, next_index=first + len(t) if s.next_index is None or first > s.next_index
+                   else s.next_index + len(t), period_s=period_s, last_t_ns=int(t[-1]),
+                   t_ns=np.concatenate((s.t_ns, t)), value=np.concatenate((s.value, values)),
+                   omega=np.concatenate((s.omega, omega)), flags=np.concatenate((s.flags, flags)),
+                   pending_flags=0, gaps=gaps)
+
+
+def _speed_values(s: _Stream, block: SpeedBlock) -> tuple[_Stream, FloatArray, UIntArray]:
+    """Angle [rad] relative to the first count (or integrated speed for speed-only sensors)."""
+    omega = np.asarray(block.omega_rad_s, dtype=np.float64)
+    flags = np.zeros(len(omega), dtype=np.uint32)
+    flags[~np.isfinite(omega)] |= STATUS_INVALID_INPUT
+    flags[np.isfinite(omega) & (omega < 0.0)] |= STATUS_NEGATIVE_SPEED
+    if block.counts_per_rev > 0:
+        count = np.asarray(block.count, dtype=np.int64)
+        count0 = s.count0 if s.count0 is not None else int(count[0])
+        angle = (count - count0).astype(np.float64) * (2.0 * math.pi / block.counts_per_rev)
+        return replace(s, count0=count0, counts_per_rev=block.counts_per_rev), angle, flags
+    # speed-only sensor: trapezoidal integral of the speed (invalid samples contribute zero)
+    w = np.where(np.isfinite(omega), omega, 0.0)
+    prev_w = float(s.omega[-1]) if len(s.omega) and math.isfinite(float(s.omega[-1])) else float(w[0])
+    prev_a = float(s.value[-1]) if len(s.value) else 0.0
+    inc = 0.5 * (np.concatenate(([prev_w], w[:-1])) + w) * block.sample_period_s
+    if not len(s.value):
+        inc[0] = 0.0
+    return replace(s, counts_per_rev=0), prev_a + np.cumsum(inc), flags
+
+
+def _ingest_speed(state: EstimatorState, block: SpeedBlock) -> EstimatorState:
+    s = state.roller if block.sensor == ROLLER else state.idler
+    s, angle, flags = _speed_values(s, block)
+    bridge = (round(state.config.max_bridged_gap_s / block.sample_period_s) if block.sensor == ROLLER else None)
+    s = _ingest(s, block.stamp_ns, block.first_index, block.sample_period_s, angle,
+                np.asarray(block.omega_rad_s, dtype=np.float64), flags, bridge)
+    return replace(state, roller=s) if block.sensor == ROLLER else replace(state, idler=s)
+
+
+def _ingest_force(state: EstimatorState, block: ForceBlock) -> EstimatorState:
+    f = np.asarray(block.force_n, dtype=np.float64)
+    flags = np.zeros(len(f), dtype=np.uint32)
+    flags[~np.isfinite(f)] |= STATUS_INVALID_INPUT
+    flags[np.isfinite(f) & (np.abs(f) >= state.config.load_cell_range_n)] |= STATUS_SATURATED
+    s = _ingest(state.force, block.stamp_ns, block.first_index, block.sample_period_s, f, f, flags, None)
+    return replace(state, force=s)
+
+
+# ------------------------------------------------------------------------------------ alignment
+def _now_ns(state: EstimatorState) -> int | None:
+    ts = [s.last_t_ns for s in (state.roller, state.idler, state.force) if s.last_t_ns is not None]
+    return max(ts) if ts else None
+
+
+def _dead(s: _Stream, now_ns: int, timeout_ns: int, t_first_ns: int) -> bool:
+    if s.last_t_ns is None:
+        return now_ns - t_first_ns > timeout_ns
+    return now_ns - s.last_t_ns > timeout_ns
+
+
+def _interp(s: _Stream, t: IntArray, dead: bool) -> tuple[FloatArray, UIntArray]:
+    """Values and flags of stream s at times t (NaN + flags where it has no data)."""
+    n = len(t)
+    flags = np.zeros(n, dtype=np.uint32)
+    if len(s.t_ns) == 0:
+        flags |= STATUS_STREAM_MISSING | (STATUS_SENSOR_TIMEOUT if dead else 0)
+        return np.full(n, np.nan), flags
+    ref = s.t_ns[0]
+    x = (s.t_ns - ref).astype(np.float64)
+    tx = (t - ref).astype(np.float64)
+    v = np.interp(tx, x, s.value)
+    j = np.clip(np.searchsorted(s.t_ns, t, side="left"), 0, len(s.t_ns) - 1)
+    jp = np.clip(j - 1, 0, len(s.t_ns) - 1)
+    flags |= s.flags[j] | np.where(s.t_ns[j] == t, np.uint32(0), s.flags[jp])
+    outside = (t < s.t_ns[0]) | (t > s.t_ns[-1])
+    v[outside] = np.nan
+    flags[outside] |= STATUS_STREAM_MISSING | (STATUS_SENSOR_TIMEOUT if dead else 0)
+    # a gap in the partner stream: mark interpolated samples inside it
+    period_ns = s.period_s * _NS
+    if period_ns > 0 and len(s.t_ns) > 1:
+        span = s.t_ns[j] - s.t_ns[jp]
+        inside = (span > 1.5 * period_ns) & (t != s.t_ns[j]) & ~outside
+        flags[inside] |= STATUS_GAP | STATUS_STREAM_MISSING
+    bad = (flags & STATUS_INVALID_INPUT) != 0
+    v[bad] = np.nan
+    return v, flags
+
+
+def _trim(s: _Stream, t_upto: int) -> _Stream:
+    """Drop samples no longer needed for interpolation at times > t_upto (keep one before)."""
+    if len(s.t_ns) == 0:
+        return s
+    k = int(np.searchsorted(s.t_ns, t_upto, side="right")) - 1
+    if k <= 0:
+        return s
+    return replace(s, t_ns=s.t_ns[k:], value=s.value[k:], omega=s.omega[k:], flags=s.flags[k:])
+
+
+# --------------------------------------------------------------------------------- the filters
+def _design(config: EstimatorConfig, period_s: float, cpr_roller: int, cpr_idler: int) -> tuple[_Filter, _Filter]:
+    def angle_var(cpr: int) -> float:
+        if cpr > 0:
+            q = 2.0 * math.pi / cpr
+            return q * q / 12.0
+        return (config.speed_sigma_rad_s * period_s) ** 2  # speed-only: integrated noise (approx.)
+
+    tv = (config.load_cell_sigma_n * config.lever_arm_m) ** 2
+    if config.use_drive_model:
+        m = lti.drive_model(period_s, angle_var(cpr_roller), tv, config.drive_inertia_kg_m2,
+                            config.q_drive_nm2_s3, config.q_load_nm2_s)
+    else:
+        m = lti.kinematic_model(period_s, angle_var(cpr_roller), tv, config.q_snap_rad2_s7, config.q_load_nm2_s)
+    mi = lti.speed_model(period_s, angle_var(cpr_idler), config.q_idler_jerk_rad2_s5)
+    return _Filter(lti.SteadyStateFilter.design(m)), _Filter(lti.SteadyStateFilter.design(mi))
+
+
+def _run_filter(f: _Filter, y: FloatArray, x0_of: tuple[float, ...], restart: BoolArray) -> tuple[_Filter, FloatArray, IntArray]:
+    """Filter measurements y (n, m) with restarts; returns states and samples-since-start."""
+    n = y.shape[0]
+    nx = f.filt.model.A.shape[0]
+    xs = np.empty((n, nx))
+    since = np.empty(n, dtype=np.int64)
+    cuts = [0, *np.flatnonzero(restart).tolist(), n]
+    cur = f
+    for a, b in zip(cuts[:-1], cuts[1:], strict=True):
+        if b <= a:
+            continue
+        yy = y[a:b].copy()
+        # hold the last valid measurement over invalid ones (flagged outputs)
+        hold = np.array(cur.hold, dtype=np.float64) if cur.hold and cur.z is not None and a not in cuts[1:-1] \
+            else None
+        for col in range(yy.shape[1]):
+            bad = ~np.isfinite(yy[:, col])
+            if bad.any():
+                good = np.flatnonzero(~bad)
+                first_val = hold[col] if hold is not None else (yy[good[0], col] if len(good) else 0.0)
+                idx = np.maximum.accumulate(np.where(bad, -1, np.arange(len(bad))))
+                filled = np.where(idx >= 0, yy[np.maximum(idx, 0), col], first_val)
+                yy[:, col] = filled
+        z = cur.z
+        since0 = cur.since_start
+        if z is None or (a > 0 and a in cuts[1:-1]) or (a == 0 and restart[0]):
+            x0 = np.array(x0_of, dtype=np.float64)
+            x0[0] = yy[0, 0] - x0[1] * f.filt.model.A[0, 1]
+            x0 = _init_state(f, yy[0], x0)
+            z = f.filt.initial_modal_state(x0)
+            since0 = 0
+        x, z = f.filt.run(yy, z)
+        xs[a:b] = x
+        since[a:b] = since0 + np.arange(b - a)
+        cur = replace(cur, z=z, since_start=since0 + (b - a), hold=tuple(float(v) for v in yy[-1]))
+    return cur, xs, since
+
+
+def _init_state(f: _Filter, y0: FloatArray, x0: FloatArray) -> FloatArray:
+    """Initial state: measured components from y0 (angle, load torque), speed guess, zero accel."""
+    H = f.filt.model.H
+    out = x0.copy()
+    for row in range(H.shape[0]):
+        col = int(np.argmax(H[row]))
+        if col != 0:
+            out[col] = y0[row]
+    if H.shape[0] == 2 and f.filt.model.C[1, 2] != 0.0 and f.filt.model.C[1, 4] != 0.0:
+        out[2] = y0[1]  # drive model: T_drive = U (zero acceleration)
+    return out
+
+
+# ------------------------------------------------------------------------------------ outputs
+def compute_outputs(config: EstimatorConfig, jc: float, xr: FloatArray, xi: FloatArray,
+                    C_roller: FloatArray, flags_in: UIntArray, idler_ok: BoolArray) -> dict[str, FloatArray | UIntArray]:
+    """Per-sample outputs from filter states (shared by the causal and the smoothed path)."""
+    flags = flags_in.copy()
+    out = xr @ C_roller.T
+    omega_r, alpha, U = out[:, 0], out[:, 1], out[:, 2]
+    omega_i = np.where(idler_ok, xi[:, 1], np.nan)
+    rr = config.roller_radius_m
+    bf = U / rr
+    if math.isfinite(jc):
+        bfc = (U - jc * alpha) / rr
+    else:
+        bfc = np.full(len(U), np.nan)
+        flags |= STATUS_NOT_CALIBRATED
+    slow = ~(omega_r > config.min_slip_speed_rad_s)
+    flags[slow] |= STATUS_LOW_SPEED
+    flags[omega_r < -config.min_slip_speed_rad_s] |= STATUS_NEGATIVE_SPEED
+    with np.errstate(divide="ignore", invalid="ignore"):
+        slip = 1.0 - (config.idler_radius_m * omega_i) / (rr * omega_r)
+    slip[slow] = np.nan
+    invalid = (flags & STATUS_INVALID_INPUT) != 0
+    missing_force = (flags & STATUS_SENSOR_TIMEOUT) != 0
+    for arr in (bf, bfc, alpha):
+        arr[invalid | missing_force] = np.nan
+    W = config.wheel_load_n
+    return {"roller_omega_rad_s": omega_r, "idler_omega_rad_s": omega_i, "roller_alpha_rad_s2": alpha,
+            "slip": slip, "brake_force_n": bf, "brake_force_corrected_n": bfc, "mu": bf / W,
+            "mu_corrected": bfc / W, "mu_tire": bfc / config.normal_force_n, "sample_status": flags}
+
+
+# --------------------------------------------------------------------------------------- step
+def _emit(state: EstimatorState, final: bool) -> tuple[EstimatorState, list[EstimateBlock]]:
+    r = state.roller
+    if len(r.t_ns) == 0 or state.design_key is None:
+        return state, []
+    cfg = state.config
+    now = _now_ns(state)
+    assert now is not None and state.design_key is not None
+    timeout_ns = round(cfg.sensor_timeout_s * _NS)
+    t0 = int(r.t_ns[0])
+    f_dead = final or _dead(state.force, now, timeout_ns, t0)
+    i_dead = final or _dead(state.idler, now, timeout_ns, t0)
+    horizon = int(r.t_ns[-1])
+    if not f_dead and state.force.last_t_ns is not None:
+        horizon = min(horizon, state.force.last_t_ns)
+    elif not f_dead:
+        horizon = t0 - 1
+    if not i_dead and state.idler.last_t_ns is not None:
+        horizon = min(horizon, state.idler.last_t_ns)
+    elif not i_dead:
+        horizon = t0 - 1
+    k = int(np.searchsorted(r.t_ns, horizon, side="right"))
+    if k == 0:
+        return state, []
+    t = r.t_ns[:k]
+    angle = r.value[:k]
+    omega_meas = r.omega[:k]
+    flags = r.flags[:k].copy()
+    fv, ff = _interp(state.force, t, f_dead)
+    iv, fi = _interp(state.idler, t, i_dead)
+    # the idler's invalid samples only void the slip, not the force outputs
+    idler_ok = np.isfinite(iv)
+    flags |= ff | (fi & ~np.uint32(STATUS_INVALID_INPUT | STATUS_SATURATED))
+    U = fv * cfg.lever_arm_m
+    restart = (flags & _RESET) != 0
+    rf, ifl = state.roller_filter, state.idler_filter
+    assert rf is not None and ifl is not None
+    w0 = float(omega_meas[0]) if math.isfinite(float(omega_meas[0])) else 0.0
+    nx = rf.filt.model.A.shape[0]
+    x0r = tuple([0.0, w0] + [0.0] * (nx - 2))
+    rf, xr, since = _run_filter(rf, np.column_stack((angle, U)), x0r, restart)
+    iw = float(np.nan_to_num(state.idler.omega[0])) if len(state.idler.omega) else 0.0
+    ifl, xi, _ = _run_filter(ifl, np.column_stack((np.where(idler_ok, iv, np.nan),)), (0.0, iw, 0.0), restart)
+    flags[since < rf.filt.warmup_samples] |= STATUS_WARMUP
+    outs = compute_outputs(cfg, state.inertia_jc_kg_m2, xr, xi, rf.filt.model.C, flags, idler_ok)
+    sample_status = np.asarray(outs["sample_status"], dtype=np.uint32)
+    wheel = np.full(k, state.wheel_present) | (np.abs(np.nan_to_num(xi[:, 1])) > cfg.calib_max_idler_speed_rad_s)
+    # split into contiguous blocks at restarts (index jumps)
+    first_index = (r.next_index or 0) - len(r.t_ns)
+    idx = first_index + np.arange(k)
+    cuts = [0, *np.flatnonzero(restart[1:] | (np.diff(idx) != 1)).__add__(1).tolist(), k]
+    blocks: list[EstimateBlock] = []
+    seg = state.segment
+    for a, b in zip(cuts[:-1], cuts[1:], strict=True):
+        if b <= a:
+            continue
+        if restart[a] or state.emitted_index is None or (a == 0 and state.segment < 0):
+            seg += 1
+        sl = slice(a, b)
+        blocks.append(EstimateBlock(
+            stamp_ns=int(t[a]), first_index=int(idx[a]), sample_period_s=r.period_s, segment=seg,
+            roller_omega_rad_s=outs["roller_omega_rad_s"][sl], idler_omega_rad_s=outs["idler_omega_rad_s"][sl],
+            roller_alpha_rad_s2=outs["roller_alpha_rad_s2"][sl], slip=outs["slip"][sl],
+            brake_force_n=outs["brake_force_n"][sl], brake_force_corrected_n=outs["brake_force_corrected_n"][sl],
+            mu=outs["mu"][sl], mu_corrected=outs["mu_corrected"][sl], mu_tire=outs["mu_tire"][sl],
+            sample_status=sample_status[sl] & _PUBLIC_MASK, inertia_jc_kg_m2=state.inertia_jc_kg_m2,
+            roller_counts_per_rev=state.design_key[1], idler_counts_per_rev=state.design_key[2],
+            roller_angle_rad=angle[sl], idler_angle_rad=iv[sl], load_torque_nm=U[sl], wheel_present=wheel[sl],
+            roller_state=xr[sl], idler_state=xi[sl]))
+    t_last = int(t[-1])
+    r2 = replace(r, t_ns=r.t_ns[k:], value=r.value[k:], omega=r.omega[k:], flags=r.flags[k:])
+    state = replace(state, roller=r2, force=_trim(state.force, t_last), idler=_trim(state.idler, t_last),
+                    roller_filter=rf, idler_filter=ifl, segment=seg, emitted_index=int(idx[-1]))
+    return state, blocks
+
+
+def step(state: EstimatorState, block: SpeedBlock | ForceBlock | PresenceSample) -> tuple[EstimatorState, list[EstimateBlock]]:
+    """Feed one block; returns the new state and the estimates that became complete."""
+    if isinstance(block, PresenceSample):
+        return replace(state, wheel_present=bool(block.present)), []
+    if isinstance(block, ForceBlock):
+        state = _ingest_force(state, block)
+    elif isinstance(block, SpeedBlock):
+        state = _ingest_speed(state, block)
+        cpr_r, cpr_i = state.roller.counts_per_rev, state.idler.counts_per_rev
+        if block.sensor == IDLER and state.design_key is not None and cpr_i != state.design_key[2]:
+            state = _redesign(state)
+        if block.sensor == ROLLER and (state.design_key is None or
+                                       (block.sample_period_s, cpr_r) != state.design_key[:2]):
+            state = _redesign(state)
+    else:
+        raise InputError(f"unsupported block type {type(block).__name__}")
+    return _emit(state, final=False)
+
+
+def _redesign(state: EstimatorState) -> EstimatorState:
+    r = state.roller
+    if r.period_s <= 0.0:
+        return state
+    rf, fi = _design(state.config, r.period_s, r.counts_per_rev, state.idler.counts_per_rev or r.counts_per_rev)
+    flags = r.flags.copy()
+    if len(flags):
+        flags[0] |= _RESET
+    return replace(state, roller_filter=rf, idler_filter=fi,
+                   design_key=(r.period_s, r.counts_per_rev, state.idler.counts_per_rev),
+                   roller=replace(r, flags=flags))
+
+
+def flush(state: EstimatorState) -> tuple[EstimatorState, list[EstimateBlock]]:
+    """End of data: emit the remaining roller samples (partners missing -> flagged)."""
+    return _emit(state, final=True)
+
+
+def run_batch(config: EstimatorConfig, blocks: Iterable[SpeedBlock | ForceBlock | PresenceSample],
+              inertia_jc_kg_m2: float = math.nan) -> list[EstimateBlock]:
+    """`step` over a whole record, then `flush` (the causal path, as the live node runs it)."""
+    state = initial_state(config, inertia_jc_kg_m2)
+    out: list[EstimateBlock] = []
+    for b in blocks:
+        state, est = step(state, b)
+        out.extend(est)
+    state, est = flush(state)
+    out.extend(est)
+    return out
+
+
+class Estimator:
+    """Stateful wrapper of `step` (the live node holds one)."""
+
+    def __init__(self, config: EstimatorConfig, inertia_jc_kg_m2: float = math.nan) -> None:
+        self.state = initial_state(config, inertia_jc_kg_m2)
+
+    def step(self, block: SpeedBlock | ForceBlock | PresenceSample) -> list[EstimateBlock]:
+        self.state, est = step(self.state, block)
+        return est
+
+    def flush(self) -> list[EstimateBlock]:
+        self.state, est = flush(self.state)
+        return est
+
+    def set_inertia(self, inertia_jc_kg_m2: float) -> None:
+        self.state = with_inertia(self.state, inertia_jc_kg_m2)
+
+
+# ------------------------------------------------------------------------------ offline helpers
+def smooth(config: EstimatorConfig, blocks: Sequence[EstimateBlock],
+           inertia_jc_kg_m2: float | None = None) -> list[EstimateBlock]:
+    """Zero-phase estimates: steady-state RTS smoother over each filter segment of a causal run."""
+    if not blocks:
+        return []
+    jc = blocks[-1].inertia_jc_kg_m2 if inertia_jc_kg_m2 is None else float(inertia_jc_kg_m2)
+    b0 = blocks[0]
+    rf, fi = _design(config, b0.sample_period_s, b0.roller_counts_per_rev,
+                     b0.idler_counts_per_rev or b0.roller_counts_per_rev)
+    out: list[EstimateBlock] = []
+    i = 0
+    while i < len(blocks):
+        j = i
+        while j < len(blocks) and blocks[j].segment == blocks[i].segment:
+            j += 1
+        seg = blocks[i:j]
+        xr = rf.filt.smooth(np.concatenate([b.roller_state for b in seg]))
+        xi_f = np.concatenate([b.idler_state for b in seg])
+        xi = fi.filt.smooth(xi_f) if np.all(np.isfinite(xi_f)) else xi_f
+        flags = np.concatenate([b.sample_status for b in seg]) & ~np.uint32(
+            STATUS_NOT_CALIBRATED | STATUS_LOW_SPEED | STATUS_WARMUP)
+        idler_ok = np.isfinite(np.concatenate([b.idler_omega_rad_s for b in seg]))
+        outs = compute_outputs(config, jc, xr, xi, rf.filt.model.C, flags, idler_ok)
+        k = 0
+        for b in seg:
+            n = len(b)
+            sl = slice(k, k + n)
+            out.append(replace(b, roller_omega_rad_s=outs["roller_omega_rad_s"][sl],
+                               idler_omega_rad_s=outs["idler_omega_rad_s"][sl],
+                               roller_alpha_rad_s2=outs["roller_alpha_rad_s2"][sl], slip=outs["slip"][sl],
+                               brake_force_n=outs["brake_force_n"][sl],
+                               brake_force_corrected_n=outs["brake_force_corrected_n"][sl], mu=outs["mu"][sl],
+                               mu_corrected=outs["mu_corrected"][sl], mu_tire=outs["mu_tire"][sl],
+                               sample_status=np.asarray(outs["sample_status"], dtype=np.uint32)[sl],
+                               inertia_jc_kg_m2=jc, roller_state=xr[sl], idler_state=xi[sl]))
+            k += n
+        i = j
+    return out
+
+
+def inertia_samples(blocks: Sequence[EstimateBlock], config: EstimatorConfig) -> InertiaSamples:
+    """The aligned data of a run, as the Jc fit wants them."""
+    status = np.concatenate([b.sample_status for b in blocks]) if blocks else _EMPTY_U
+    wheel = np.concatenate([b.wheel_present for b in blocks]) if blocks else np.zeros(0, bool)
+    sat = (status & STATUS_SATURATED) != 0
+    bad = (status & (STATUS_INVALID_INPUT | STATUS_GAP | STATUS_STREAM_MISSING | STATUS_SENSOR_TIMEOUT)) != 0
+    dt = blocks[0].sample_period_s if blocks else 1e-3
+    return InertiaSamples(dt, np.concatenate([b.roller_angle_rad for b in blocks]) if blocks else _EMPTY_F,
+                          np.concatenate([b.load_torque_nm for b in blocks]) if blocks else _EMPTY_F,
+                          ~wheel & ~sat & ~bad, wheel, sat)

@@ -1,0 +1,174 @@
+"""Jc identification on a no-wheel spin-up (paper Eqs. 45-46, integrated over time).
+
+With no wheel, Eq. 38 reads L*F_l = Jc*alpha (+ a load-cell offset L*F0, + an optional viscous
+term c*omega of bearings between roller and housing). Differentiating a quantised speed is what
+makes the paper's fit noisy and biased (model-notes). Integral (modulating-function) form: for a
+test function phi that vanishes with its first derivative at both ends of a window,
+
+    sum phi*L*F_l dt = Jc * sum phi''*theta dt + L*F0 * sum phi dt - c * sum phi'*theta dt
+
+(integration by parts twice), so the fit needs only the encoder angle - integrated against a
+smooth weight, which averages the quantisation - and no speed or acceleration at all; it is exact
+for any speed trajectory (no jerk bias at the motor switch-on). phi = (tau*(1-tau))^2 on adjacent
+windows: no sample carries weight in two windows, so the window errors are independent and the
+least-squares covariance is a valid 1-sigma. Windows start at the motor switch-on (the torque
+step) so that the step falls where phi = 0.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from rbt_estimator.core.config import EstimatorConfig
+from rbt_estimator.core.errors import IdentificationError
+from rbt_estimator.core.types import CalibrationRecord
+
+FloatArray = npt.NDArray[np.float64]
+BoolArray = npt.NDArray[np.bool_]
+
+METHOD = "integral-ls"
+# Regressor columns must not be this close to collinear (condition number of the scaled matrix).
+MAX_CONDITION = 1.0e4
+# Minimum number of windows beyond the number of unknowns (for a residual-based sigma).
+MIN_DOF = 3
+# Rest samples needed before the switch-on to locate it, and the step threshold in load-cell sigmas.
+MIN_REST_SAMPLES = 5
+ONSET_SIGMAS = 8.0
+
+
+@dataclass(frozen=True)
+class InertiaSamples:
+    """Aligned samples on the roller grid used by the fit."""
+
+    sample_period_s: float
+    angle_rad: FloatArray
+    torque_nm: FloatArray  # L * F_l
+    usable: BoolArray  # no wheel, not saturated, finite, measured (not gap-filled)
+    wheel_present: BoolArray
+    saturated: BoolArray
+
+
+def _runs(mask: BoolArray) -> list[tuple[int, int]]:
+    """Half-open [start, stop) index ranges where mask is true."""
+    m = np.concatenate(([False], mask.astype(bool), [False]))
+    d = np.diff(m.astype(np.int8))
+    starts = np.flatnonzero(d == 1)
+    stops = np.flatnonzero(d == -1)
+    return list(zip(starts.tolist(), stops.tolist(), strict=True))
+
+
+def identify_jc(samples: InertiaSamples, config: EstimatorConfig) -> tuple[float, float, float, float, float, int]:
+    """Fit Jc; returns (jc, sigma, residual_rms_nm, offset_n, viscous, samples used).
+
+    Raises IdentificationError (reason: wheel_present, saturated, too_few_samples,
+    too_little_acceleration, not_identifiable) when the data cannot identify Jc.
+    """
+    dt = samples.sample_period_s
+    n = len(samples.angle_rad)
+    if n == 0:
+        raise IdentificationError("too_few_samples", "no samples to identify Jc from")
+    w = max(2, round(config.calib_window_s / dt))
+    usable = samples.usable & np.isfinite(samples.angle_rad) & np.isfinite(samples.torque_nm)
+    n_usable = int(np.count_nonzero(usable))
+    if n_usable < config.calib_min_samples:
+        wheel = int(np.count_nonzero(samples.wheel_present))
+        sat = int(np.count_nonzero(samples.saturated & ~samples.wheel_present))
+        if wheel >= n - config.calib_min_samples and wheel > 0:
+            raise IdentificationError(
+                "wheel_present", f"a wheel is on the rollers in {wheel} of {n} samples: Jc is identified "
+                "on a spin-up without a wheel (remove the wheel and restart the motor)")
+        if sat > 0:
+            raise IdentificationError(
+                "saturated", f"the load cell is saturated in {sat} of {n} samples: the force is only a "
+                "bound there; use a load cell with a larger range or a softer spin-up")
+        raise IdentificationError(
+            "too_few_samples", f"{n_usable} usable samples, at least {int(config.calib_min_samples)} "
+            "needed (a full no-wheel spin-up from rest)")
+    tau = (np.arange(w + 1, dtype=np.float64)) / w
+    T = w * dt
+    phi = (tau * (1.0 - tau)) ** 2
+    dphi = (2.0 * tau * (1.0 - tau) * (1.0 - 2.0 * tau)) / T
+    ddphi = (2.0 - 12.0 * tau + 12.0 * tau * tau) / (T * T)
+    # trapezoid weights (phi' and phi'' do not vanish at the window ends)
+    trap = np.ones(w + 1)
+    trap[0] = trap[-1] = 0.5
+    dphi = dphi * trap
+    ddphi = ddphi * trap
+    sigma_u = config.load_cell_sigma_n * config.lever_arm_m
+    rows: list[tuple[float, float, float, float]] = []
+    used = 0
+    for start, stop in _runs(usable):
+        theta = samples.angle_rad[start:stop]
+        tq = samples.torque_nm[start:stop]
+        m = stop - start
+        if m < w + 1:
+            continue
+        # align the first window with the motor switch-on (the torque step), if the run starts at rest
+        a = 0
+        moving = np.flatnonzero(theta != theta[0])
+        if len(moving) and moving[0] >= MIN_REST_SAMPLES:
+            rest = float(np.median(tq[: moving[0]]))
+            step = np.flatnonzero(np.abs(tq - rest) > ONSET_SIGMAS * sigma_u)
+            if len(step):
+                a = max(0, int(step[0]) - 1)
+        while a + w < m:
+            th = theta[a : a + w + 1] - theta[a]
+            rows.append((float(phi @ tq[a : a + w + 1]) * dt, float(ddphi @ th) * dt, float(np.sum(phi)) * dt,
+                         -float(dphi @ th) * dt))
+            used += w
+            a += w
+    cols = 1 + int(config.calib_fit_offset) + int(config.calib_fit_viscous)
+    if len(rows) < cols + MIN_DOF or used < config.calib_min_samples:
+        raise IdentificationError(
+            "too_few_samples", f"{len(rows)} integration windows ({used} samples) from the usable data, "
+            f"at least {cols + MIN_DOF} windows and {int(config.calib_min_samples)} samples needed")
+    arr = np.asarray(rows)
+    y = arr[:, 0]
+    # speed change seen by the fit: sum |phi''*theta| ~ |alpha|*T/30 per window -> report as rad/s
+    delta_omega_scale = 30.0
+    X_cols = [arr[:, 1]]
+    if config.calib_fit_offset:
+        X_cols.append(arr[:, 2])
+    if config.calib_fit_viscous:
+        X_cols.append(arr[:, 3])
+    X = np.column_stack(X_cols)
+    delta_omega = float(np.sum(np.abs(arr[:, 1]))) * delta_omega_scale
+    if delta_omega < config.calib_min_delta_omega_rad_s:
+        raise IdentificationError(
+            "too_little_acceleration", f"the roller speed changes by only {delta_omega:.3g} rad/s over the "
+            f"usable data (at least {config.calib_min_delta_omega_rad_s:g} rad/s needed): start the motor "
+            "from rest without a wheel")
+    scale = np.linalg.norm(X, axis=0)
+    if np.any(scale == 0.0) or np.linalg.cond(X / scale) > MAX_CONDITION:
+        raise IdentificationError(
+            "not_identifiable", "the speed change is collinear with the offset/viscous terms: a spin-up "
+            "from rest is needed (or disable calib_fit_offset / calib_fit_viscous)")
+    coef, *_ = np.linalg.lstsq(X, y, rcond=None)
+    resid = y - X @ coef
+    dof = len(y) - X.shape[1]
+    s2 = float(resid @ resid) / dof
+    cov = s2 * np.linalg.inv(X.T @ X)
+    jc = float(coef[0])
+    sigma = math.sqrt(float(cov[0, 0]))
+    if not (math.isfinite(jc) and jc > 0.0 and math.isfinite(sigma)):
+        raise IdentificationError("not_identifiable", f"the fit gives Jc = {jc:g} kg m^2, not a physical value")
+    resid_rms_nm = float(np.sqrt(np.mean((resid / arr[:, 2]) ** 2)))  # per-window mean torque
+    offset_n = float(coef[1]) / config.lever_arm_m if config.calib_fit_offset else 0.0
+    viscous = float(coef[-1]) if config.calib_fit_viscous else 0.0
+    return jc, sigma, resid_rms_nm, offset_n, viscous, used
+
+
+def calibrate(samples: InertiaSamples, config: EstimatorConfig, stamp_ns: int, data_source: str) -> CalibrationRecord:
+    """Run `identify_jc` and wrap the result (or the refusal) in a calibration record."""
+    try:
+        jc, sigma, rms, offset_n, viscous, used = identify_jc(samples, config)
+    except IdentificationError as exc:
+        return CalibrationRecord.invalid(f"{exc.reason}: {exc}", stamp_ns, data_source, config.digest())
+    msg = (f"Jc = {jc:.5f} +- {sigma:.5f} kg m^2 (1 sigma) from {used} samples; "
+           f"residual {rms:.3g} N m; load-cell offset {offset_n:.3g} N")
+    return CalibrationRecord(jc, sigma, used, rms, METHOD, True, msg, stamp_ns, data_source, config.digest(),
+                             offset_n, viscous)
