@@ -24,6 +24,8 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
+            "recorder = rbt_driver.ros.recorder_node:main",
+            "recover = rbt_driver.offline.recover_cli:main",
 
         ],
     },

@@ -1,0 +1,1 @@
+"""Offline tools of rbt_driver (no ROS graph needed)."""
