@@ -40,13 +40,13 @@ class EstimatorConfig:
     load_cell_range_n: float = 2500.0
     speed_sigma_rad_s: float = 0.05
     q_drive_nm2_s3: float = 1.0e6
-    q_load_nm2_s: float = 3.0e3
+    q_load_nm2_s: float = 1.5e3
     q_snap_rad2_s7: float = 1.0e5
     q_idler_jerk_rad2_s5: float = 1.0e4
     min_slip_speed_rad_s: float = 0.5
     sensor_timeout_s: float = 0.1
     max_bridged_gap_s: float = 0.05
-    calib_window_s: float = 0.1
+    calib_window_s: float = 0.15
     calib_end_fit_half_width_s: float = 0.01
     calib_min_delta_omega_rad_s: float = 2.0
     calib_min_samples: float = 200

@@ -7,7 +7,9 @@ test function phi that vanishes with its first derivative at both ends of a wind
 
     sum phi*L*F_l dt = Jc * sum phi''*theta dt + L*F0 * sum phi dt - c * sum phi'*theta dt
 
-(integration by parts twice), so the fit needs only the encoder angle - integrated against a
+(integration by parts twice; done exactly in discrete form, with the central second difference
+of the angle standing for alpha: a continuous-time quadrature instead leaves an error
+proportional to the speed that masquerades as a load-cell offset), so the fit needs only the encoder angle - integrated against a
 smooth weight, which averages the quantisation - and no speed or acceleration at all; it is exact
 for any speed trajectory (no jerk bias at the motor switch-on). phi = (tau*(1-tau))^2 on adjacent
 windows: no sample carries weight in two windows, so the window errors are independent and the
@@ -89,15 +91,12 @@ def identify_jc(samples: InertiaSamples, config: EstimatorConfig) -> tuple[float
             "too_few_samples", f"{n_usable} usable samples, at least {int(config.calib_min_samples)} "
             "needed (a full no-wheel spin-up from rest)")
     tau = (np.arange(w + 1, dtype=np.float64)) / w
-    T = w * dt
     phi = (tau * (1.0 - tau)) ** 2
-    dphi = (2.0 * tau * (1.0 - tau) * (1.0 - 2.0 * tau)) / T
-    ddphi = (2.0 - 12.0 * tau + 12.0 * tau * tau) / (T * T)
-    # trapezoid weights (phi' and phi'' do not vanish at the window ends)
-    trap = np.ones(w + 1)
-    trap[0] = trap[-1] = 0.5
-    dphi = dphi * trap
-    ddphi = ddphi * trap
+    # discrete summation by parts (exact for sequences; phi is zero outside [1, w-1]):
+    # sum phi_k (theta_{k+1} - 2 theta_k + theta_{k-1}) = sum theta_k (phi_{k+1} - 2 phi_k + phi_{k-1})
+    padded = np.concatenate(([0.0], phi, [0.0]))
+    ddphi = (padded[2:] - 2.0 * padded[1:-1] + padded[:-2]) / (dt * dt)
+    dphi = (padded[2:] - padded[:-2]) / (2.0 * dt)
     sigma_u = config.load_cell_sigma_n * config.lever_arm_m
     rows: list[tuple[float, float, float, float]] = []
     used = 0

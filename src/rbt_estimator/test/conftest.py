@@ -1,0 +1,8 @@
+"""Test helpers of rbt_estimator: the synthetic plant and block builders."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).parent))
