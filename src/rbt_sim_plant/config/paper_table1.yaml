@@ -62,6 +62,6 @@
         delay_s: 0.0
         publish_period_s: 0.1
     integrator:
-      substeps: 2                      # internal steps per DAQ sample
+      substeps: 1                      # internal steps per DAQ sample (step-halving: test_simulator)
       method: bdf2                     # bdf2 | euler
       slip_speed_floor_m_s: 0.05

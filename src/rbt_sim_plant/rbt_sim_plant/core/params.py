@@ -260,7 +260,7 @@ class IntegratorParams:
     slip_speed_floor_m_s: denominator floor of the slip near standstill.
     """
 
-    substeps: int = 2
+    substeps: int = 1
     method: str = "bdf2"
     slip_speed_floor_m_s: float = 0.05
 

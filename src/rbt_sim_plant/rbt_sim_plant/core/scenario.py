@@ -1,0 +1,286 @@
+"""Scenarios: the timeline of a simulated run (motor, wheel, brake input), read from YAML.
+
+File format (all times in seconds from the scenario start)::
+
+    scenario:
+      name: paper_100
+      description: free text
+      duration_s: 4.0                     # 0: open-ended (live node runs until stopped)
+      time_offset_ns: 0                   # stamp of t = 0 (integer ns); see offline/simulate_cli
+      initial: {roller_omega_rad_s: 0.0, wheel_omega_rad_s: 0.0}
+      motor:
+        enabled_at_start: true
+        events: [{t_s: 3.0, enabled: false}]
+      wheel:
+        present_at_start: true
+        events: [{t_s: 3.0, present: true, omega_rad_s: 0.0}]   # omega: wheel speed when placed
+      brake:
+        start_s: 2.0                      # profile time 0; null/absent: waits for start_brake()
+        profile: {type: ramp, from_nm: 0.0, to_nm: 1800.0, duration_s: 0.5}
+
+Brake profiles (times relative to ``start_s``; the torque before the start is 0):
+
+* ``none``;
+* ``ramp``  {from_nm, to_nm, duration_s}: linear, then held;
+* ``step``  {torque_nm}: a step at the start, held;
+* ``points`` {points: [[t_s, torque_nm], ...]}: piecewise linear, held after the last point;
+* ``segments`` {segments: [{ramp: {to_nm, duration_s}} | {hold: {duration_s}} | {step: {to_nm}}]}:
+  ramps, steps and holds in sequence (converted to points);
+* ``slip_hold`` {target_slip, approach_rate_nm_s, kp_nm, ki_nm_s, max_torque_nm}: the brake
+  torque rises at ``approach_rate_nm_s`` until the slip reaches ``target_slip``, then a PI
+  controller on the true slip holds it (the paper's 25 % and 2.5 % cases; past the tire's peak the
+  slip is open-loop unstable, model-notes item 7, so holding it needs feedback).
+
+Scenarios are resolved by name from (in order) ``$RBT_SIM_SCENARIO_PATH`` (colon-separated),
+the package share directory ``share/rbt_sim_plant/scenarios`` (ament index) and the source tree;
+anything containing a ``/`` or ending in ``.yaml`` is taken as a path.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from rbt_sim_plant.core.errors import ScenarioError
+
+__all__ = [
+    "BrakeProfile",
+    "MotorEvent",
+    "Scenario",
+    "SlipHoldParams",
+    "WheelEvent",
+    "find_scenario",
+    "load_scenario",
+    "scenario_from_dict",
+]
+
+
+@dataclass(frozen=True)
+class MotorEvent:
+    t_s: float
+    enabled: bool
+
+
+@dataclass(frozen=True)
+class WheelEvent:
+    t_s: float
+    present: bool
+    omega_rad_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class SlipHoldParams:
+    target_slip: float
+    approach_rate_nm_s: float = 3600.0
+    kp_nm: float = 10000.0  # N m per unit slip
+    ki_nm_s: float = 500000.0  # N m per (unit slip * s)
+    max_torque_nm: float = 5000.0
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.target_slip < 1.0:
+            raise ScenarioError(f"brake.profile.target_slip = {self.target_slip!r}: allowed (0, 1)")
+        for name in ("approach_rate_nm_s", "kp_nm", "ki_nm_s", "max_torque_nm"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0.0):
+                raise ScenarioError(f"brake.profile.{name} = {v!r}: must be > 0")
+
+
+@dataclass(frozen=True)
+class BrakeProfile:
+    """Brake torque input. ``points`` for open-loop profiles, ``slip_hold`` for the controller."""
+
+    kind: str = "none"  # "none" | "points" | "slip_hold"
+    points: tuple[tuple[float, float], ...] = ()
+    slip_hold: SlipHoldParams | None = None
+
+    def open_loop_torque_nm(self, t_rel_s: float) -> float:
+        """Open-loop torque at ``t_rel_s`` after the brake start (0 before it, held after the end)."""
+        pts = self.points
+        if self.kind != "points" or not pts or t_rel_s < 0.0:
+            return 0.0
+        if t_rel_s >= pts[-1][0]:
+            return pts[-1][1]
+        # linear search is fine: profiles have a handful of points
+        for (t0, y0), (t1, y1) in itertools.pairwise(pts):
+            if t_rel_s < t1:
+                if t1 <= t0:
+                    return y1
+                return y0 + (y1 - y0) * (t_rel_s - t0) / (t1 - t0)
+        return pts[-1][1]
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    duration_s: float
+    description: str = ""
+    time_offset_ns: int = 0
+    initial_roller_omega_rad_s: float = 0.0
+    initial_wheel_omega_rad_s: float = 0.0
+    motor_enabled_at_start: bool = True
+    motor_events: tuple[MotorEvent, ...] = ()
+    wheel_present_at_start: bool = True
+    wheel_events: tuple[WheelEvent, ...] = ()
+    brake_start_s: float | None = None
+    brake: BrakeProfile = field(default_factory=BrakeProfile)
+
+
+def _f(d: dict[str, Any], key: str, default: float | None, where: str) -> float:
+    v = d.get(key, default)
+    if v is None or isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(float(v)):
+        raise ScenarioError(f"{where}.{key} = {v!r}: must be a finite number")
+    return float(v)
+
+
+def _b(d: dict[str, Any], key: str, default: bool, where: str) -> bool:
+    v = d.get(key, default)
+    if not isinstance(v, bool):
+        raise ScenarioError(f"{where}.{key} = {v!r}: must be true or false")
+    return v
+
+
+def _profile(d: dict[str, Any] | None) -> BrakeProfile:
+    if not d:
+        return BrakeProfile()
+    if not isinstance(d, dict):
+        raise ScenarioError(f"brake.profile = {d!r}: must be a mapping")
+    kind = d.get("type", "none")
+    w = "brake.profile"
+    if kind == "none":
+        return BrakeProfile()
+    if kind == "ramp":
+        dur = _f(d, "duration_s", None, w)
+        if dur < 0.0:
+            raise ScenarioError(f"{w}.duration_s = {dur}: must be >= 0")
+        return BrakeProfile("points", ((0.0, _f(d, "from_nm", 0.0, w)), (dur, _f(d, "to_nm", None, w))))
+    if kind == "step":
+        return BrakeProfile("points", ((0.0, _f(d, "torque_nm", None, w)),))
+    if kind == "points":
+        raw = d.get("points")
+        if not isinstance(raw, list) or not raw:
+            raise ScenarioError(f"{w}.points = {raw!r}: must be a non-empty list of [t_s, torque_nm]")
+        pts: list[tuple[float, float]] = []
+        for i, p in enumerate(raw):
+            if not (isinstance(p, list | tuple) and len(p) == 2):
+                raise ScenarioError(f"{w}.points[{i}] = {p!r}: must be [t_s, torque_nm]")
+            t, y = float(p[0]), float(p[1])
+            if pts and t < pts[-1][0]:
+                raise ScenarioError(f"{w}.points[{i}] = {p!r}: times must not decrease")
+            pts.append((t, y))
+        return BrakeProfile("points", tuple(pts))
+    if kind == "segments":
+        segs = d.get("segments")
+        if not isinstance(segs, list) or not segs:
+            raise ScenarioError(f"{w}.segments = {segs!r}: must be a non-empty list")
+        t, y = 0.0, _f(d, "from_nm", 0.0, w)
+        pts = [(t, y)]
+        for i, seg in enumerate(segs):
+            where = f"{w}.segments[{i}]"
+            if not isinstance(seg, dict) or len(seg) != 1:
+                raise ScenarioError(f"{where} = {seg!r}: must be one of {{ramp: ...}}, {{hold: ...}}, {{step: ...}}")
+            (what, args), = seg.items()
+            args = args or {}
+            if what == "ramp":
+                t += _f(args, "duration_s", None, where)
+                y = _f(args, "to_nm", None, where)
+            elif what == "hold":
+                t += _f(args, "duration_s", None, where)
+            elif what == "step":
+                y = _f(args, "to_nm", None, where)
+            else:
+                raise ScenarioError(f"{where}: unknown segment {what!r} (ramp, hold, step)")
+            pts.append((t, y))
+        return BrakeProfile("points", tuple(pts))
+    if kind == "slip_hold":
+        sh = SlipHoldParams(
+            target_slip=_f(d, "target_slip", None, w),
+            approach_rate_nm_s=_f(d, "approach_rate_nm_s", 3600.0, w),
+            kp_nm=_f(d, "kp_nm", 10000.0, w),
+            ki_nm_s=_f(d, "ki_nm_s", 500000.0, w),
+            max_torque_nm=_f(d, "max_torque_nm", 5000.0, w),
+        )
+        return BrakeProfile("slip_hold", (), sh)
+    raise ScenarioError(f"{w}.type = {kind!r}: one of none, ramp, step, points, segments, slip_hold")
+
+
+def scenario_from_dict(doc: dict[str, Any], default_name: str = "scenario") -> Scenario:
+    """Build a :class:`Scenario` from the mapping under the top-level ``scenario`` key."""
+    if not isinstance(doc, dict) or not isinstance(doc.get("scenario"), dict):
+        raise ScenarioError("a scenario file must have a top-level 'scenario:' mapping")
+    s = doc["scenario"]
+    w = "scenario"
+    duration = _f(s, "duration_s", None, w)
+    if duration < 0.0:
+        raise ScenarioError(f"scenario.duration_s = {duration}: must be >= 0")
+    initial = s.get("initial") or {}
+    motor = s.get("motor") or {}
+    wheel = s.get("wheel") or {}
+    brake = s.get("brake") or {}
+    offset = s.get("time_offset_ns", 0)
+    if isinstance(offset, bool) or not isinstance(offset, int) or offset < 0:
+        raise ScenarioError(f"scenario.time_offset_ns = {offset!r}: must be an integer >= 0")
+    m_events = tuple(sorted(
+        (MotorEvent(_f(e, "t_s", None, "motor.events[]"), _b(e, "enabled", True, "motor.events[]"))
+         for e in motor.get("events") or []), key=lambda e: e.t_s))
+    w_events = tuple(sorted(
+        (WheelEvent(_f(e, "t_s", None, "wheel.events[]"), _b(e, "present", True, "wheel.events[]"),
+                    _f(e, "omega_rad_s", 0.0, "wheel.events[]"))
+         for e in wheel.get("events") or []), key=lambda e: e.t_s))
+    start = brake.get("start_s")
+    return Scenario(
+        name=str(s.get("name", default_name)),
+        description=str(s.get("description", "")),
+        duration_s=duration,
+        time_offset_ns=offset,
+        initial_roller_omega_rad_s=_f(initial, "roller_omega_rad_s", 0.0, "initial"),
+        initial_wheel_omega_rad_s=_f(initial, "wheel_omega_rad_s", 0.0, "initial"),
+        motor_enabled_at_start=_b(motor, "enabled_at_start", True, "motor"),
+        motor_events=m_events,
+        wheel_present_at_start=_b(wheel, "present_at_start", True, "wheel"),
+        wheel_events=w_events,
+        brake_start_s=None if start is None else _f(brake, "start_s", None, "brake"),
+        brake=_profile(brake.get("profile")),
+    )
+
+
+def _search_dirs() -> list[Path]:
+    dirs = [Path(p) for p in os.environ.get("RBT_SIM_SCENARIO_PATH", "").split(":") if p]
+    try:  # ament_index is not ROS middleware: allowed in core, optional
+        from ament_index_python.packages import get_package_share_directory
+
+        dirs.append(Path(get_package_share_directory("rbt_sim_plant")) / "scenarios")
+    except Exception:
+        pass
+    dirs.append(Path(__file__).resolve().parents[2] / "scenarios")
+    return dirs
+
+
+def find_scenario(name_or_path: str) -> Path:
+    """Resolve a scenario name (``paper_100``) or a path to an existing YAML file."""
+    if "/" in name_or_path or name_or_path.endswith((".yaml", ".yml")):
+        p = Path(name_or_path)
+        if not p.is_file():
+            raise ScenarioError(f"scenario file {name_or_path!r} does not exist")
+        return p
+    tried = []
+    for d in _search_dirs():
+        p = d / f"{name_or_path}.yaml"
+        tried.append(str(p))
+        if p.is_file():
+            return p
+    raise ScenarioError(f"scenario {name_or_path!r} not found; looked in: {', '.join(tried)}")
+
+
+def load_scenario(name_or_path: str) -> Scenario:
+    p = find_scenario(name_or_path)
+    try:
+        doc = yaml.safe_load(p.read_text(encoding="utf-8"))
+    except (OSError, yaml.YAMLError) as exc:
+        raise ScenarioError(f"scenario {p}: cannot be read: {exc}") from exc
+    return scenario_from_dict(doc, default_name=p.stem)
