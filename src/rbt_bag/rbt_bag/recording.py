@@ -184,6 +184,10 @@ class Recording:
             self.stamp_readers[name] = stamp_reader(msgtype)
             self.writer.add_topic(name, msgtype, qos)
 
+    def writer_msgtype(self, name: str) -> str:
+        """Type a topic was added with."""
+        return self.writer.stats[name].msgtype
+
     def start(self) -> None:
         if not self._started:
             self._started = True

@@ -159,12 +159,16 @@ class RecorderNode(Node):
                                f"depth {choice.depth} ({len(pubs)} publisher(s))")
 
     def _check_late_publishers(self, topic: str, pubs: Sequence[Any]) -> None:
+        """A publisher that appeared later and cannot match: re-subscribe with the weaker QoS."""
         choice = self._choices[topic]
         for p in pubs:
             why = incompatible_with(choice, qos_to_dict(p.qos_profile))
             if why:
-                self._warn_once(topic + p.node_name, f"{topic}: publisher {p.node_namespace}/{p.node_name}: "
-                                                     f"{why}; its messages are not recorded")
+                self.get_logger().warning(f"{topic}: publisher {p.node_namespace}/{p.node_name}: {why}; "
+                                          "re-subscribing with QoS every publisher offers")
+                self.destroy_subscription(self._subs.pop(topic))
+                self._subscribe(topic, self.recording.writer_msgtype(topic), pubs)
+                return
 
     def _warn_once(self, key: str, text: str) -> None:
         if (key, text) not in self._warned:

@@ -151,19 +151,26 @@ def test_pause_resume_stop_services_and_start_paused(workspace_built: Path, shm_
     rec = start_node("rbt_driver", "recorder",
                      ["--out", str(bag), "--regex", "^/rbt/sensors/", "--exclude", "idler", "--start-paused"],
                      log_dir=node_logs)
+    from rbt_msgs.msg import SpeedSamples
+
+    seen = probe.collect("/rbt/sensors/roller_speed", SpeedSamples)
     with running(rec):
         fake, _ = start_fake(tmp_path, "fake", "--duration-s", "30", "--wait-subscribers",
                              "--topics", "sensors/roller_speed", "sensors/load_cell")
         try:
             wait_for(lambda: rec.log().count("subscribed ") >= 2, 30, "subscriptions")
+            # data flows while the recorder is paused: the probe sees it, the recorder discards it
+            probe.wait_for_messages(seen, 20, 30, "roller speed")
             assert probe.call(Trigger, "/recorder/resume", Trigger.Request()).success
-            wait_for(lambda: "resumed" in rec.log(), 5, "resume")
+            probe.wait_for_messages(seen, len(seen) + 20, 30, "roller speed")
             late, _ = start_fake(tmp_path, "late", "--duration-s", "30", "--topics", "sensors/idler_speed",
                                  "sim/truth", "--ns", "/rbt")
             try:
                 probe.wait_for_publisher("/rbt/sensors/idler_speed")
                 assert probe.call(Trigger, "/recorder/pause", Trigger.Request()).success
+                probe.wait_for_messages(seen, len(seen) + 20, 30, "roller speed")
                 assert probe.call(Trigger, "/recorder/resume", Trigger.Request()).success
+                probe.wait_for_messages(seen, len(seen) + 20, 30, "roller speed")
                 assert probe.call(Trigger, "/recorder/stop", Trigger.Request()).success
                 assert rec.wait(CLOSE_DEADLINE_S) == 0, rec.log()
             finally:
@@ -191,10 +198,11 @@ def test_mixed_qos_subscribes_best_effort_and_warns(workspace_built: Path, shm_g
     try:
         rec = start_node("rbt_driver", "recorder", ["--out", str(bag), "--all"], log_dir=node_logs)
         with running(rec):
-            wait_for(lambda: "subscribed /rbt/sensors/load_cell" in rec.log(), 30, "subscription")
-            log = rec.log()
-            assert "best_effort/volatile" in log
-            assert "mix reliable and best_effort" in log
+            # whichever publisher is discovered first, the recorder ends up best_effort (re-subscribing
+            # when the best-effort one appears later) and says why
+            wait_for(lambda: "subscribed /rbt/sensors/load_cell [rbt_msgs/msg/ForceSamples] best_effort/volatile"
+                     in rec.log(), 30, "best-effort subscription")
+            assert "mix reliable and best_effort" in rec.log() or "re-subscribing" in rec.log()
     finally:
         for p in (a, b):
             p.send_signal(signal.SIGINT)
