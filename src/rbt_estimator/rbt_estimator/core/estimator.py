@@ -75,6 +75,8 @@ class _Stream:
     flags: UIntArray = field(default_factory=lambda: _EMPTY_U)
     pending_flags: int = 0  # to put on the next sample (duplicates, out of order)
     gaps: tuple[tuple[int, int], ...] = ()  # recent missing index ranges [a, b)
+    last_value: float = math.nan  # last received value (gap bridging)
+    last_omega: float = math.nan
     count0: int | None = None  # first encoder count (angles are relative to it)
     counts_per_rev: int = 0
 
@@ -143,15 +145,16 @@ def _ingest(s: _Stream, stamp_ns: int, first: int, period_s: float, values: Floa
         if s.last_t_ns is not None and t[0] <= s.last_t_ns:
             return replace(s, pending_flags=pending | STATUS_OUT_OF_ORDER)
         flags = flags.copy()
+        n_new = len(values)
         if first > s.next_index:
             missing = first - s.next_index
             gaps = (*gaps[-(_MAX_GAP_RECORDS - 1):], (s.next_index, first))
             flags[0] |= STATUS_GAP
-            if bridge_samples is not None and s.last_t_ns is not None and len(s.value):
+            if bridge_samples is not None and s.last_t_ns is not None and math.isfinite(s.last_value):
                 if missing <= bridge_samples:
                     # fill the angle linearly (counts are cumulative, so the ends are exact)
                     tt = s.last_t_ns + np.round(np.arange(1, missing + 1) * (period_s * _NS)).astype(np.int64)
-                    a0 = float(s.value[-1])
+                    a0 = s.last_value
                     fill = a0 + (values[0] - a0) * np.arange(1, missing + 1) / (missing + 1)
                     t = np.concatenate((tt, t))
                     values = np.concatenate((fill, values))
@@ -162,13 +165,14 @@ def _ingest(s: _Stream, stamp_ns: int, first: int, period_s: float, values: Floa
                     flags[0] |= _RESET
     else:
         flags = flags.copy()
+        n_new = len(values)
     if pending:
         flags[0] |= np.uint32(pending)
-    return replace(s, next_index=first + len(t) if s.next_index is None or first > s.next_index
-                   else s.next_index + len(t), period_s=period_s, last_t_ns=int(t[-1]),
+    end_index = first + n_new
+    return replace(s, next_index=end_index, period_s=period_s, last_t_ns=int(t[-1]),
                    t_ns=np.concatenate((s.t_ns, t)), value=np.concatenate((s.value, values)),
                    omega=np.concatenate((s.omega, omega)), flags=np.concatenate((s.flags, flags)),
-                   pending_flags=0, gaps=gaps)
+                   pending_flags=0, gaps=gaps, last_value=float(values[-1]), last_omega=float(omega[-1]))
 
 
 def _speed_values(s: _Stream, block: SpeedBlock) -> tuple[_Stream, FloatArray, UIntArray]:
@@ -184,10 +188,10 @@ def _speed_values(s: _Stream, block: SpeedBlock) -> tuple[_Stream, FloatArray, U
         return replace(s, count0=count0, counts_per_rev=block.counts_per_rev), angle, flags
     # speed-only sensor: trapezoidal integral of the speed (invalid samples contribute zero)
     w = np.where(np.isfinite(omega), omega, 0.0)
-    prev_w = float(s.omega[-1]) if len(s.omega) and math.isfinite(float(s.omega[-1])) else float(w[0])
-    prev_a = float(s.value[-1]) if len(s.value) else 0.0
+    prev_w = s.last_omega if math.isfinite(s.last_omega) else float(w[0])
+    prev_a = s.last_value if math.isfinite(s.last_value) else 0.0
     inc = 0.5 * (np.concatenate(([prev_w], w[:-1])) + w) * block.sample_period_s
-    if not len(s.value):
+    if not math.isfinite(s.last_value):
         inc[0] = 0.0
     return replace(s, counts_per_rev=0), prev_a + np.cumsum(inc), flags
 
@@ -334,7 +338,9 @@ def compute_outputs(config: EstimatorConfig, jc: float, xr: FloatArray, xi: Floa
                     C_roller: FloatArray, flags_in: UIntArray, idler_ok: BoolArray) -> dict[str, FloatArray | UIntArray]:
     """Per-sample outputs from filter states (shared by the causal and the smoothed path)."""
     flags = flags_in.copy()
-    out = xr @ C_roller.T
+    out = np.zeros((xr.shape[0], C_roller.shape[0]))
+    for j in range(C_roller.shape[1]):  # fixed summation order (block-split invariant)
+        out += xr[:, j : j + 1] * C_roller[:, j][None, :]
     omega_r, alpha, U = out[:, 0], out[:, 1], out[:, 2]
     omega_i = np.where(idler_ok, xi[:, 1], np.nan)
     rr = config.roller_radius_m
@@ -440,6 +446,8 @@ def step(state: EstimatorState, block: SpeedBlock | ForceBlock | PresenceSample)
     """Feed one block; returns the new state and the estimates that became complete."""
     if isinstance(block, PresenceSample):
         return replace(state, wheel_present=bool(block.present)), []
+    if isinstance(block, SpeedBlock | ForceBlock) and len(block) == 0:
+        return state, []
     if isinstance(block, ForceBlock):
         state = _ingest_force(state, block)
     elif isinstance(block, SpeedBlock):

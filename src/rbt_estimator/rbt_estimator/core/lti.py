@@ -109,6 +109,14 @@ def speed_model(dt_s: float, angle_var: float, q_jerk: float) -> LinearModel:
     return LinearModel(A, Q, H, np.array([[angle_var]]), C)
 
 
+def _rowmul(a: ComplexArray, m: ComplexArray) -> ComplexArray:
+    """a @ m.T computed with a fixed summation order per element."""
+    out = np.zeros((a.shape[0], m.shape[0]), dtype=np.complex128)
+    for j in range(m.shape[1]):
+        out += a[:, j : j + 1] * m[:, j][None, :]
+    return out
+
+
 @dataclass(frozen=True)
 class SteadyStateFilter:
     """Constant-gain filter x_k = F x_{k-1} + K y_k in the eigenbasis of F (z = V^-1 x)."""
@@ -156,12 +164,14 @@ class SteadyStateFilter:
 
     def run(self, y: FloatArray, z_prev: ComplexArray) -> tuple[FloatArray, ComplexArray]:
         """Filter measurements y (n, m) starting from modal state z_prev; returns states (n, nx)."""
-        drive = (y @ (self.Vinv @ self.K).T).astype(np.complex128)  # (n, nx)
+        # element-wise products (not BLAS matmul, whose summation order depends on the array size):
+        # the result of a sample must not depend on how the samples were split into blocks
+        drive = _rowmul(y.astype(np.complex128), self.Vinv @ self.K)  # (n, nx)
         zs = np.empty_like(drive)
         for i, lam in enumerate(self.eig):
             out, _ = sig.lfilter([1.0 + 0j], [1.0 + 0j, -lam], drive[:, i], zi=[lam * z_prev[i]])
             zs[:, i] = out
-        x = (zs @ self.V.T).real
+        x = _rowmul(zs, self.V).real
         z_last = zs[-1].copy() if len(zs) else z_prev
         return np.ascontiguousarray(x), z_last
 

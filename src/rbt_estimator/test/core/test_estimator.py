@@ -1,0 +1,230 @@
+"""The estimator core on synthetic data: accuracy, batch == streaming, bad input."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import synth_plant as sp
+from blocks_util import make_blocks
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from rbt_estimator.core import lti
+from rbt_estimator.core import types as T
+from rbt_estimator.core.config import EstimatorConfig
+from rbt_estimator.core.estimator import Estimator, flush, initial_state, run_batch, smooth, step
+
+CFG = EstimatorConfig()
+
+
+@pytest.fixture(scope="module")
+def brake_run() -> dict:
+    return sp.simulate("brake", t_end=3.2, seed=3)
+
+
+def _cat(blocks: list[T.EstimateBlock], name: str) -> np.ndarray:
+    return np.concatenate([getattr(b, name) for b in blocks])
+
+
+def test_accuracy_on_the_synthetic_plant(brake_run: dict) -> None:
+    o = brake_run
+    est = run_batch(CFG, make_blocks(o), sp.JC)
+    assert sum(len(b) for b in est) == len(o["t"])
+    mask = (o["t"] > 2.0) & (o["wr"] > 0.1)
+    mu_true = o["fx"] / sp.W
+    e_c = (_cat(est, "mu_corrected") - mu_true)[mask]
+    e_s = (_cat(smooth(CFG, est), "mu_corrected") - mu_true)[mask]
+    e_u = (_cat(est, "mu") - mu_true)[mask]
+    # The issue-4 targets (causal 0.006 / 0.04, offline 0.004 / 0.03) are checked against the real
+    # simulator (test_accuracy_sim.py). This plant's tire curve locks the wheel within ~15 ms (a
+    # harsher transient than the simulator's), so its causal bounds are 1.4x looser; offline: 1.25x.
+    assert np.sqrt(np.mean(e_c**2)) <= 0.0085 and np.abs(e_c).max() <= 0.05
+    assert np.sqrt(np.mean(e_s**2)) <= 0.005 and np.abs(e_s).max() <= 0.03
+    # and the correction matters: the uncorrected error is several times larger
+    assert np.sqrt(np.mean(e_u**2)) > 3 * np.sqrt(np.mean(e_c**2))
+
+
+def test_naive_differentiation_is_worse(brake_run: dict) -> None:
+    """Design justification: central differences of the encoder speed vs the Kalman filter."""
+    o = brake_run
+    est = run_batch(CFG, make_blocks(o), sp.JC)
+    q = 2 * math.pi / 4096
+    theta = (o["count"] - o["count"][0]) * q
+    alpha_naive = np.gradient(np.gradient(theta, 1e-3), 1e-3)
+    mask = (o["t"] > 2.0) & (o["wr"] > 0.1)
+    err_kf = (_cat(est, "roller_alpha_rad_s2") - o["ar"])[mask]
+    err_naive = (alpha_naive - o["ar"])[mask]
+    # quantisation (q/dt^2 = 1534 rad/s^2 per count) makes the naive estimate ~100x noisier
+    assert np.sqrt(np.mean(err_naive**2)) > 50 * np.sqrt(np.mean(err_kf**2))
+
+
+def test_filter_matches_a_textbook_kalman_loop() -> None:
+    """Eigenbasis/lfilter evaluation == x_k = F x_{k-1} + K y_k evaluated directly.
+
+    Tolerance 1e-7 relative: the eigenvector matrix of F has a condition number ~1e6 (poles close
+    to z = 1), so rounding at eps = 2e-16 grows to ~1e-9 relative in the smallest state."""
+    q = 2 * math.pi / 4096
+    m = lti.drive_model(1e-3, q * q / 12, 6.25, 6.086, 1e6, 1.5e3)
+    f = lti.SteadyStateFilter.design(m)
+    rng = np.random.default_rng(1)
+    y = np.column_stack((np.cumsum(rng.normal(0.01, 0.001, 500)), rng.normal(100, 3, 500)))
+    x0 = np.array([0.0, 10.0, 100.0, 0.0, 100.0])
+    xs, _ = f.run(y, f.initial_modal_state(x0))
+    x = x0.copy()
+    for k in range(len(y)):
+        x = f.F @ x + f.K @ y[k]
+        np.testing.assert_allclose(xs[k], x, rtol=1e-7, atol=1e-9)
+
+
+def _split(blocks: list, cuts: list[int]) -> list:
+    """Re-split each stream's blocks into pieces (cuts in samples) keeping the interleaving order."""
+    out = []
+    for b in blocks:
+        n = len(b)
+        pts = sorted({0, n, *[c % (n + 1) for c in cuts]})
+        for a, c in zip(pts[:-1], pts[1:], strict=False):
+            if c <= a:
+                continue
+            st = b.stamp_ns + round(a * b.sample_period_s * 1e9)
+            if isinstance(b, T.SpeedBlock):
+                out.append(T.SpeedBlock(b.sensor, st, b.first_index + a, b.sample_period_s,
+                                        b.omega_rad_s[a:c], b.count[a:c], b.counts_per_rev))
+            else:
+                out.append(T.ForceBlock(st, b.first_index + a, b.sample_period_s, b.force_n[a:c]))
+    return out
+
+
+@pytest.fixture(scope="module")
+def short_run() -> dict:
+    return sp.simulate("brake", t_end=0.6, seed=5, t_brake=0.3, brake_nm=1500.0)
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(block=st.integers(1, 97), cuts=st.lists(st.integers(0, 200), max_size=3), order=st.permutations([0, 1, 2]))
+def test_batch_equals_streaming_for_any_split(short_run: dict, block: int, cuts: list[int],
+                                               order: list[int]) -> None:
+    o = short_run
+    # "batch": the largest blocks the alignment accepts without a partner timing out (a block
+    # longer than sensor_timeout_s = 0.1 s makes the other streams look dead, by design)
+    ref = run_batch(CFG, make_blocks(o, block=99), sp.JC)
+    blocks = make_blocks(o, block=block)
+    # permute the order of the three streams within each round
+    rounds = [blocks[i:i + 3] for i in range(0, len(blocks), 3)]
+    blocks = [r[j] for r in rounds for j in order if j < len(r)]
+    got = run_batch(CFG, _split(blocks, cuts), sp.JC)
+    for name in ("roller_alpha_rad_s2", "mu_corrected", "mu", "slip", "roller_omega_rad_s"):
+        np.testing.assert_allclose(_cat(got, name), _cat(ref, name), rtol=0, atol=1e-12, equal_nan=True)
+    np.testing.assert_array_equal(_cat(got, "sample_status"), _cat(ref, "sample_status"))
+
+
+def test_class_wrapper_equals_pure_function(short_run: dict) -> None:
+    blocks = make_blocks(short_run)
+    e = Estimator(CFG, sp.JC)
+    got = [b for blk in blocks for b in e.step(blk)] + e.flush()
+    ref = run_batch(CFG, blocks, sp.JC)
+    np.testing.assert_allclose(_cat(got, "mu_corrected"), _cat(ref, "mu_corrected"), atol=1e-12,
+                               equal_nan=True)
+
+
+def _flags(blocks: list[T.EstimateBlock]) -> np.ndarray:
+    return _cat(blocks, "sample_status")
+
+
+def test_not_calibrated_gives_nan_and_flag(short_run: dict) -> None:
+    est = run_batch(CFG, make_blocks(short_run))
+    assert np.all(np.isnan(_cat(est, "mu_corrected")))
+    assert np.all(_flags(est) & T.STATUS_NOT_CALIBRATED)
+    assert np.all(np.isfinite(_cat(est, "mu")[100:]))
+
+
+def test_gap_duplicate_out_of_order(short_run: dict) -> None:
+    blocks = make_blocks(short_run)
+    # drop roller block 20 (a bridged gap), duplicate force block 30, deliver idler block 40 late
+    r20 = 3 * 20
+    late = blocks[3 * 40 + 1]
+    mod = [b for i, b in enumerate(blocks) if i not in (r20, 3 * 40 + 1)]
+    mod.insert(3 * 30 + 2, blocks[3 * 30 + 2 - 1])  # duplicate
+    mod.insert(3 * 45, late)
+    est = run_batch(CFG, mod, sp.JC)
+    flags = _flags(est)
+    n = len(short_run["t"])
+    assert len(flags) == n  # the 10 missing roller samples are bridged, flagged
+    assert np.all(flags[200:210] & T.STATUS_GAP)
+    assert np.any(flags & T.STATUS_DUPLICATE)
+    assert np.any(flags & T.STATUS_OUT_OF_ORDER) or np.any(flags & T.STATUS_GAP)
+    assert np.all(np.isfinite(_cat(est, "mu_corrected")[300:]))
+
+
+def test_long_gap_restarts_the_filter(short_run: dict) -> None:
+    blocks = make_blocks(short_run)
+    mod = [b for i, b in enumerate(blocks) if not (i % 3 == 0 and 20 <= i // 3 < 30)]  # 100 ms gap
+    est = run_batch(CFG, mod, sp.JC)
+    assert len({b.segment for b in est}) == 2
+    assert sum(len(b) for b in est) == len(short_run["t"]) - 100
+    seg2 = [b for b in est if b.segment == est[-1].segment]
+    assert seg2[0].status & T.STATUS_WARMUP and seg2[0].status & T.STATUS_GAP
+
+
+def test_nan_inf_negative_and_saturation(short_run: dict) -> None:
+    o = dict(short_run)
+    fl = o["fl_meas"].copy()
+    fl[100] = np.nan
+    fl[101] = np.inf
+    fl[150] = 1e6
+    o["fl_meas"] = fl
+    wr = o["wr"].copy()
+    wr[120] = -1.0
+    o["wr"] = wr
+    est = run_batch(CFG, make_blocks(o), sp.JC)
+    flags = _flags(est)
+    mc = _cat(est, "mu_corrected")
+    assert flags[100] & T.STATUS_INVALID_INPUT and flags[101] & T.STATUS_INVALID_INPUT
+    assert math.isnan(mc[100]) and math.isnan(mc[101])
+    assert flags[150] & T.STATUS_SATURATED
+    assert flags[120] & T.STATUS_NEGATIVE_SPEED
+    assert np.all(np.isfinite(mc[400:]))  # the filter recovers
+
+
+def test_dead_load_cell_times_out(short_run: dict) -> None:
+    blocks = [b for i, b in enumerate(make_blocks(short_run)) if not (i % 3 == 2 and i // 3 >= 30)]
+    est = run_batch(CFG, blocks, sp.JC)
+    flags = _flags(est)
+    assert len(flags) == len(short_run["t"])
+    assert np.all(flags[310:] & T.STATUS_SENSOR_TIMEOUT)
+    assert np.all(np.isnan(_cat(est, "mu_corrected")[310:]))
+
+
+def test_low_speed_slip_guard() -> None:
+    o = sp.simulate("spinup", t_end=0.3, seed=0)
+    est = run_batch(CFG, make_blocks(o), sp.JC)
+    slip = _cat(est, "slip")
+    flags = _flags(est)
+    slow = _cat(est, "roller_omega_rad_s") <= CFG.min_slip_speed_rad_s
+    assert np.all(np.isnan(slip[slow])) and np.all(flags[slow] & T.STATUS_LOW_SPEED)
+
+
+@settings(max_examples=40, deadline=None)
+@given(data=st.lists(st.tuples(st.sampled_from(["roller", "idler", "force", "presence"]),
+                               st.integers(0, 60), st.integers(0, 12), st.integers(-3, 40),
+                               st.floats(allow_nan=True, allow_infinity=True, width=32)), max_size=30))
+def test_garbage_never_crashes(data: list) -> None:
+    """Random blocks (any index, stamp, NaN/inf values, empty) give flagged output, never a crash."""
+    s = initial_state(CFG, 3.8)
+    for kind, first, n, stamp_ms, v in data:
+        stamp = 10**9 + stamp_ms * 1_000_000
+        vals = np.full(n, v, dtype=np.float64)
+        if kind == "presence":
+            blk: object = T.PresenceSample(stamp, bool(first % 2))
+        elif kind == "force":
+            blk = T.ForceBlock(stamp, first, 1e-3, vals)
+        else:
+            cnt = np.arange(n, dtype=np.int64) * (first % 5)
+            blk = T.SpeedBlock(kind, stamp, first, 1e-3, vals, cnt, 4096)
+        s, est = step(s, blk)  # type: ignore[arg-type]
+        for e in est:
+            assert len(e.sample_status) == len(e.mu)
+            bad = ~np.isfinite(e.mu_corrected)
+            assert np.all(e.sample_status[bad] != 0), "a NaN output without a flag"
+    s, _ = flush(s)
