@@ -28,7 +28,8 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
-
+            "sim_plant = rbt_sim_plant.ros.sim_plant_node:main",
+            "simulate = rbt_sim_plant.offline.simulate_cli:main",
         ],
     },
 )

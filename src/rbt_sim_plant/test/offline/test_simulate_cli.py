@@ -1,0 +1,60 @@
+"""simulate CLI: bag layout, topics, content equal to the batch result, determinism."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rbt_sim_plant.core.params import load_params
+from rbt_sim_plant.core.scenario import load_scenario
+from rbt_sim_plant.core.simulator import simulate
+from rbt_sim_plant.offline.simulate_cli import default_params_file, main
+
+rbt_bag = pytest.importorskip("rbt_bag.reader")
+
+
+def _decoded(path: Path) -> dict[str, list[tuple[int, object]]]:
+    out: dict[str, list[tuple[int, object]]] = {}
+    with rbt_bag.open_bag(path) as bag:
+        for m in bag.messages():
+            out.setdefault(m.topic, []).append((m.log_time_ns, bag.deserialize(m.data, m.msgtype)))
+    return out
+
+
+def test_bag_topics_content_and_determinism(tmp_path: Path) -> None:
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert main(["--scenario", "paper_spinup_no_wheel", "--out", str(a), "--seed", "5"]) == 0
+    assert main(["--scenario", "paper_spinup_no_wheel", "--out", str(b), "--seed", "5"]) == 0
+    assert (a / "metadata.yaml").is_file()
+    da, db = _decoded(a), _decoded(b)
+    assert set(da) == {"/rbt/sensors/roller_speed", "/rbt/sensors/idler_speed", "/rbt/sensors/load_cell",
+                       "/rbt/sensors/wheel_present", "/rbt/sim/truth"}
+    assert len(da["/rbt/sensors/load_cell"]) == 300  # 3 s / (10 samples / 1 kHz)
+    # decoded messages equal (never compare raw CDR: padding is not deterministic)
+    for topic, msgs in da.items():
+        for (ta, ma), (tb, mb) in zip(msgs, db[topic], strict=True):
+            assert ta == tb
+            assert repr(ma) == repr(mb)
+    # content equals the batch simulate() for the same seed
+    r = simulate(load_params(default_params_file()), load_scenario("paper_spinup_no_wheel"), seed=5)
+    force = np.concatenate([m.force for _, m in da["/rbt/sensors/load_cell"]])
+    assert np.array_equal(force, r.load_cell_force_meas_n)
+    counts = np.concatenate([m.count for _, m in da["/rbt/sensors/roller_speed"]])
+    assert np.array_equal(counts, r.roller_count)
+    first = da["/rbt/sim/truth"][1][1]
+    assert first.first_index == 10 and first.sample_period == 1e-3
+    assert first.header.stamp.sec == 0 and first.header.stamp.nanosec == 10_000_000  # t = 10 ms
+    assert first.inertia_jc == 3.825
+    # switch published on start and every 100 ms: 30 messages in 3 s, all "no wheel"
+    sw = da["/rbt/sensors/wheel_present"]
+    assert len(sw) == 30 and not any(m.present for _, m in sw)
+
+
+def test_cli_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["--scenario", "nope", "--out", str(tmp_path / "x")]) == 2
+    assert "not found" in capsys.readouterr().err
+    bad = tmp_path / "p.yaml"
+    bad.write_text("/**:\n  ros__parameters:\n    tester: {lever_arm_m: -1.0}\n", encoding="utf-8")
+    assert main(["--params", str(bad), "--scenario", "paper_100", "--out", str(tmp_path / "y")]) == 2
+    assert "tester.lever_arm_m" in capsys.readouterr().err
