@@ -50,7 +50,8 @@ def run_pub(block_size: int, duration_s: float, rate_hz: float) -> dict[str, flo
         if now - t0 >= duration_s:
             break
         if period and now < next_t:
-            continue  # busy-wait: the benchmark measures the middleware, not the timer
+            time.sleep(next_t - now)  # pacing of a fixed-rate run (not synchronisation)
+            continue
         msg.first_index = sent * block_size
         stamp_ns = time.time_ns()
         msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
