@@ -25,6 +25,8 @@ setup(
     entry_points={
         "console_scripts": [
             "replay = rbt_estimator.ros.replay_node:main",
+            "estimate = rbt_estimator.offline.estimate_cli:main",
+            "estimator = rbt_estimator.ros.estimator_node:main",
 
         ],
     },

@@ -209,7 +209,10 @@ def _ingest_force(state: EstimatorState, block: ForceBlock) -> EstimatorState:
     f = np.asarray(block.force_n, dtype=np.float64)
     flags = np.zeros(len(f), dtype=np.uint32)
     flags[~np.isfinite(f)] |= STATUS_INVALID_INPUT
-    flags[np.isfinite(f) & (np.abs(f) >= state.config.load_cell_range_n)] |= STATUS_SATURATED
+    rng = state.config.load_cell_range_n
+    hi = block.range_max_n if math.isfinite(block.range_max_n) else rng
+    lo = block.range_min_n if math.isfinite(block.range_min_n) else -rng
+    flags[np.isfinite(f) & ((f >= hi) | (f <= lo))] |= STATUS_SATURATED
     s = _ingest(state.force, block.stamp_ns, block.first_index, block.sample_period_s, f, f, flags, None)
     return replace(state, force=s)
 
@@ -516,6 +519,12 @@ class Estimator:
 def smooth(config: EstimatorConfig, blocks: Sequence[EstimateBlock],
            inertia_jc_kg_m2: float | None = None) -> list[EstimateBlock]:
     """Zero-phase estimates: steady-state RTS smoother over each filter segment of a causal run."""
+    return reestimate(config, blocks, inertia_jc_kg_m2, zero_phase=True)
+
+
+def reestimate(config: EstimatorConfig, blocks: Sequence[EstimateBlock], inertia_jc_kg_m2: float | None = None,
+               zero_phase: bool = True) -> list[EstimateBlock]:
+    """Outputs of a causal run recomputed with another Jc, smoothed (zero_phase) or not (causal)."""
     if not blocks:
         return []
     jc = blocks[-1].inertia_jc_kg_m2 if inertia_jc_kg_m2 is None else float(inertia_jc_kg_m2)
@@ -529,11 +538,14 @@ def smooth(config: EstimatorConfig, blocks: Sequence[EstimateBlock],
         while j < len(blocks) and blocks[j].segment == blocks[i].segment:
             j += 1
         seg = blocks[i:j]
-        xr = rf.filt.smooth(np.concatenate([b.roller_state for b in seg]))
-        xi_f = np.concatenate([b.idler_state for b in seg])
-        xi = fi.filt.smooth(xi_f) if np.all(np.isfinite(xi_f)) else xi_f
-        flags = np.concatenate([b.sample_status for b in seg]) & ~np.uint32(
-            STATUS_NOT_CALIBRATED | STATUS_LOW_SPEED | STATUS_WARMUP)
+        xr = np.concatenate([b.roller_state for b in seg])
+        xi = np.concatenate([b.idler_state for b in seg])
+        if zero_phase:
+            xr = rf.filt.smooth(xr)
+            xi = fi.filt.smooth(xi) if np.all(np.isfinite(xi)) else xi
+        # flags that depend on the outputs are recomputed; the smoother has no warm-up
+        clear = STATUS_NOT_CALIBRATED | STATUS_LOW_SPEED | (STATUS_WARMUP if zero_phase else 0)
+        flags = np.concatenate([b.sample_status for b in seg]) & ~np.uint32(clear)
         idler_ok = np.isfinite(np.concatenate([b.idler_omega_rad_s for b in seg]))
         outs = compute_outputs(config, jc, xr, xi, rf.filt.model.C, flags, idler_ok)
         k = 0

@@ -74,6 +74,8 @@ class ForceBlock:
     first_index: int
     sample_period_s: float
     force_n: FloatArray
+    range_min_n: float = math.nan  # load-cell range reported by the sensor; NaN: use the config
+    range_max_n: float = math.nan
 
     def __post_init__(self) -> None:
         _check_period(self.sample_period_s)

@@ -1,0 +1,49 @@
+"""Write a simulator run into a sensor bag (tests only; mirrors what `simulate --out` records)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+def write_sensor_bag(r: Any, path: Path, block: int = 10, presence_every: int = 100) -> None:
+    from rbt_bag.qos import qos_profile
+    from rbt_bag.types import typestore
+    from rbt_bag.writer import BagWriter
+
+    store = typestore()
+    T = store.types
+    Time, Header = T["builtin_interfaces/msg/Time"], T["std_msgs/msg/Header"]
+    Speed, Force, Pres = T["rbt_msgs/msg/SpeedSamples"], T["rbt_msgs/msg/ForceSamples"], T["rbt_msgs/msg/PresenceSwitch"]
+    w = BagWriter(path)
+    q = [qos_profile("reliable", "transient_local", "keep_last", 100)]
+    for name, typ in (("/rbt/sensors/roller_speed", "rbt_msgs/msg/SpeedSamples"),
+                      ("/rbt/sensors/idler_speed", "rbt_msgs/msg/SpeedSamples"),
+                      ("/rbt/sensors/load_cell", "rbt_msgs/msg/ForceSamples"),
+                      ("/rbt/sensors/wheel_present", "rbt_msgs/msg/PresenceSwitch")):
+        w.add_topic(name, typ, qos=q)
+    dt = r.sample_period_s
+
+    def hdr(ns: int, frame: str) -> Any:
+        return Header(stamp=Time(sec=ns // 10**9, nanosec=ns % 10**9), frame_id=frame)
+
+    for a in range(0, len(r.t_s), block):
+        b = slice(a, a + block)
+        ns = round(float(r.t_s[a]) * 1e9)
+        log = round(float(r.t_s[min(a + block, len(r.t_s)) - 1]) * 1e9)
+        for topic, frame, om, cnt, cpr in (
+                ("/rbt/sensors/roller_speed", "roller", r.roller_omega_meas_rad_s, r.roller_count, r.roller_counts_per_rev),
+                ("/rbt/sensors/idler_speed", "idler", r.idler_omega_meas_rad_s, r.idler_count, r.idler_counts_per_rev)):
+            m = Speed(header=hdr(ns, frame), first_index=a, sample_period=dt,
+                      angular_velocity=np.asarray(om[b], np.float64), count=np.asarray(cnt[b], np.int64),
+                      counts_per_revolution=cpr)
+            w.write(topic, store.serialize_cdr(m, "rbt_msgs/msg/SpeedSamples"), log, log)
+        m = Force(header=hdr(ns, "load_cell"), first_index=a, sample_period=dt,
+                  force=np.asarray(r.load_cell_force_meas_n[b], np.float64), range_min=-2500.0, range_max=2500.0)
+        w.write("/rbt/sensors/load_cell", store.serialize_cdr(m, "rbt_msgs/msg/ForceSamples"), log, log)
+        if a % presence_every == 0:
+            p = Pres(header=hdr(ns, "idler"), present=bool(r.wheel_present_meas[a]))
+            w.write("/rbt/sensors/wheel_present", store.serialize_cdr(p, "rbt_msgs/msg/PresenceSwitch"), log, log)
+    w.close()
