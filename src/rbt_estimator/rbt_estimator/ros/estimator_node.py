@@ -1,0 +1,259 @@
+"""Live estimator node: sensor blocks in, `estimate` blocks and `calibration` out.
+
+Topics (relative to the node namespace, default /rbt):
+  subscribes  sensors/roller_speed, sensors/idler_speed (SpeedSamples), sensors/load_cell
+              (ForceSamples), sensors/wheel_present (PresenceSwitch), cell/state (CellState)
+  publishes   estimate (BrakeEstimate, reliable keep_last 100),
+              calibration (InertiaCalibration, reliable transient_local depth 1)
+Service     estimator/calibrate (rbt_msgs/srv/Calibrate): identify Jc on the buffered no-wheel data
+            (the last `duration` seconds, 0 = the whole buffer); a driver-signalled calibration run
+            (cell/state CALIBRATING) is identified when the state leaves CALIBRATING.
+Parameters  the shared tester keys (tester.*, vehicle.*, motor.inertia_kg_m2, sensors.load_cell.*)
+            and estimator.<field> for every EstimatorConfig field (units and ranges in the
+            descriptors); calibration_file (JSON record, loaded at start, written after each valid
+            calibration); calibration_buffer_s.
+All arithmetic is in the core (`rbt_estimator.core`); callbacks convert, step, publish.
+"""
+
+from __future__ import annotations
+
+import array
+import math
+import time
+from collections import deque
+from dataclasses import fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import rclpy
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from rbt_estimator.core.config import FIELD_SPECS, EstimatorConfig, config_from_mapping
+from rbt_estimator.core.errors import EstimatorError
+from rbt_estimator.core.estimator import Estimator, inertia_samples
+from rbt_estimator.core.inertia import calibrate
+from rbt_estimator.core.store import load_calibration, save_calibration
+from rbt_estimator.core.types import IDLER, ROLLER, CalibrationRecord, EstimateBlock
+from rbt_estimator.ros import convert
+
+CALIBRATING = 4  # rbt_msgs/msg/CellState.CALIBRATING
+LOG_THROTTLE_S = 5.0
+
+# shared keys of the tester parameter file -> (default, unit, low, high, description)
+SHARED = {
+    "tester.roller_radius_m": "roller_radius_m",
+    "tester.idler_radius_m": "idler_radius_m",
+    "tester.lever_arm_m": "lever_arm_m",
+    "tester.beta_rad": "beta_rad",
+    "vehicle.wheel_load_n": "wheel_load_n",
+}
+
+
+def _float_array(a: np.ndarray) -> array.array:
+    out = array.array("d")
+    out.frombytes(np.ascontiguousarray(a, dtype=np.float64).tobytes())
+    return out
+
+
+def _uint_array(a: np.ndarray) -> array.array:
+    out = array.array("I")
+    out.frombytes(np.ascontiguousarray(a, dtype=np.uint32).tobytes())
+    return out
+
+
+class EstimatorNode(Node):
+    def __init__(self) -> None:
+        super().__init__("estimator")
+        from builtin_interfaces.msg import Time
+        from rbt_msgs.msg import (
+            BrakeEstimate,
+            CellState,
+            ForceSamples,
+            InertiaCalibration,
+            PresenceSwitch,
+            SpeedSamples,
+        )
+        from rbt_msgs.srv import Calibrate
+        from std_msgs.msg import Header
+
+        self._classes: dict[str, Any] = {"BrakeEstimate": BrakeEstimate, "InertiaCalibration": InertiaCalibration,
+                                         "Header": Header, "Time": Time, "array": _float_array,
+                                         "uarray": _uint_array}
+        self.config = self._declare_config()
+        self._cal_file = str(self.declare_parameter(
+            "calibration_file", "", ParameterDescriptor(description="calibration record (JSON); '' = none")).value)
+        self._buffer_s = float(self.declare_parameter(
+            "calibration_buffer_s", 30.0, ParameterDescriptor(
+                description="[s] sensor history kept for a calibration request",
+                floating_point_range=[FloatingPointRange(from_value=1.0, to_value=600.0)])).value)
+        self.estimator = Estimator(self.config)
+        self._history: deque[EstimateBlock] = deque()
+        self._run: list[EstimateBlock] | None = None  # a driver-signalled calibration run
+        self._last_roller_wall = time.monotonic()
+        self._errors = 0
+
+        sensor_qos = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=100)
+        latched = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=1,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self._pub_est = self.create_publisher(BrakeEstimate, "estimate", sensor_qos)
+        self._pub_cal = self.create_publisher(InertiaCalibration, "calibration", latched)
+        self.create_subscription(SpeedSamples, "sensors/roller_speed", lambda m: self._on_speed(m, ROLLER), sensor_qos)
+        self.create_subscription(SpeedSamples, "sensors/idler_speed", lambda m: self._on_speed(m, IDLER), sensor_qos)
+        self.create_subscription(ForceSamples, "sensors/load_cell", self._on_force, sensor_qos)
+        self.create_subscription(PresenceSwitch, "sensors/wheel_present", self._on_presence, sensor_qos)
+        self.create_subscription(CellState, "cell/state", self._on_state, latched)
+        self.create_service(Calibrate, "estimator/calibrate", self._on_calibrate)
+        self.create_timer(0.5, self._watchdog)
+        self._load_calibration()
+
+    # ------------------------------------------------------------------ parameters
+    def _declare_config(self) -> EstimatorConfig:
+        default = EstimatorConfig()
+        tree: dict[str, Any] = {}
+        shared_fields = set(SHARED.values())
+        for key, name in SHARED.items():
+            spec = FIELD_SPECS[name]
+            v = self.declare_parameter(key, float(getattr(default, name)), self._descriptor(spec)).value
+            sect, leaf = key.split(".")
+            tree.setdefault(sect, {})[leaf] = v
+        est: dict[str, Any] = {}
+        for f in fields(EstimatorConfig):
+            if f.name in shared_fields:
+                continue
+            dv = getattr(default, f.name)
+            if isinstance(dv, bool):
+                est[f.name] = bool(self.declare_parameter(f"estimator.{f.name}", dv).value)
+            else:
+                est[f.name] = float(self.declare_parameter(f"estimator.{f.name}", float(dv),
+                                                           self._descriptor(FIELD_SPECS[f.name])).value)
+        tree["estimator"] = est
+        return config_from_mapping(tree)
+
+    @staticmethod
+    def _descriptor(spec: Any) -> ParameterDescriptor:
+        return ParameterDescriptor(description=f"[{spec.unit}] {spec.description}", floating_point_range=[
+            FloatingPointRange(from_value=float(spec.low), to_value=float(spec.high))])
+
+    # ------------------------------------------------------------------ callbacks
+    def _feed(self, block: Any) -> None:
+        try:
+            for est in self.estimator.step(block):
+                self._pub_est.publish(convert.estimate_msg(est, self._classes))
+                self._remember(est)
+        except EstimatorError as exc:
+            self._errors += 1
+            self.get_logger().warn(f"sensor block rejected: {exc}", throttle_duration_sec=LOG_THROTTLE_S)
+
+    def _on_speed(self, msg: Any, sensor: str) -> None:
+        if sensor == ROLLER:
+            self._last_roller_wall = time.monotonic()
+        try:
+            block = convert.speed_block(msg, sensor)
+        except EstimatorError as exc:
+            self.get_logger().warn(f"{sensor} message rejected: {exc}", throttle_duration_sec=LOG_THROTTLE_S)
+            return
+        self._feed(block)
+
+    def _on_force(self, msg: Any) -> None:
+        try:
+            block = convert.force_block(msg)
+        except EstimatorError as exc:
+            self.get_logger().warn(f"load-cell message rejected: {exc}", throttle_duration_sec=LOG_THROTTLE_S)
+            return
+        self._feed(block)
+
+    def _on_presence(self, msg: Any) -> None:
+        self._feed(convert.presence(msg))
+
+    def _remember(self, est: EstimateBlock) -> None:
+        self._history.append(est)
+        if self._run is not None:
+            self._run.append(est)
+        limit_ns = est.stamp_ns - round(self._buffer_s * 1e9)
+        while self._history and self._history[0].stamp_ns < limit_ns:
+            self._history.popleft()
+
+    def _on_state(self, msg: Any) -> None:
+        if msg.state == CALIBRATING and self._run is None:
+            self._run = []
+            self.get_logger().info("calibration run started (cell/state CALIBRATING)")
+        elif msg.state != CALIBRATING and self._run is not None:
+            run, self._run = self._run, None
+            self._calibrate(run, "live: driver calibration run")
+
+    def _on_calibrate(self, request: Any, response: Any) -> Any:
+        blocks = list(self._history)
+        if request.duration > 0.0 and blocks:
+            start = blocks[-1].stamp_ns - round(request.duration * 1e9)
+            blocks = [b for b in blocks if b.stamp_ns >= start]
+        rec = self._calibrate(blocks, "live: calibrate service")
+        response.success = rec.valid
+        response.message = rec.message
+        response.calibration = convert.calibration_msg(rec, self._classes)
+        return response
+
+    def _calibrate(self, blocks: list[EstimateBlock], source: str) -> CalibrationRecord:
+        stamp = self.get_clock().now().nanoseconds
+        if not blocks:
+            rec = CalibrationRecord.invalid("too_few_samples: no sensor data buffered", stamp, source,
+                                            self.config.digest())
+        else:
+            rec = calibrate(inertia_samples(blocks, self.config), self.config, stamp, source)
+        if rec.valid:
+            self.estimator.set_inertia(rec.inertia_jc_kg_m2)
+            self._pub_cal.publish(convert.calibration_msg(rec, self._classes))
+            self.get_logger().info(rec.message)
+            if self._cal_file:
+                try:
+                    save_calibration(rec, self._cal_file)
+                except OSError as exc:
+                    self.get_logger().error(f"cannot write {self._cal_file}: {exc}")
+        else:
+            self.get_logger().warn(f"calibration refused: {rec.message}")
+        return rec
+
+    def _load_calibration(self) -> None:
+        if not self._cal_file or not Path(self._cal_file).exists():
+            self.get_logger().info("no calibration record: corrected values are NaN until a calibration")
+            return
+        try:
+            rec = load_calibration(self._cal_file)
+        except EstimatorError as exc:
+            self.get_logger().error(f"calibration file ignored: {exc}")
+            return
+        if rec.tester_configuration != self.config.digest():
+            self.get_logger().warn(f"calibration record is for '{rec.tester_configuration}', the tester is "
+                                   f"'{self.config.digest()}': using it anyway, recalibrate")
+        if rec.valid and math.isfinite(rec.inertia_jc_kg_m2):
+            self.estimator.set_inertia(rec.inertia_jc_kg_m2)
+            self._pub_cal.publish(convert.calibration_msg(rec, self._classes))
+            self.get_logger().info(f"loaded {self._cal_file}: {rec.message}")
+
+    def _watchdog(self) -> None:
+        silent = time.monotonic() - self._last_roller_wall
+        if silent > max(1.0, self.config.sensor_timeout_s):
+            self.get_logger().warn(f"no roller encoder data for {silent:.1f} s: no estimates",
+                                   throttle_duration_sec=LOG_THROTTLE_S)
+
+
+def main(args: list[str] | None = None) -> None:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = EstimatorNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+
+
+if __name__ == "__main__":
+    main()
