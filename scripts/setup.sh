@@ -26,6 +26,9 @@ if [ -z "$PY" ]; then
     fi
   done
 fi
+if [ -n "$PY" ] && ! "$PY" -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))' 2>/dev/null; then
+  fail "RBT_PYTHON=$PY is not a Python 3.11 interpreter (the ROS 2 Jazzy wheels are cp311)."
+fi
 [ -n "$PY" ] || fail "Python 3.11 not found (the ROS 2 Jazzy wheels are cp311). Install it, e.g. 'apt-get install python3.11 python3.11-venv python3.11-dev', or set RBT_PYTHON=/path/to/python3.11."
 "$PY" -c 'import venv, ensurepip' 2>/dev/null || fail "$PY lacks venv/ensurepip: 'apt-get install python3.11-venv'."
 pyinc=$("$PY" -c 'import sysconfig; print(sysconfig.get_paths()["include"])')
