@@ -1,0 +1,21 @@
+"""Typed exceptions of the fitting and report package (ROS-free)."""
+
+from __future__ import annotations
+
+from rbt_estimator.core.errors import EstimatorError
+
+
+class FitError(EstimatorError):
+    """A tire model could not be fitted (too few points, no convergence, bad input)."""
+
+
+class BagContentError(EstimatorError):
+    """A bag lacks what the report needs (sensor topics, a test, a load) or holds inconsistent data."""
+
+
+class RuleSetError(EstimatorError, ValueError):
+    """A verdict rule set is invalid; the message names the field, the value and the allowed range."""
+
+
+class TirFormatError(EstimatorError, ValueError):
+    """A .tir property file cannot be read."""
