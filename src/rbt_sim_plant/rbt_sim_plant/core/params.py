@@ -30,6 +30,9 @@ import yaml
 from rbt_sim_plant.core.errors import ParameterError
 from rbt_sim_plant.core.tire import JulienParams, TireModelParams, tire_params_from_dict
 
+#: libyaml's safe loader when PyYAML was built with it (same safe constructors, ~10x faster)
+_YAML_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
 #: given beta and beta from the roller geometry must agree this well (~0.06 deg) [rad]
 BETA_CONSISTENCY_RAD = 1e-3
 
@@ -455,7 +458,7 @@ def load_params(path: str | Path) -> PlantParams:
     """
     p = Path(path)
     try:
-        doc = yaml.safe_load(p.read_text(encoding="utf-8"))
+        doc = yaml.load(p.read_text(encoding="utf-8"), Loader=_YAML_LOADER)
     except OSError as exc:
         raise ParameterError("params_file", str(p), f"cannot be read ({exc.strerror})") from exc
     section = ros_parameters_section(doc, str(p))

@@ -49,6 +49,9 @@ import yaml
 
 from rbt_sim_plant.core.errors import ScenarioError
 
+#: libyaml's safe loader when PyYAML was built with it (same safe constructors, ~10x faster)
+_YAML_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
 __all__ = [
     "BrakeProfile",
     "MotorEvent",
@@ -280,7 +283,7 @@ def find_scenario(name_or_path: str) -> Path:
 def load_scenario(name_or_path: str) -> Scenario:
     p = find_scenario(name_or_path)
     try:
-        doc = yaml.safe_load(p.read_text(encoding="utf-8"))
+        doc = yaml.load(p.read_text(encoding="utf-8"), Loader=_YAML_LOADER)
     except (OSError, yaml.YAMLError) as exc:
         raise ScenarioError(f"scenario {p}: cannot be read: {exc}") from exc
     return scenario_from_dict(doc, default_name=p.stem)

@@ -43,6 +43,7 @@ integrated exactly over a step, the force then entering the speed step as a know
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, fields
 from typing import Any
@@ -54,7 +55,7 @@ from rbt_sim_plant.core.errors import SimulationError
 from rbt_sim_plant.core.params import PlantParams
 from rbt_sim_plant.core.scenario import Scenario
 from rbt_sim_plant.core.sensors import Encoder, LoadCell
-from rbt_sim_plant.core.tire import force_n
+from rbt_sim_plant.core.tire import TireModelParams, force_n
 
 __all__ = ["PlantSimulator", "SampleBlock", "SimResult", "concat_blocks", "simulate"]
 
@@ -67,6 +68,9 @@ TIRE_TABLE_STEP = 1e-5
 #: Newton tolerance on the speeds [rad/s] and iteration cap
 NEWTON_TOL_RAD_S = 1e-11
 NEWTON_MAX_ITER = 50
+#: samples per advance() call of simulate() (the per-call numpy work of the sensor models is then
+#: negligible; the samples are the same for any split, see test_simulator)
+BATCH_CHUNK_SAMPLES = 10_000
 
 
 @dataclass(frozen=True)
@@ -159,13 +163,19 @@ def concat_blocks(blocks: list[SampleBlock], params: PlantParams) -> SimResult:
     )
 
 
+@functools.lru_cache(maxsize=8)
+def _tire_table(curve: TireModelParams, normal_force_n: float) -> _TireTable:
+    """The table of one tire curve at one normal force (read-only; shared by simulators)."""
+    return _TireTable(curve, normal_force_n)
+
+
 class _TireTable:
     """F(s) on [-1, 1], linearly interpolated (flat outside: the curves saturate at |s| = 1)."""
 
-    def __init__(self, params: PlantParams) -> None:
+    def __init__(self, curve: TireModelParams, normal_force_n: float) -> None:
         n = round(2.0 / TIRE_TABLE_STEP)
         s = np.linspace(-1.0, 1.0, n + 1)
-        f = force_n(s, params.tire.curve, params.normal_force_n)
+        f = force_n(s, curve, normal_force_n)
         self.n = n
         self.inv_ds = n / 2.0
         self.f: list[float] = f.tolist()
@@ -240,7 +250,7 @@ class PlantSimulator:
         self._Tb_k = k.breakdown_torque_nm
         self._sb = k.breakdown_slip_effective
         self._sigma = p.tire.relaxation_length_m
-        self._tire = _TireTable(p)
+        self._tire = _tire_table(p.tire.curve, p.normal_force_n)
         seq = np.random.SeedSequence(seed)
         r_roll, r_idl, r_lc = (np.random.default_rng(s) for s in seq.spawn(3))
         se = p.sensors
@@ -533,6 +543,7 @@ class PlantSimulator:
         for j in range(n):
             k = k0 + j
             t = k * T
+            self._k = k  # time_s = this sample's time while it is produced (event log, errors)
             if k > 0:
                 t_prev = (k - 1) * T
                 for i in range(1, self._sub + 1):
@@ -622,6 +633,7 @@ def simulate(params: PlantParams, scenario: Scenario, seed: int = 0) -> SimResul
         raise SimulationError("simulate() needs a scenario with duration_s > 0")
     sim = PlantSimulator(params, scenario, seed)
     blocks: list[SampleBlock] = []
-    while not sim.done:
-        blocks.append(sim.advance_block())
+    total = sim.n_samples_total
+    while not sim.done:  # the samples do not depend on the split: advance in large chunks
+        blocks.append(sim.advance(min(BATCH_CHUNK_SAMPLES, total - sim.sample_index)))
     return concat_blocks(blocks, params)

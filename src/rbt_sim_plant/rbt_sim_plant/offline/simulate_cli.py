@@ -17,11 +17,20 @@ import time
 from pathlib import Path
 from typing import Any
 
-from rbt_sim_plant.core.errors import PlantError
+from rbt_sim_plant.core.errors import PlantError, SimulationError
 from rbt_sim_plant.core.params import PlantParams, load_params
 from rbt_sim_plant.core.scenario import Scenario, load_scenario
-from rbt_sim_plant.core.simulator import PlantSimulator
-from rbt_sim_plant.topics import MSGTYPES, SENSOR_QOS_DEPTH, SwitchState, block_messages
+from rbt_sim_plant.core.simulator import PlantSimulator, SampleBlock
+from rbt_sim_plant.topics import (
+    IDLER_SPEED,
+    LOAD_CELL,
+    MSGTYPES,
+    ROLLER_SPEED,
+    SENSOR_QOS_DEPTH,
+    TRUTH,
+    WHEEL_PRESENT,
+    SwitchState,
+)
 
 DEFAULT_PARAMS = "paper_table1.yaml"
 
@@ -39,29 +48,92 @@ def default_params_file() -> Path:
     return Path(__file__).resolve().parents[2] / "config" / DEFAULT_PARAMS
 
 
-def _to_msg(ts: Any, msgtype: str, fields: dict[str, Any]) -> Any:
-    """Build a rosbags message dataclass from a field dict (nested dicts for sub-messages)."""
-    cls = ts.types[msgtype]
-    kwargs: dict[str, Any] = {}
-    for name, value in fields.items():
-        if name == "header":
-            kwargs[name] = ts.types["std_msgs/msg/Header"](
-                stamp=ts.types["builtin_interfaces/msg/Time"](sec=value["stamp"]["sec"],
-                                                              nanosec=value["stamp"]["nanosec"]),
-                frame_id=value["frame_id"])
-        else:
-            kwargs[name] = value
-    return cls(**kwargs)
+#: samples simulated per PlantSimulator.advance() call of the bag writer (whole blocks; the
+#: samples do not depend on the split, test_simulator checks it). Larger chunks amortise the
+#: per-call numpy work of the sensor models; 10 000 samples keep memory at ~2 MB.
+CHUNK_SAMPLES = 10_000
+
+
+class _MsgFactory:
+    """rosbags message objects for the plant's topics, built from numpy slices of a chunk.
+
+    The same fields as :func:`rbt_sim_plant.topics.block_messages` (test_simulate_cli checks the
+    decoded messages against that mapping); sequences stay numpy arrays (views), which rosbags'
+    serializer copies with one buffer copy per field instead of a per-element loop.
+    """
+
+    def __init__(self, ts: Any, params: PlantParams) -> None:
+        t = ts.types
+        self.Time = t["builtin_interfaces/msg/Time"]
+        self.Header = t["std_msgs/msg/Header"]
+        self.Speed = t[MSGTYPES[ROLLER_SPEED]]
+        self.Force = t[MSGTYPES[LOAD_CELL]]
+        self.Switch = t[MSGTYPES[WHEEL_PRESENT]]
+        self.Truth = t[MSGTYPES[TRUTH]]
+        se = params.sensors
+        self.T = se.sample_period_s
+        self.cpr_r = se.roller_encoder.counts_per_rev
+        self.cpr_i = se.idler_encoder.counts_per_rev
+        self.lc_min, self.lc_max = se.load_cell.range_min_n, se.load_cell.range_max_n
+        self.wheel_load = params.vehicle.wheel_load_n
+        self.normal_force = params.normal_force_n
+        self.jc = params.inertia_jc_kg_m2
+
+    def header(self, ns: int, frame_id: str) -> Any:
+        return self.Header(stamp=self.Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000), frame_id=frame_id)
+
+    def block(self, c: SampleBlock, a: int, b: int, ns: int, with_truth: bool) -> list[tuple[str, Any]]:
+        """Messages of samples [a, b) of chunk ``c`` (one block) stamped ``ns``, in publish order."""
+        first = c.first_index + a
+        T = self.T
+        out = [
+            (ROLLER_SPEED, self.Speed(header=self.header(ns, "roller"), first_index=first, sample_period=T,
+                                      angular_velocity=c.roller_omega_meas_rad_s[a:b], count=c.roller_count[a:b],
+                                      counts_per_revolution=self.cpr_r)),
+            (IDLER_SPEED, self.Speed(header=self.header(ns, "idler"), first_index=first, sample_period=T,
+                                     angular_velocity=c.idler_omega_meas_rad_s[a:b], count=c.idler_count[a:b],
+                                     counts_per_revolution=self.cpr_i)),
+            (LOAD_CELL, self.Force(header=self.header(ns, "load_cell"), first_index=first, sample_period=T,
+                                   force=c.load_cell_force_meas_n[a:b], range_min=self.lc_min,
+                                   range_max=self.lc_max)),
+        ]
+        if with_truth:
+            out.append((TRUTH, self.Truth(
+                header=self.header(ns, "truth"), first_index=first, sample_period=T,
+                roller_angular_velocity=c.roller_omega_rad_s[a:b],
+                roller_angular_acceleration=c.roller_alpha_rad_s2[a:b],
+                wheel_angular_velocity=c.wheel_omega_rad_s[a:b],
+                slip=c.slip[a:b],
+                friction_force=c.friction_force_n[a:b],
+                brake_torque=c.brake_torque_nm[a:b],
+                load_cell_force=c.load_cell_force_n[a:b],
+                wheel_load=self.wheel_load,
+                normal_force=self.normal_force,
+                inertia_jc=self.jc,
+                idler_angular_velocity=c.idler_omega_rad_s[a:b],
+                motor_torque=c.motor_torque_nm[a:b],
+                wheel_present=c.wheel_present[a:b])))
+        return out
+
+    def switch(self, ns: int, present: bool) -> Any:
+        return self.Switch(header=self.header(ns, "wheel_switch"), present=present)
 
 
 def write_bag(params: PlantParams, scenario: Scenario, out: Path, seed: int = 0, *, namespace: str = "/rbt",
               time_offset_ns: int | None = None, with_truth: bool = True) -> dict[str, int]:
-    """Simulate ``scenario`` and write the bag; returns message counts per topic."""
+    """Simulate ``scenario`` and write the bag; returns message counts per topic.
+
+    Same messages, stamps and order as the live node publishes them block by block (roller,
+    idler, load cell, switch events of the block, truth); the simulation runs in chunks of
+    :data:`CHUNK_SAMPLES` samples that are then cut into blocks.
+    """
     from rbt_bag.types import typestore
     from rbt_bag.writer import BagWriter
 
+    if scenario.duration_s <= 0.0:
+        raise SimulationError(f"scenario {scenario.name!r} is open-ended (duration_s = 0): nothing to write")
     ts = typestore()
-    ns = namespace.rstrip("/")
+    ns_prefix = namespace.rstrip("/")
     offset = scenario.time_offset_ns if time_offset_ns is None else time_offset_ns
     qos = [{"history": "keep_last", "depth": SENSOR_QOS_DEPTH, "reliability": "reliable",
             "durability": "transient_local"}]
@@ -70,19 +142,45 @@ def write_bag(params: PlantParams, scenario: Scenario, out: Path, seed: int = 0,
         "rbt.time_offset_ns": str(offset)})
     counts: dict[str, int] = {}
     try:
+        names: dict[str, str] = {}
         for rel, msgtype in MSGTYPES.items():
-            if rel == "sim/truth" and not with_truth:
+            if rel == TRUTH and not with_truth:
                 continue
-            writer.add_topic(f"{ns}/{rel}", msgtype, qos=qos)
+            names[rel] = f"{ns_prefix}/{rel}"
+            writer.add_topic(names[rel], msgtype, qos=qos)
         sim = PlantSimulator(params, scenario, seed)
         switch = SwitchState(period_ns=round(params.sensors.wheel_switch.publish_period_s * 1e9))
+        fac = _MsgFactory(ts, params)
+        serialize = ts.serialize_cdr
+        write = writer.write
+        bs = params.sensors.block_size
+        chunk_n = max(bs, CHUNK_SAMPLES // bs * bs)
+        total = sim.n_samples_total
         while not sim.done:
-            block = sim.advance_block()
-            for rel, stamp_ns, fields in block_messages(block, params, offset, switch, with_truth):
-                msgtype = MSGTYPES[rel]
-                data = ts.serialize_cdr(_to_msg(ts, msgtype, fields), msgtype)
-                writer.write(f"{ns}/{rel}", data, stamp_ns, stamp_ns)
-                counts[rel] = counts.get(rel, 0) + 1
+            chunk = sim.advance(min(chunk_n, total - sim.sample_index))
+            n = len(chunk)
+            # block stamps exactly as topics.block_messages: offset + round(t of first sample * 1e9)
+            starts = list(range(0, n, bs))
+            stamps = [offset + round(t * 1e9) for t in chunk.t_s[::bs].tolist()]
+            events = switch.events(chunk, offset)  # sample by sample: the same as block by block
+            ev = 0
+            for i, a in enumerate(starts):
+                ns = stamps[i]
+                end_ns = stamps[i + 1] if i + 1 < len(stamps) else None
+                msgs = fac.block(chunk, a, min(a + bs, n), ns, with_truth)
+                for rel, msg in msgs[:3]:
+                    write(names[rel], serialize(msg, MSGTYPES[rel]), ns, ns)
+                while ev < len(events) and (end_ns is None or events[ev][0] < end_ns):
+                    sns, present = events[ev]
+                    write(names[WHEEL_PRESENT], serialize(fac.switch(sns, present), MSGTYPES[WHEEL_PRESENT]),
+                          sns, sns)
+                    ev += 1
+                if with_truth:
+                    write(names[TRUTH], serialize(msgs[3][1], MSGTYPES[TRUTH]), ns, ns)
+            nb = len(starts)
+            for rel in (ROLLER_SPEED, IDLER_SPEED, LOAD_CELL, *((TRUTH,) if with_truth else ())):
+                counts[rel] = counts.get(rel, 0) + nb
+            counts[WHEEL_PRESENT] = counts.get(WHEEL_PRESENT, 0) + len(events)
     finally:
         writer.close()
     return counts
@@ -100,25 +198,28 @@ def main(argv: list[str] | None = None) -> int:
                     help="stamp of the scenario start in integer ns (default: the scenario's, 0)")
     ap.add_argument("--no-truth", action="store_true", help="leave out sim/truth")
     args = ap.parse_args(argv)
+    t0 = time.perf_counter()
     try:
         params = load_params(args.params or default_params_file())
         scenario = load_scenario(args.scenario)
         if scenario.duration_s <= 0.0:
             print(f"simulate: scenario {scenario.name!r} is open-ended (duration_s = 0)", file=sys.stderr)
             return 2
-        t0 = time.perf_counter()
         counts = write_bag(params, scenario, args.out, args.seed, namespace=args.namespace,
                            time_offset_ns=args.time_offset_ns, with_truth=not args.no_truth)
-        dt = time.perf_counter() - t0
     except PlantError as exc:
         print(f"simulate: {exc}", file=sys.stderr)
         return 2
     except Exception as exc:
         print(f"simulate: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 1
+    dt = time.perf_counter() - t0
     total = sum(counts.values())
-    print(f"simulate: {scenario.name} ({scenario.duration_s:g} s, seed {args.seed}) -> {args.out}: "
-          f"{total} messages in {dt:.2f} s ({scenario.duration_s / dt:.0f}x real time)")
+    # wall time of the whole command after interpreter start-up and module imports: parameters,
+    # scenario, message type store, simulation with sensors, CDR, MCAP writing, closing the bag
+    print(f"simulate: {scenario.name} ({scenario.duration_s:g} s simulated, seed {args.seed}) -> {args.out}: "
+          f"{total} messages in {dt:.3f} s wall = {scenario.duration_s / dt:.0f}x real time "
+          "(whole command excl. interpreter start-up)")
     return 0
 
 

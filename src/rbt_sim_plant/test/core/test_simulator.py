@@ -208,6 +208,31 @@ def test_deterministic_for_a_seed_and_block_split_invariant() -> None:
         assert np.array_equal(np.asarray(getattr(a, f.name)), np.asarray(getattr(d, f.name))), f.name
 
 
+def test_split_invariant_with_events_inside_blocks() -> None:
+    # wheel and motor events between block boundaries: the switch (delayed) must toggle at the
+    # event's own sample whatever the split (the batch simulate() advances in large chunks)
+    sc = _sc("""
+scenario:
+  duration_s: 1.0
+  motor: {enabled_at_start: true, events: [{t_s: 0.6237, enabled: false}]}
+  wheel: {present_at_start: false, events: [{t_s: 0.3033, present: true}, {t_s: 0.8071, present: false}]}
+""")
+    p = params_from_dict({"sensors": {"wheel_switch": {"delay_s": 0.0125}}})
+    whole = simulate(p, sc, 3)
+    sim = PlantSimulator(p, sc, 3)
+    blocks = []
+    while not sim.done:
+        blocks.append(sim.advance_block())
+    tens = concat_blocks(blocks, p)
+    for f in dataclasses.fields(SimResult):
+        assert np.array_equal(np.asarray(getattr(whole, f.name)), np.asarray(getattr(tens, f.name))), f.name
+    # the event at 0.3033 s applies at the first sample at or after it (k = 304); the switch
+    # closes delay_s = 12.5 ms later: first closed sample at 0.304 + 0.0125 -> k = 317
+    k_on = int(np.argmax(whole.wheel_present))
+    assert k_on == 304
+    assert int(np.argmax(whole.wheel_present_meas)) == 317
+
+
 # ----------------------------------------------------------------------------- scenarios
 def _sc(body: str) -> Scenario:
     import yaml

@@ -58,3 +58,47 @@ def test_cli_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     bad.write_text("/**:\n  ros__parameters:\n    tester: {lever_arm_m: -1.0}\n", encoding="utf-8")
     assert main(["--params", str(bad), "--scenario", "paper_100", "--out", str(tmp_path / "y")]) == 2
     assert "tester.lever_arm_m" in capsys.readouterr().err
+
+
+def test_bag_equals_the_live_node_mapping_block_by_block(tmp_path: Path) -> None:
+    # The bag path builds messages from numpy slices of large chunks; the live node maps each
+    # block through topics.block_messages. Both must give the same messages, stamps and order
+    # (wheel events inside blocks exercise the switch schedule; time offset exercises stamps).
+    from rbt_sim_plant.core.params import params_from_dict
+    from rbt_sim_plant.core.scenario import scenario_from_dict
+    from rbt_sim_plant.core.simulator import PlantSimulator
+    from rbt_sim_plant.offline.simulate_cli import write_bag
+    from rbt_sim_plant.topics import SwitchState, block_messages
+
+    sc = scenario_from_dict({"scenario": {
+        "name": "events", "duration_s": 1.2345, "time_offset_ns": 1_700_000_000_123_456_789,
+        "wheel": {"present_at_start": False, "events": [{"t_s": 0.2033, "present": True},
+                                                        {"t_s": 0.9071, "present": False}]},
+        "brake": {"start_s": 0.5, "profile": {"type": "ramp", "from_nm": 0.0, "to_nm": 900.0,
+                                              "duration_s": 0.3}}}})
+    p = params_from_dict({"sensors": {"wheel_switch": {"delay_s": 0.0125}}})
+    write_bag(p, sc, tmp_path / "bag", seed=11)
+    got: list[tuple[str, int, object]] = []
+    with rbt_bag.open_bag(tmp_path / "bag") as bag:
+        for m in bag.messages():
+            got.append((m.topic.removeprefix("/rbt/"), m.log_time_ns, bag.deserialize(m.data, m.msgtype)))
+    sim = PlantSimulator(p, sc, 11)
+    switch = SwitchState(period_ns=round(p.sensors.wheel_switch.publish_period_s * 1e9))
+    want: list[tuple[str, int, dict[str, object]]] = []
+    while not sim.done:
+        want.extend(block_messages(sim.advance_block(), p, sc.time_offset_ns, switch))
+    assert len(got) == len(want)
+    # messages with equal log times may come back from the bag in either order: compare sorted
+    # by (log time, topic) (stamps are unique per topic)
+    got.sort(key=lambda g: (g[1], g[0]))
+    want.sort(key=lambda w: (w[1], w[0]))
+    for (gt, gns, gm), (wt, wns, wf) in zip(got, want, strict=True):
+        assert (gt, gns) == (wt, wns)
+        for name, value in wf.items():
+            if name == "header":
+                hdr = gm.header  # type: ignore[attr-defined]
+                assert (hdr.stamp.sec, hdr.stamp.nanosec, hdr.frame_id) == (
+                    value["stamp"]["sec"], value["stamp"]["nanosec"], value["frame_id"])  # type: ignore[index]
+            else:
+                assert np.array_equal(np.asarray(getattr(gm, name)), np.asarray(value)), (gt, name)
+    assert sum(1 for t, _, _ in got if t == "sensors/wheel_present") > 12  # events + 100 ms period
