@@ -1,0 +1,332 @@
+"""The batch over many bags and the report: report.json, points.csv, PNG plots, report.html, .tir.
+
+Each bag is processed by a worker (a process pool when ``workers > 1``) that writes that bag's
+plots and returns JSON-able results; a bag that fails is reported under ``errors`` and skipped.
+Bags without a calibration of their own get, in a second pass, the Jc identified on another bag
+of the batch (e.g. a no-wheel spin-up bag recorded before the test bags).
+"""
+
+from __future__ import annotations
+
+import base64
+import csv
+import html
+import json
+import math
+import traceback
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rbt_estimator.fit import models as M
+from rbt_estimator.fit.pipeline import (
+    FitOptions,
+    StationRun,
+    TestRef,
+    calibration_dict,
+    combine_groups,
+    combined_fit,
+    process_bag,
+    true_tire_from,
+)
+from rbt_estimator.fit.verdict import DEFAULT_RULES, RuleSet, verdicts
+
+REPORT_VERSION = 1
+
+
+@dataclass
+class BagOutcome:
+    bag: str
+    ok: bool
+    error: str = ""
+    stations: list[dict[str, Any]] = field(default_factory=list)
+    refs: list[TestRef] = field(default_factory=list)
+    needs_jc: bool = False
+    plots: dict[str, list[str]] = field(default_factory=dict)
+
+
+def _safe(name: str) -> str:
+    return "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in name)
+
+
+def _plots_for(run: StationRun, out: Path, roller_radius_m: float, idler_radius_m: float) -> dict[str, list[str]]:
+    from rbt_estimator.fit import plots
+
+    made: dict[str, list[str]] = {}
+    spin = plots.plot_spinup(run, out / f"{_safe(run.bag)}{_safe(run.namespace)}_jc_spinup.png")
+    for w in run.windows:
+        tid = _safe(w.test_id)
+        p = run.points[w.test_id]
+        names = [
+            plots.plot_mu_time(run, w, out / f"{tid}_mu_time.png"),
+            plots.plot_mu_slip(f"{w.test_id}: mu-slip points and every fit", p.slip, p.mu_tire,
+                               p.mu_tire_uncorrected, run.fits[w.test_id], run.fits_uncorrected[w.test_id],
+                               run.true_tire, run.series.normal_force_n, out / f"{tid}_mu_slip.png"),
+            plots.plot_speeds(run, w, out / f"{tid}_speeds.png", roller_radius_m, idler_radius_m),
+        ]
+        if spin:
+            names.append(spin)
+        made[w.test_id] = names
+    if spin and not run.windows:
+        made[f"{run.bag}{run.namespace}"] = [spin]
+    return made
+
+
+def process_one(path: str, options: FitOptions, out_dir: str, make_plots: bool = True) -> BagOutcome:
+    """Worker: never raises (a bad bag becomes an outcome with ok = False)."""
+    try:
+        from rbt_estimator.core.config import load_config
+
+        cfg = load_config(options.params_file)
+        runs = process_bag(path, options)
+        res = BagOutcome(bag=path, ok=True)
+        for run in runs:
+            if run.tests and run.calibration is None:
+                res.needs_jc = True
+            res.stations.append({"namespace": run.namespace, "side": run.side,
+                                 "calibration": calibration_dict(run.calibration, run.calibration_source),
+                                 "tests": run.tests})
+            for t in run.tests:
+                res.refs.append(TestRef(t["id"], run.side, t["wheel_load_n"], t["normal_force_n"],
+                                        run.points[t["id"]], "truth" in t))
+            if make_plots:
+                res.plots.update(_plots_for(run, Path(out_dir), cfg.roller_radius_m, cfg.idler_radius_m))
+        return res
+    except Exception as exc:  # noqa: BLE001 - a bad bag is reported, never stops the batch
+        tb = traceback.format_exception_only(type(exc), exc)[-1].strip()
+        return BagOutcome(bag=path, ok=False, error=tb)
+
+
+def run_batch_bags(bags: Sequence[str], options: FitOptions, out_dir: Path, workers: int = 1,
+                   progress: Callable[[int], None] | None = None, make_plots: bool = True) -> list[BagOutcome]:
+    """Process every bag (in parallel with ``workers`` > 1); results in the input order."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+
+    def run_all(paths: Sequence[str], opts: FitOptions) -> list[BagOutcome]:
+        results: dict[str, BagOutcome] = {}
+        if workers <= 1 or len(paths) <= 1:
+            for p in paths:
+                results[p] = process_one(p, opts, str(out_dir), make_plots)
+                if progress:
+                    progress(1)
+        else:
+            with ProcessPoolExecutor(max_workers=workers) as ex:
+                futs = {ex.submit(process_one, p, opts, str(out_dir), make_plots): p for p in paths}
+                for fut in as_completed(futs):
+                    results[futs[fut]] = fut.result()
+                    if progress:
+                        progress(1)
+        return [results[p] for p in paths]
+
+    outcomes = run_all(list(bags), options)
+    # second pass: bags with tests but no Jc take the batch's first valid calibration
+    if options.inertia_jc_kg_m2 is None and options.calibration_file is None:
+        donor = next(((o.bag, st["calibration"]) for o in outcomes if o.ok for st in o.stations
+                      if st["calibration"].get("valid") and st["calibration"].get("inertia_jc")), None)
+        redo = [o.bag for o in outcomes if o.ok and o.needs_jc]
+        if donor is not None and redo:
+            opts2 = replace(options, inertia_jc_kg_m2=float(donor[1]["inertia_jc"]), calibration_from=donor[0])
+            again = {o.bag: o for o in run_all(redo, opts2)}
+            outcomes = [again.get(o.bag, o) for o in outcomes]
+    return outcomes
+
+
+def _jsonable(v: Any) -> Any:
+    if isinstance(v, dict):
+        return {str(k): _jsonable(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [_jsonable(x) for x in v]
+    if isinstance(v, float | np.floating):
+        f = float(v)
+        return f if math.isfinite(f) else None
+    if isinstance(v, np.integer):
+        return int(v)
+    if isinstance(v, np.bool_):
+        return bool(v)
+    return v
+
+
+def write_points_csv(path: Path, refs: list[TestRef]) -> None:
+    with path.open("w", newline="", encoding="utf-8") as fh:
+        wr = csv.writer(fh)
+        wr.writerow(["test_id", "side", "t_s", "slip", "mu_uncorrected_fx_over_w", "mu_corrected_fx_over_w",
+                     "mu_tire_corrected_fx_over_n", "mu_tire_uncorrected_fx_over_n"])
+        for r in refs:
+            p = r.points
+            for row in zip(p.t_s, p.slip, p.mu, p.mu_corrected, p.mu_tire, p.mu_tire_uncorrected, strict=True):
+                wr.writerow([r.test_id, r.side, *(f"{x:.6g}" if math.isfinite(x) else "" for x in row)])
+
+
+def build_report(outcomes: list[BagOutcome], options: FitOptions, out_dir: Path, rules: RuleSet = DEFAULT_RULES,
+                 make_plots: bool = True, tir: bool = True) -> dict[str, Any]:
+    """Assemble report.json (+ CSV, combined fits and their plots, .tir files, HTML)."""
+    tests: list[dict[str, Any]] = []
+    calibs: list[dict[str, Any]] = []
+    refs: list[TestRef] = []
+    plots: dict[str, list[str]] = {}
+    for o in outcomes:
+        if not o.ok:
+            continue
+        for st in o.stations:
+            calibs.append({"bag": o.bag, "namespace": st["namespace"], **st["calibration"]})
+            tests.extend(st["tests"])
+        refs.extend(o.refs)
+        plots.update(o.plots)
+    used = [c for c in calibs if c.get("valid")]
+    top_cal = dict(used[0]) if used else calibration_dict(None, "")
+    combined: list[dict[str, Any]] = []
+    for i, g in enumerate(combine_groups(refs), start=1):
+        summary, arrays = combined_fit(g, options, i)
+        if make_plots:
+            from rbt_estimator.fit import plots as P
+
+            tt = true_tire_from(options.params_file) if "truth" in summary else None
+            name = P.plot_mu_slip(f"{summary['id']} ({', '.join(summary['tests'])}): points and every fit",
+                                  arrays["slip"], arrays["mu_tire"], arrays["mu_tire_uncorrected"], arrays["fits"],
+                                  arrays["fits_uncorrected"], tt, summary["normal_force_n"],
+                                  out_dir / f"{summary['id']}_mu_slip.png")
+            plots[summary["id"]] = [name]
+        if tir and "magic_formula" in arrays["fits"]:
+            summary["tir_file"] = _write_tir(out_dir, summary["id"], arrays["fits"]["magic_formula"], summary["tests"])
+        combined.append(summary)
+    if tir:
+        for t in tests:
+            mf = t["fits"].get("magic_formula")
+            if mf is not None:
+                from rbt_sim_plant.core.tire import MagicFormulaParams
+
+                p = {k: v for k, v in mf["params"].items() if k in MagicFormulaParams.__dataclass_fields__}
+                t["tir_file"] = _write_tir_params(out_dir, t["id"], MagicFormulaParams(**p), [t["id"]])
+    write_points_csv(out_dir / "points.csv", refs)
+    report = {
+        "report_version": REPORT_VERSION,
+        "calibration": top_cal,
+        "calibrations": calibs,
+        "tests": tests,
+        "combined": combined,
+        "verdicts": verdicts(tests, rules),
+        "errors": [{"bag": o.bag, "error": o.error} for o in outcomes if not o.ok],
+        "bags": [o.bag for o in outcomes],
+        "options": {"params_file": str(options.params_file), "use_bag_estimate": options.use_bag_estimate,
+                    "causal": options.causal, "models": list(options.models), "loss": options.loss,
+                    "f_scale": options.f_scale},
+        "notes": [
+            "mu / peak_mu / peak_mu_corrected: braking efficiency Fx/W (tester verdicts); mu_tire: tire-surface "
+            "friction Fx/N with N = W/cos(beta/2) (tire models; model-notes item 9)",
+            "fits are on mu_tire (corrected); 'uncorrected' holds the same fits on the uncorrected points",
+            "ci95: Student-t 95 % intervals from the sandwich covariance; samples are serially correlated "
+            "(1 kHz, filtered), so the true uncertainty is larger",
+            "best_fit: lowest AIC among the models fitted to the same points and weights",
+        ],
+        "plots": plots,
+        "points_csv": "points.csv",
+    }
+    report = _jsonable(report)
+    (out_dir / "report.json").write_text(json.dumps(report, indent=1) + "\n", encoding="utf-8")
+    write_html(out_dir / "report.html", report, out_dir)
+    return report
+
+
+def _write_tir(out_dir: Path, ident: str, f: M.FitResult, tests: list[str]) -> str:
+    from rbt_sim_plant.core.tire import MagicFormulaParams
+
+    assert isinstance(f.params, MagicFormulaParams)
+    return _write_tir_params(out_dir, ident, f.params, tests)
+
+
+def _write_tir_params(out_dir: Path, ident: str, p: Any, tests: list[str]) -> str:
+    from rbt_estimator.fit.tir import write_tir
+
+    path = write_tir(out_dir / f"{_safe(ident)}_magic_formula.tir", p, title=f"rbt fit {ident}",
+                     source=f"tests {', '.join(tests)}")
+    return path.name
+
+
+def _fmt(v: Any, nd: int = 4) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, float):
+        return f"{v:.{nd}g}" if abs(v) >= 1e4 or (v != 0 and abs(v) < 1e-3) else f"{v:.{nd}f}"
+    return html.escape(str(v))
+
+
+def _img(out_dir: Path, name: str) -> str:
+    p = out_dir / name
+    if not p.is_file():
+        return ""
+    data = base64.b64encode(p.read_bytes()).decode("ascii")
+    return f'<figure><img alt="{html.escape(name)}" src="data:image/png;base64,{data}"/><figcaption>{html.escape(name)}</figcaption></figure>'
+
+
+def _fits_table(block: dict[str, Any], truth: dict[str, Any] | None, key: str) -> str:
+    rows = ["<tr><th>model</th><th>rms</th><th>AIC</th><th>BIC</th><th>peak mu_tire</th><th>slip at peak</th>"
+            + ("<th>rms vs true curve</th><th>peak err</th><th>slip-at-peak err</th>" if truth else "")
+            + "<th>parameters (95 % CI)</th></tr>"]
+    for m, f in block.get("fits", {}).items():
+        tr = (truth or {}).get(key, {}).get(m, {}) if truth else {}
+        star = " (best)" if m == block.get("best_fit") else ""
+        ci = ", ".join(f"{k} {_fmt(v)} [{_fmt(f['ci95'][k][0])}, {_fmt(f['ci95'][k][1])}]"
+                       for k, v in f["fitted_variables"].items())
+        rows.append(f"<tr><td>{m}{star}</td><td>{_fmt(f['rms'])}</td><td>{_fmt(f['aic'], 6)}</td>"
+                    f"<td>{_fmt(f['bic'], 6)}</td><td>{_fmt(f['peak_mu_tire'])}</td><td>{_fmt(f['slip_at_peak'])}</td>"
+                    + (f"<td>{_fmt(tr.get('rms_vs_true_curve'))}</td><td>{_fmt(100 * tr['peak_rel_error'], 3)} %</td>"
+                       f"<td>{_fmt(100 * tr['slip_at_peak_rel_error'], 3)} %</td>" if tr else ("<td></td>" * 3 if truth else ""))
+                    + f"<td>{ci}</td></tr>")
+    return "<table>" + "".join(rows) + "</table>"
+
+
+def write_html(path: Path, report: dict[str, Any], out_dir: Path) -> None:
+    """Self-contained HTML (PNG embedded as data URIs)."""
+    c = report["calibration"]
+    parts = [
+        "<!doctype html><html><head><meta charset='utf-8'><title>rbt test report</title><style>",
+        "body{font-family:sans-serif;max-width:1100px;margin:auto;padding:1em}table{border-collapse:collapse;"
+        "margin:.5em 0}td,th{border:1px solid #bbb;padding:2px 6px;font-size:13px}img{max-width:100%}"
+        ".fail{color:#b00}.pass{color:#070}figure{margin:.5em 0}</style></head><body>",
+        "<h1>Roller brake tester report</h1>",
+        f"<p>Bags: {len(report['bags'])}; tests: {len(report['tests'])}; skipped bags: {len(report['errors'])}. "
+        f"Verdict ({html.escape(report['verdicts']['rule_set'])}): <b>{html.escape(report['verdicts']['overall'])}</b></p>",
+        "<ul>" + "".join(f"<li>{html.escape(n)}</li>" for n in report["notes"]) + "</ul>",
+        "<h2>Calibration</h2>",
+        f"<p>Jc = {_fmt(c.get('inertia_jc'), 5)} &plusmn; {_fmt(c.get('inertia_jc_stddev'), 3)} kg m&sup2; (1 sigma), "
+        f"{c.get('sample_count')} samples, method {html.escape(str(c.get('method')))}, "
+        f"source: {html.escape(str(c.get('source')))}</p>",
+    ]
+    if report["errors"]:
+        parts.append("<h2 class='fail'>Skipped bags</h2><ul>" + "".join(
+            f"<li>{html.escape(e['bag'])}: {html.escape(e['error'])}</li>" for e in report["errors"]) + "</ul>")
+    for t in report["tests"]:
+        tr = t.get("truth")
+        parts += [f"<h2>Test {html.escape(t['id'])}</h2>",
+                  f"<p>bag {html.escape(t['bag'])}, station {html.escape(t['station'])}; window "
+                  f"{_fmt(t['window']['start_s'], 3)}-{_fmt(t['window']['stop_s'], 3)} s ({html.escape(t['window']['source'])}, "
+                  f"{html.escape(t['window']['end_reason'])}); W = {_fmt(t['wheel_load_n'], 1)} N, N = {_fmt(t['normal_force_n'], 1)} N</p>",
+                  "<table><tr><th>peak Fx/W uncorrected</th><th>peak Fx/W corrected</th><th>slip at peak</th>"
+                  "<th>peak Fx/N</th><th>sliding Fx/N</th><th>efficiency verdict</th></tr>"
+                  f"<tr><td>{_fmt(t['peak_mu'])}</td><td>{_fmt(t['peak_mu_corrected'])}</td><td>{_fmt(t['slip_at_peak'])}</td>"
+                  f"<td>{_fmt(t['mu_tire_peak'])}</td><td>{_fmt(t['mu_tire_sliding'])}</td>"
+                  f"<td>{html.escape(str(report['verdicts']['efficiency'].get(t['id'], {}).get('severity')))}</td></tr></table>",
+                  "<h3>Fits on corrected points</h3>", _fits_table(t, tr, "fits"),
+                  "<h3>Same fits on uncorrected points</h3>", _fits_table(t["uncorrected"], tr, "fits_uncorrected")]
+        if tr:
+            parts.append(f"<p>Truth (sim/truth): mu RMS error uncorrected {_fmt(tr['mu']['rms'])}, corrected "
+                         f"{_fmt(tr['mu_corrected']['rms'])}; {html.escape(tr['true_curve_source'])}</p>")
+        for name in report["plots"].get(t["id"], []):
+            parts.append(_img(out_dir, name))
+    for cmb in report["combined"]:
+        parts += [f"<h2>Combined fit {html.escape(cmb['id'])}: {html.escape(', '.join(cmb['tests']))}</h2>",
+                  "<h3>Corrected</h3>", _fits_table(cmb, cmb.get("truth"), "fits"),
+                  "<h3>Uncorrected</h3>", _fits_table(cmb["uncorrected"], cmb.get("truth"), "fits_uncorrected")]
+        for name in report["plots"].get(cmb["id"], []):
+            parts.append(_img(out_dir, name))
+    shown = {n for t in report["tests"] for n in report["plots"].get(t["id"], [])}
+    for key, names in report["plots"].items():
+        for name in names:
+            if name not in shown and not key.startswith("combined-"):
+                parts.append(_img(out_dir, name))
+    parts.append("</body></html>")
+    path.write_text("\n".join(parts), encoding="utf-8")
