@@ -18,6 +18,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/TestResult.msg"
   "srv/Calibrate.srv"
   "srv/StartTest.srv"
+  "srv/InjectFault.srv"
   DEPENDENCIES std_msgs builtin_interfaces
 )
 

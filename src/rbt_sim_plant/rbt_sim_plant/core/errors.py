@@ -26,3 +26,7 @@ class ScenarioError(PlantError, ValueError):
 
 class SimulationError(PlantError, RuntimeError):
     """The integrator failed (non-finite state, Newton did not converge)."""
+
+
+class FaultError(PlantError, ValueError):
+    """A fault injection request names an unknown sensor or mode, or a mode the sensor has not."""

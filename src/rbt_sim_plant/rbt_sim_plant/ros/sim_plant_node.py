@@ -4,8 +4,9 @@ Publishes (relative names) ``sensors/roller_speed``, ``sensors/idler_speed`` (Sp
 ``sensors/load_cell`` (ForceSamples), ``sensors/wheel_present`` (PresenceSwitch) and ``sim/truth``
 (PlantTruth), reliable + transient local, keep last 100. Subscribes ``motor/command``
 (MotorCommand, reliable, transient local, depth 1). Services ``sim/set_wheel_present``
-(std_srvs/SetBool) and ``sim/start_brake`` (std_srvs/Trigger: start the scenario's brake profile
-now, time-shifted).
+(std_srvs/SetBool), ``sim/start_brake`` (std_srvs/Trigger: start the scenario's brake profile
+now, time-shifted) and ``sim/inject_fault`` (rbt_msgs/srv/InjectFault: make ``sensors/<sensor>``
+dead, frozen or saturated from the next block on; see core/faults.py; truth is never affected).
 
 Parameters: ``params_file`` (default: the shipped paper_table1.yaml), ``scenario``
 (default ``paper_100``), ``seed`` (0), ``real_time_factor`` (1.0; > 1 runs faster than real time
@@ -38,6 +39,9 @@ from rosgraph_msgs.msg import Clock
 from std_srvs.srv import SetBool, Trigger
 
 from rbt_msgs.msg import MotorCommand
+from rbt_msgs.srv import InjectFault
+from rbt_sim_plant.core.errors import FaultError
+from rbt_sim_plant.core.faults import SensorFaults
 from rbt_sim_plant.core.params import load_params
 from rbt_sim_plant.core.scenario import load_scenario
 from rbt_sim_plant.core.simulator import PlantSimulator
@@ -84,7 +88,9 @@ class SimPlantNode(Node):
         self.create_subscription(MotorCommand, MOTOR_COMMAND, self._on_motor, COMMAND_QOS)
         self.create_service(SetBool, "sim/set_wheel_present", self._on_wheel)
         self.create_service(Trigger, "sim/start_brake", self._on_brake)
+        self.create_service(InjectFault, "sim/inject_fault", self._on_fault)
         se = self._params.sensors
+        self._faults = SensorFaults((se.load_cell.range_min_n, se.load_cell.range_max_n))
         self._block_s = se.block_size * se.sample_period_s
         self._switch = SwitchState(period_ns=round(se.wheel_switch.publish_period_s * 1e9))
         self._offset_ns = self.get_clock().now().nanoseconds if self._rtf == 1.0 else 0
@@ -113,6 +119,19 @@ class SimPlantNode(Node):
         res.success, res.message = True, f"brake profile started at t = {self._sim.time_s:.3f} s"
         return res
 
+    def _on_fault(self, req: InjectFault.Request, res: InjectFault.Response) -> InjectFault.Response:
+        try:
+            self._faults.set(req.sensor, int(req.mode))
+        except FaultError as exc:
+            res.success, res.message = False, f"fault not set: {exc}"
+            self.get_logger().warning(res.message)
+            return res
+        active = ", ".join(f"{k}={m.name}" for k, m in self._faults.active().items()) or "none"
+        res.success = True
+        res.message = f"from sample {self._sim.sample_index} on; active faults: {active}"
+        self.get_logger().info(f"inject_fault {req.sensor} mode {int(req.mode)}: {res.message}")
+        return res
+
     def _on_tick(self) -> None:
         if self._finished:
             return
@@ -125,9 +144,11 @@ class SimPlantNode(Node):
                 self._finished = True
                 self.get_logger().info("scenario finished")
                 return
-            block = self._sim.advance_block()
+            block = self._faults.apply(self._sim.advance_block())
             self._blocks += 1
             for topic, _ns, fields in block_messages(block, self._params, self._offset_ns, self._switch):
+                if topic.startswith("sensors/") and self._faults.dead(topic.removeprefix("sensors/")):
+                    continue
                 self._pubs[topic].publish(to_msg(topic, fields))
             if self._clock_pub is not None:
                 t_ns = round(self._sim.time_s * 1e9)
