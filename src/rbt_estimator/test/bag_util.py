@@ -16,7 +16,8 @@ def write_sensor_bag(r: Any, path: Path, block: int = 10, presence_every: int = 
     store = typestore()
     T = store.types
     Time, Header = T["builtin_interfaces/msg/Time"], T["std_msgs/msg/Header"]
-    Speed, Force, Pres = T["rbt_msgs/msg/SpeedSamples"], T["rbt_msgs/msg/ForceSamples"], T["rbt_msgs/msg/PresenceSwitch"]
+    Speed, Force = T["rbt_msgs/msg/SpeedSamples"], T["rbt_msgs/msg/ForceSamples"]
+    Pres = T["rbt_msgs/msg/PresenceSwitch"]
     w = BagWriter(path)
     q = [qos_profile("reliable", "transient_local", "keep_last", 100)]
     for name, typ in (("/rbt/sensors/roller_speed", "rbt_msgs/msg/SpeedSamples"),
@@ -34,7 +35,8 @@ def write_sensor_bag(r: Any, path: Path, block: int = 10, presence_every: int = 
         ns = round(float(r.t_s[a]) * 1e9)
         log = round(float(r.t_s[min(a + block, len(r.t_s)) - 1]) * 1e9)
         for topic, frame, om, cnt, cpr in (
-                ("/rbt/sensors/roller_speed", "roller", r.roller_omega_meas_rad_s, r.roller_count, r.roller_counts_per_rev),
+                ("/rbt/sensors/roller_speed", "roller", r.roller_omega_meas_rad_s, r.roller_count,
+                 r.roller_counts_per_rev),
                 ("/rbt/sensors/idler_speed", "idler", r.idler_omega_meas_rad_s, r.idler_count, r.idler_counts_per_rev)):
             m = Speed(header=hdr(ns, frame), first_index=a, sample_period=dt,
                       angular_velocity=np.asarray(om[b], np.float64), count=np.asarray(cnt[b], np.int64),

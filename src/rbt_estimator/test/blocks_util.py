@@ -5,7 +5,6 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-
 from rbt_estimator.core.types import ForceBlock, SpeedBlock
 
 

@@ -9,7 +9,6 @@ from typing import Any
 
 import numpy as np
 import yaml
-
 from rbt_estimator.core.config import EstimatorConfig, config_from_mapping
 from rbt_estimator.core.estimator import inertia_samples, run_batch, smooth
 from rbt_estimator.core.inertia import identify_jc

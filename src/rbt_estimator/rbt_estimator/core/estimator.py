@@ -17,6 +17,8 @@ State objects are immutable (frozen dataclasses holding arrays that are never wr
 
 from __future__ import annotations
 
+import functools
+import itertools
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field, replace
@@ -69,7 +71,8 @@ class _Stream:
     next_index: int | None = None
     period_s: float = 0.0
     last_t_ns: int | None = None
-    t_ns: IntArray = field(default_factory=lambda: _EMPTY_I)  # pending samples (for the roller) / interpolation window (others)
+    # pending samples (roller) / interpolation window (others)
+    t_ns: IntArray = field(default_factory=lambda: _EMPTY_I)
     value: FloatArray = field(default_factory=lambda: _EMPTY_F)  # angle [rad] or force [N]
     omega: FloatArray = field(default_factory=lambda: _EMPTY_F)  # measured speed [rad/s] (speed streams)
     flags: UIntArray = field(default_factory=lambda: _EMPTY_U)
@@ -96,7 +99,7 @@ class EstimatorState:
     roller: _Stream = field(default_factory=_Stream)
     idler: _Stream = field(default_factory=_Stream)
     force: _Stream = field(default_factory=_Stream)
-    wheel_present: bool = False
+    presence: tuple[tuple[int, bool], ...] = ()  # wheel-switch events (stamp, present), time ordered
     roller_filter: _Filter | None = None
     idler_filter: _Filter | None = None
     design_key: tuple[float, int, int] | None = None
@@ -126,7 +129,8 @@ def _classify_old(s: _Stream, first: int, n: int) -> int:
     return STATUS_DUPLICATE
 
 
-def _ingest(s: _Stream, stamp_ns: int, first: int, period_s: float, values: FloatArray, omega: FloatArray,
+def _ingest(  # noqa: PLR0917
+    s: _Stream, stamp_ns: int, first: int, period_s: float, values: FloatArray, omega: FloatArray,
             flags: UIntArray, bridge_samples: int | None) -> _Stream:
     """Append a block; bridge_samples: roller only (fill gaps up to that length, else restart)."""
     n = len(values)
@@ -268,6 +272,7 @@ def _trim(s: _Stream, t_upto: int) -> _Stream:
 
 
 # --------------------------------------------------------------------------------- the filters
+@functools.lru_cache(maxsize=32)
 def _design(config: EstimatorConfig, period_s: float, cpr_roller: int, cpr_idler: int) -> tuple[_Filter, _Filter]:
     def angle_var(cpr: int) -> float:
         if cpr > 0:
@@ -285,7 +290,8 @@ def _design(config: EstimatorConfig, period_s: float, cpr_roller: int, cpr_idler
     return _Filter(lti.SteadyStateFilter.design(m)), _Filter(lti.SteadyStateFilter.design(mi))
 
 
-def _run_filter(f: _Filter, y: FloatArray, x0_of: tuple[float, ...], restart: BoolArray) -> tuple[_Filter, FloatArray, IntArray]:
+def _run_filter(f: _Filter, y: FloatArray, x0_of: tuple[float, ...],
+                restart: BoolArray) -> tuple[_Filter, FloatArray, IntArray]:
     """Filter measurements y (n, m) with restarts; returns states and samples-since-start."""
     n = y.shape[0]
     nx = f.filt.model.A.shape[0]
@@ -293,7 +299,7 @@ def _run_filter(f: _Filter, y: FloatArray, x0_of: tuple[float, ...], restart: Bo
     since = np.empty(n, dtype=np.int64)
     cuts = [0, *np.flatnonzero(restart).tolist(), n]
     cur = f
-    for a, b in zip(cuts[:-1], cuts[1:], strict=True):
+    for a, b in itertools.pairwise(cuts):
         if b <= a:
             continue
         yy = y[a:b].copy()
@@ -337,14 +343,20 @@ def _init_state(f: _Filter, y0: FloatArray, x0: FloatArray) -> FloatArray:
 
 
 # ------------------------------------------------------------------------------------ outputs
-def compute_outputs(config: EstimatorConfig, jc: float, xr: FloatArray, xi: FloatArray,
-                    C_roller: FloatArray, flags_in: UIntArray, idler_ok: BoolArray) -> dict[str, FloatArray | UIntArray]:
+def compute_outputs(  # noqa: PLR0917
+    config: EstimatorConfig, jc: float, xr: FloatArray, xi: FloatArray,
+                    C_roller: FloatArray, flags_in: UIntArray,
+                    idler_ok: BoolArray) -> tuple[dict[str, FloatArray], UIntArray]:
     """Per-sample outputs from filter states (shared by the causal and the smoothed path)."""
     flags = flags_in.copy()
-    out = np.zeros((xr.shape[0], C_roller.shape[0]))
-    for j in range(C_roller.shape[1]):  # fixed summation order (block-split invariant)
-        out += xr[:, j : j + 1] * C_roller[:, j][None, :]
-    omega_r, alpha, U = out[:, 0], out[:, 1], out[:, 2]
+    cols = np.ascontiguousarray(xr.T)
+    rows = []
+    for i in range(C_roller.shape[0]):  # fixed summation order (block-split invariant)
+        acc = cols[0] * C_roller[i, 0]
+        for j in range(1, C_roller.shape[1]):
+            acc = acc + cols[j] * C_roller[i, j]
+        rows.append(acc)
+    omega_r, alpha, U = rows[0], rows[1], rows[2]
     omega_i = np.where(idler_ok, xi[:, 1], np.nan)
     rr = config.roller_radius_m
     bf = U / rr
@@ -366,7 +378,7 @@ def compute_outputs(config: EstimatorConfig, jc: float, xr: FloatArray, xi: Floa
     W = config.wheel_load_n
     return {"roller_omega_rad_s": omega_r, "idler_omega_rad_s": omega_i, "roller_alpha_rad_s2": alpha,
             "slip": slip, "brake_force_n": bf, "brake_force_corrected_n": bfc, "mu": bf / W,
-            "mu_corrected": bfc / W, "mu_tire": bfc / config.normal_force_n, "sample_status": flags}
+            "mu_corrected": bfc / W, "mu_tire": bfc / config.normal_force_n}, flags
 
 
 # --------------------------------------------------------------------------------------- step
@@ -413,16 +425,15 @@ def _emit(state: EstimatorState, final: bool) -> tuple[EstimatorState, list[Esti
     iw = float(np.nan_to_num(state.idler.omega[0])) if len(state.idler.omega) else 0.0
     ifl, xi, _ = _run_filter(ifl, np.column_stack((np.where(idler_ok, iv, np.nan),)), (0.0, iw, 0.0), restart)
     flags[since < rf.filt.warmup_samples] |= STATUS_WARMUP
-    outs = compute_outputs(cfg, state.inertia_jc_kg_m2, xr, xi, rf.filt.model.C, flags, idler_ok)
-    sample_status = np.asarray(outs["sample_status"], dtype=np.uint32)
-    wheel = np.full(k, state.wheel_present) | (np.abs(np.nan_to_num(xi[:, 1])) > cfg.calib_max_idler_speed_rad_s)
+    outs, sample_status = compute_outputs(cfg, state.inertia_jc_kg_m2, xr, xi, rf.filt.model.C, flags, idler_ok)
+    wheel = _presence_at(state.presence, t) | (np.abs(np.nan_to_num(xi[:, 1])) > cfg.calib_max_idler_speed_rad_s)
     # split into contiguous blocks at restarts (index jumps)
     first_index = (r.next_index or 0) - len(r.t_ns)
     idx = first_index + np.arange(k)
     cuts = [0, *np.flatnonzero(restart[1:] | (np.diff(idx) != 1)).__add__(1).tolist(), k]
     blocks: list[EstimateBlock] = []
     seg = state.segment
-    for a, b in zip(cuts[:-1], cuts[1:], strict=True):
+    for a, b in itertools.pairwise(cuts):
         if b <= a:
             continue
         if restart[a] or state.emitted_index is None or (a == 0 and state.segment < 0):
@@ -440,17 +451,44 @@ def _emit(state: EstimatorState, final: bool) -> tuple[EstimatorState, list[Esti
             roller_state=xr[sl], idler_state=xi[sl]))
     t_last = int(t[-1])
     r2 = replace(r, t_ns=r.t_ns[k:], value=r.value[k:], omega=r.omega[k:], flags=r.flags[k:])
+    keep = [e for e in state.presence if e[0] > t_last]
+    before = [e for e in state.presence if e[0] <= t_last]
+    presence = (*before[-1:], *keep)
     state = replace(state, roller=r2, force=_trim(state.force, t_last), idler=_trim(state.idler, t_last),
+                    presence=presence,
                     roller_filter=rf, idler_filter=ifl, segment=seg, emitted_index=int(idx[-1]))
     return state, blocks
 
 
-def step(state: EstimatorState, block: SpeedBlock | ForceBlock | PresenceSample) -> tuple[EstimatorState, list[EstimateBlock]]:
+def _presence_at(events: tuple[tuple[int, bool], ...], t: IntArray) -> BoolArray:
+    """Wheel switch state at times t (the last event at or before t; before any event: false)."""
+    if not events:
+        return np.zeros(len(t), dtype=bool)
+    ts = np.array([e[0] for e in events], dtype=np.int64)
+    vs = np.array([e[1] for e in events], dtype=bool)
+    j = np.searchsorted(ts, t, side="right") - 1
+    return np.where(j >= 0, vs[np.maximum(j, 0)], False)
+
+
+Block = SpeedBlock | ForceBlock | PresenceSample
+
+
+def step(state: EstimatorState, block: Block) -> tuple[EstimatorState, list[EstimateBlock]]:
     """Feed one block; returns the new state and the estimates that became complete."""
-    if isinstance(block, PresenceSample):
-        return replace(state, wheel_present=bool(block.present)), []
-    if isinstance(block, SpeedBlock | ForceBlock) and len(block) == 0:
+    state = ingest(state, block)
+    if isinstance(block, PresenceSample) or len(block) == 0:
         return state, []
+    return _emit(state, final=False)
+
+
+def ingest(state: EstimatorState, block: SpeedBlock | ForceBlock | PresenceSample) -> EstimatorState:
+    """Buffer one block without emitting (the batch path: ingest everything, then `flush`)."""
+    if isinstance(block, PresenceSample):
+        ev = (int(block.stamp_ns), bool(block.present))
+        events = tuple(sorted((*state.presence, ev)))
+        return replace(state, presence=events)
+    if isinstance(block, SpeedBlock | ForceBlock) and len(block) == 0:
+        return state
     if isinstance(block, ForceBlock):
         state = _ingest_force(state, block)
     elif isinstance(block, SpeedBlock):
@@ -463,7 +501,7 @@ def step(state: EstimatorState, block: SpeedBlock | ForceBlock | PresenceSample)
             state = _redesign(state)
     else:
         raise InputError(f"unsupported block type {type(block).__name__}")
-    return _emit(state, final=False)
+    return state
 
 
 def _redesign(state: EstimatorState) -> EstimatorState:
@@ -485,15 +523,69 @@ def flush(state: EstimatorState) -> tuple[EstimatorState, list[EstimateBlock]]:
 
 
 def run_batch(config: EstimatorConfig, blocks: Iterable[SpeedBlock | ForceBlock | PresenceSample],
-              inertia_jc_kg_m2: float = math.nan) -> list[EstimateBlock]:
-    """`step` over a whole record, then `flush` (the causal path, as the live node runs it)."""
+              inertia_jc_kg_m2: float = math.nan, streaming: bool = False) -> list[EstimateBlock]:
+    """The causal path over a whole record (what the live node computes).
+
+    streaming=False (batch): contiguous blocks of each stream are merged, ingested, and emitted
+    once at the end (`flush`) - the same code as `step`, vectorised over the record.
+    streaming=True: `step` block by block, then `flush`. Both give the same estimates as long as
+    no stream lags another by more than sensor_timeout_s (a test checks any block split).
+    """
     state = initial_state(config, inertia_jc_kg_m2)
     out: list[EstimateBlock] = []
-    for b in blocks:
-        state, est = step(state, b)
-        out.extend(est)
+    if streaming:
+        for b in blocks:
+            state, est = step(state, b)
+            out.extend(est)
+    else:
+        for b in merge_contiguous(blocks):
+            state = ingest(state, b)
     state, est = flush(state)
     out.extend(est)
+    return out
+
+
+def _key(b: SpeedBlock | ForceBlock) -> tuple[str, float, int]:
+    if isinstance(b, SpeedBlock):
+        return (b.sensor, b.sample_period_s, b.counts_per_rev)
+    return ("force", b.sample_period_s, 0)
+
+
+def merge_contiguous(blocks: Iterable[Block]) -> list[Block]:
+    """Per stream, merge runs of blocks that continue each other exactly (index and stamp)."""
+    runs: dict[str, list[list[SpeedBlock | ForceBlock]]] = {}
+    other: list[SpeedBlock | ForceBlock | PresenceSample] = []
+    for b in blocks:
+        if isinstance(b, PresenceSample):
+            other.append(b)
+            continue
+        if len(b) == 0:
+            continue
+        k = _key(b)
+        lst = runs.setdefault(k[0], [])
+        if lst:
+            last = lst[-1][-1]
+            n = len(last)
+            expect_ns = last.stamp_ns + round(n * last.sample_period_s * _NS)
+            if _key(last) == k and b.first_index == last.first_index + n and b.stamp_ns == expect_ns:
+                lst[-1].append(b)
+                continue
+        lst.append([b])
+    out: list[SpeedBlock | ForceBlock | PresenceSample] = list(other)
+    for lst in runs.values():
+        for group in lst:
+            g0 = group[0]
+            if len(group) == 1:
+                out.append(g0)
+            elif isinstance(g0, SpeedBlock):
+                sb = [x for x in group if isinstance(x, SpeedBlock)]
+                out.append(SpeedBlock(g0.sensor, g0.stamp_ns, g0.first_index, g0.sample_period_s,
+                                      np.concatenate([x.omega_rad_s for x in sb]),
+                                      np.concatenate([x.count for x in sb]).astype(np.int64), g0.counts_per_rev))
+            else:
+                fb = [x for x in group if isinstance(x, ForceBlock)]
+                out.append(ForceBlock(g0.stamp_ns, g0.first_index, g0.sample_period_s,
+                                      np.concatenate([x.force_n for x in fb]), fb[0].range_min_n, fb[0].range_max_n))
     return out
 
 
@@ -547,7 +639,7 @@ def reestimate(config: EstimatorConfig, blocks: Sequence[EstimateBlock], inertia
         clear = STATUS_NOT_CALIBRATED | STATUS_LOW_SPEED | (STATUS_WARMUP if zero_phase else 0)
         flags = np.concatenate([b.sample_status for b in seg]) & ~np.uint32(clear)
         idler_ok = np.isfinite(np.concatenate([b.idler_omega_rad_s for b in seg]))
-        outs = compute_outputs(config, jc, xr, xi, rf.filt.model.C, flags, idler_ok)
+        outs, new_flags = compute_outputs(config, jc, xr, xi, rf.filt.model.C, flags, idler_ok)
         k = 0
         for b in seg:
             n = len(b)
@@ -558,7 +650,7 @@ def reestimate(config: EstimatorConfig, blocks: Sequence[EstimateBlock], inertia
                                brake_force_n=outs["brake_force_n"][sl],
                                brake_force_corrected_n=outs["brake_force_corrected_n"][sl], mu=outs["mu"][sl],
                                mu_corrected=outs["mu_corrected"][sl], mu_tire=outs["mu_tire"][sl],
-                               sample_status=np.asarray(outs["sample_status"], dtype=np.uint32)[sl],
+                               sample_status=new_flags[sl],
                                inertia_jc_kg_m2=jc, roller_state=xr[sl], idler_state=xi[sl]))
             k += n
         i = j

@@ -9,7 +9,8 @@ test function phi that vanishes with its first derivative at both ends of a wind
 
 (integration by parts twice; done exactly in discrete form, with the central second difference
 of the angle standing for alpha: a continuous-time quadrature instead leaves an error
-proportional to the speed that masquerades as a load-cell offset), so the fit needs only the encoder angle - integrated against a
+proportional to the speed that masquerades as a load-cell offset), so the fit needs only the
+encoder angle - integrated against a
 smooth weight, which averages the quantisation - and no speed or acceleration at all; it is exact
 for any speed trajectory (no jerk bias at the motor switch-on). phi = (tau*(1-tau))^2 on adjacent
 windows: no sample carries weight in two windows, so the window errors are independent and the

@@ -61,7 +61,8 @@ def _discretise(Ac: FloatArray, Gq: FloatArray, dt: float) -> tuple[FloatArray, 
     return A, 0.5 * (Q + Q.T)
 
 
-def drive_model(dt_s: float, angle_var: float, torque_var: float, drive_inertia_kg_m2: float,
+def drive_model(  # noqa: PLR0917 - physics parameters
+    dt_s: float, angle_var: float, torque_var: float, drive_inertia_kg_m2: float,
                 q_drive: float, q_load: float) -> LinearModel:
     """Model-based roller model (see module docstring). q_* are spectral densities."""
     Ac = np.zeros((5, 5))
@@ -109,11 +110,32 @@ def speed_model(dt_s: float, angle_var: float, q_jerk: float) -> LinearModel:
     return LinearModel(A, Q, H, np.array([[angle_var]]), C)
 
 
-def _rowmul(a: ComplexArray, m: ComplexArray) -> ComplexArray:
-    """a @ m.T computed with a fixed summation order per element."""
-    out = np.zeros((a.shape[0], m.shape[0]), dtype=np.complex128)
-    for j in range(m.shape[1]):
-        out += a[:, j : j + 1] * m[:, j][None, :]
+def _rowmul_real(a: FloatArray, m: ComplexArray) -> ComplexArray:
+    """a @ m.T for real a, as column-wise multiply-adds in a fixed order (block-split invariant)."""
+    cols = np.ascontiguousarray(a.T)
+    n_out, n_in = m.shape
+    out = np.empty((a.shape[0], n_out), dtype=np.complex128)
+    for i in range(n_out):
+        re = cols[0] * m[i, 0].real
+        im = cols[0] * m[i, 0].imag
+        for j in range(1, n_in):
+            re = re + cols[j] * m[i, j].real
+            im = im + cols[j] * m[i, j].imag
+        out[:, i] = re + 1j * im
+    return out
+
+
+def _rowmul_to_real(a: ComplexArray, m: ComplexArray) -> FloatArray:
+    """Real part of a @ m.T, column-wise in a fixed order."""
+    ar = np.ascontiguousarray(a.real.T)
+    ai = np.ascontiguousarray(a.imag.T)
+    n_out, n_in = m.shape
+    out = np.empty((a.shape[0], n_out))
+    for i in range(n_out):
+        acc = ar[0] * m[i, 0].real - ai[0] * m[i, 0].imag
+        for j in range(1, n_in):
+            acc = acc + (ar[j] * m[i, j].real - ai[j] * m[i, j].imag)
+        out[:, i] = acc
     return out
 
 
@@ -130,8 +152,8 @@ class SteadyStateFilter:
     # smoother x_s,k = S x_s,k+1 + (I - S A) x_f,k, in the eigenbasis of S
     S: FloatArray
     s_eig: ComplexArray
-    s_V: ComplexArray
-    s_Vinv: ComplexArray
+    sm_v: ComplexArray
+    sm_vinv: ComplexArray
     warmup_samples: int
 
     @staticmethod
@@ -166,12 +188,12 @@ class SteadyStateFilter:
         """Filter measurements y (n, m) starting from modal state z_prev; returns states (n, nx)."""
         # element-wise products (not BLAS matmul, whose summation order depends on the array size):
         # the result of a sample must not depend on how the samples were split into blocks
-        drive = _rowmul(y.astype(np.complex128), self.Vinv @ self.K)  # (n, nx)
+        drive = _rowmul_real(np.asarray(y, dtype=np.float64), self.Vinv @ self.K)  # (n, nx)
         zs = np.empty_like(drive)
         for i, lam in enumerate(self.eig):
             out, _ = sig.lfilter([1.0 + 0j], [1.0 + 0j, -lam], drive[:, i], zi=[lam * z_prev[i]])
             zs[:, i] = out
-        x = _rowmul(zs, self.V).real
+        x = _rowmul_to_real(zs, self.V)
         z_last = zs[-1].copy() if len(zs) else z_prev
         return np.ascontiguousarray(x), z_last
 
@@ -181,13 +203,14 @@ class SteadyStateFilter:
         if n == 0:
             return xf.copy()
         d = xf @ (np.eye(nx) - self.S @ self.model.A).T
-        dm = (d @ self.s_Vinv.T)[::-1]
+        dm = np.ascontiguousarray((d @ self.sm_vinv.T)[::-1].T)  # (nx, n), reversed in time
         # start the backward pass at the last filtered state: x_s,N = x_f,N
-        z_end = self.s_Vinv @ xf[-1]
-        zs = np.empty((n, nx), dtype=np.complex128)
-        zs[0] = z_end
+        z_end = self.sm_vinv @ xf[-1]
+        zs = np.empty((nx, n), dtype=np.complex128)
+        zs[:, 0] = z_end
         for i, lam in enumerate(self.s_eig):
             if n > 1:
-                out, _ = sig.lfilter([1.0 + 0j], [1.0 + 0j, -lam], dm[1:, i], zi=[lam * z_end[i]])
-                zs[1:, i] = out
-        return np.ascontiguousarray((zs[::-1] @ self.s_V.T).real)
+                out, _ = sig.lfilter([1.0 + 0j], [1.0 + 0j, -lam], dm[i, 1:], zi=[lam * z_end[i]])
+                zs[i, 1:] = out
+        zr = np.ascontiguousarray(zs[:, ::-1].T)
+        return np.ascontiguousarray((zr @ self.sm_v.T).real)

@@ -46,7 +46,7 @@ def default_params_file() -> Path | None:
         p = Path(get_package_share_directory("rbt_sim_plant")) / "config/paper_table1.yaml"
         if p.exists():
             return p
-    except Exception:  # noqa: BLE001 - not installed / no ROS environment: fall back to the checkout
+    except Exception:
         pass
     p = Path(__file__).resolve().parents[3] / "rbt_sim_plant/config/paper_table1.yaml"
     return p if p.exists() else None

@@ -69,6 +69,8 @@ class EstimatorNode(Node):
     def __init__(self) -> None:
         super().__init__("estimator")
         from builtin_interfaces.msg import Time
+        from std_msgs.msg import Header
+
         from rbt_msgs.msg import (
             BrakeEstimate,
             CellState,
@@ -78,7 +80,6 @@ class EstimatorNode(Node):
             SpeedSamples,
         )
         from rbt_msgs.srv import Calibrate
-        from std_msgs.msg import Header
 
         self._classes: dict[str, Any] = {"BrakeEstimate": BrakeEstimate, "InertiaCalibration": InertiaCalibration,
                                          "Header": Header, "Time": Time, "array": _float_array,

@@ -8,7 +8,6 @@ import sys
 from pathlib import Path
 
 import pytest
-
 from rbt_estimator.core import types
 from rbt_estimator.core.config import EstimatorConfig, config_from_mapping, load_config
 from rbt_estimator.core.errors import ConfigError

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -10,9 +11,8 @@ import synth_plant as sp
 from blocks_util import make_blocks
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-
 from rbt_estimator.core import lti
-from rbt_estimator.core import types as T
+from rbt_estimator.core import types as rt
 from rbt_estimator.core.config import EstimatorConfig
 from rbt_estimator.core.estimator import Estimator, flush, initial_state, run_batch, smooth, step
 
@@ -24,7 +24,7 @@ def brake_run() -> dict:
     return sp.simulate("brake", t_end=3.2, seed=3)
 
 
-def _cat(blocks: list[T.EstimateBlock], name: str) -> np.ndarray:
+def _cat(blocks: list[rt.EstimateBlock], name: str) -> np.ndarray:
     return np.concatenate([getattr(b, name) for b in blocks])
 
 
@@ -84,15 +84,15 @@ def _split(blocks: list, cuts: list[int]) -> list:
     for b in blocks:
         n = len(b)
         pts = sorted({0, n, *[c % (n + 1) for c in cuts]})
-        for a, c in zip(pts[:-1], pts[1:], strict=False):
+        for a, c in itertools.pairwise(pts):
             if c <= a:
                 continue
             st = b.stamp_ns + round(a * b.sample_period_s * 1e9)
-            if isinstance(b, T.SpeedBlock):
-                out.append(T.SpeedBlock(b.sensor, st, b.first_index + a, b.sample_period_s,
+            if isinstance(b, rt.SpeedBlock):
+                out.append(rt.SpeedBlock(b.sensor, st, b.first_index + a, b.sample_period_s,
                                         b.omega_rad_s[a:c], b.count[a:c], b.counts_per_rev))
             else:
-                out.append(T.ForceBlock(st, b.first_index + a, b.sample_period_s, b.force_n[a:c]))
+                out.append(rt.ForceBlock(st, b.first_index + a, b.sample_period_s, b.force_n[a:c]))
     return out
 
 
@@ -106,14 +106,12 @@ def short_run() -> dict:
 def test_batch_equals_streaming_for_any_split(short_run: dict, block: int, cuts: list[int],
                                                order: list[int]) -> None:
     o = short_run
-    # "batch": the largest blocks the alignment accepts without a partner timing out (a block
-    # longer than sensor_timeout_s = 0.1 s makes the other streams look dead, by design)
-    ref = run_batch(CFG, make_blocks(o, block=99), sp.JC)
+    ref = run_batch(CFG, make_blocks(o, block=len(o["t"])), sp.JC)  # batch: one block per stream
     blocks = make_blocks(o, block=block)
     # permute the order of the three streams within each round
     rounds = [blocks[i:i + 3] for i in range(0, len(blocks), 3)]
     blocks = [r[j] for r in rounds for j in order if j < len(r)]
-    got = run_batch(CFG, _split(blocks, cuts), sp.JC)
+    got = run_batch(CFG, _split(blocks, cuts), sp.JC, streaming=True)
     for name in ("roller_alpha_rad_s2", "mu_corrected", "mu", "slip", "roller_omega_rad_s"):
         np.testing.assert_allclose(_cat(got, name), _cat(ref, name), rtol=0, atol=1e-12, equal_nan=True)
     np.testing.assert_array_equal(_cat(got, "sample_status"), _cat(ref, "sample_status"))
@@ -123,19 +121,19 @@ def test_class_wrapper_equals_pure_function(short_run: dict) -> None:
     blocks = make_blocks(short_run)
     e = Estimator(CFG, sp.JC)
     got = [b for blk in blocks for b in e.step(blk)] + e.flush()
-    ref = run_batch(CFG, blocks, sp.JC)
+    ref = run_batch(CFG, blocks, sp.JC, streaming=True)
     np.testing.assert_allclose(_cat(got, "mu_corrected"), _cat(ref, "mu_corrected"), atol=1e-12,
                                equal_nan=True)
 
 
-def _flags(blocks: list[T.EstimateBlock]) -> np.ndarray:
+def _flags(blocks: list[rt.EstimateBlock]) -> np.ndarray:
     return _cat(blocks, "sample_status")
 
 
 def test_not_calibrated_gives_nan_and_flag(short_run: dict) -> None:
     est = run_batch(CFG, make_blocks(short_run))
     assert np.all(np.isnan(_cat(est, "mu_corrected")))
-    assert np.all(_flags(est) & T.STATUS_NOT_CALIBRATED)
+    assert np.all(_flags(est) & rt.STATUS_NOT_CALIBRATED)
     assert np.all(np.isfinite(_cat(est, "mu")[100:]))
 
 
@@ -151,9 +149,9 @@ def test_gap_duplicate_out_of_order(short_run: dict) -> None:
     flags = _flags(est)
     n = len(short_run["t"])
     assert len(flags) == n  # the 10 missing roller samples are bridged, flagged
-    assert np.all(flags[200:210] & T.STATUS_GAP)
-    assert np.any(flags & T.STATUS_DUPLICATE)
-    assert np.any(flags & T.STATUS_OUT_OF_ORDER) or np.any(flags & T.STATUS_GAP)
+    assert np.all(flags[200:210] & rt.STATUS_GAP)
+    assert np.any(flags & rt.STATUS_DUPLICATE)
+    assert np.any(flags & rt.STATUS_OUT_OF_ORDER) or np.any(flags & rt.STATUS_GAP)
     assert np.all(np.isfinite(_cat(est, "mu_corrected")[300:]))
 
 
@@ -164,7 +162,7 @@ def test_long_gap_restarts_the_filter(short_run: dict) -> None:
     assert len({b.segment for b in est}) == 2
     assert sum(len(b) for b in est) == len(short_run["t"]) - 100
     seg2 = [b for b in est if b.segment == est[-1].segment]
-    assert seg2[0].status & T.STATUS_WARMUP and seg2[0].status & T.STATUS_GAP
+    assert seg2[0].status & rt.STATUS_WARMUP and seg2[0].status & rt.STATUS_GAP
 
 
 def test_nan_inf_negative_and_saturation(short_run: dict) -> None:
@@ -180,10 +178,10 @@ def test_nan_inf_negative_and_saturation(short_run: dict) -> None:
     est = run_batch(CFG, make_blocks(o), sp.JC)
     flags = _flags(est)
     mc = _cat(est, "mu_corrected")
-    assert flags[100] & T.STATUS_INVALID_INPUT and flags[101] & T.STATUS_INVALID_INPUT
+    assert flags[100] & rt.STATUS_INVALID_INPUT and flags[101] & rt.STATUS_INVALID_INPUT
     assert math.isnan(mc[100]) and math.isnan(mc[101])
-    assert flags[150] & T.STATUS_SATURATED
-    assert flags[120] & T.STATUS_NEGATIVE_SPEED
+    assert flags[150] & rt.STATUS_SATURATED
+    assert flags[120] & rt.STATUS_NEGATIVE_SPEED
     assert np.all(np.isfinite(mc[400:]))  # the filter recovers
 
 
@@ -192,7 +190,7 @@ def test_dead_load_cell_times_out(short_run: dict) -> None:
     est = run_batch(CFG, blocks, sp.JC)
     flags = _flags(est)
     assert len(flags) == len(short_run["t"])
-    assert np.all(flags[310:] & T.STATUS_SENSOR_TIMEOUT)
+    assert np.all(flags[310:] & rt.STATUS_SENSOR_TIMEOUT)
     assert np.all(np.isnan(_cat(est, "mu_corrected")[310:]))
 
 
@@ -202,7 +200,7 @@ def test_low_speed_slip_guard() -> None:
     slip = _cat(est, "slip")
     flags = _flags(est)
     slow = _cat(est, "roller_omega_rad_s") <= CFG.min_slip_speed_rad_s
-    assert np.all(np.isnan(slip[slow])) and np.all(flags[slow] & T.STATUS_LOW_SPEED)
+    assert np.all(np.isnan(slip[slow])) and np.all(flags[slow] & rt.STATUS_LOW_SPEED)
 
 
 @settings(max_examples=40, deadline=None)
@@ -216,15 +214,38 @@ def test_garbage_never_crashes(data: list) -> None:
         stamp = 10**9 + stamp_ms * 1_000_000
         vals = np.full(n, v, dtype=np.float64)
         if kind == "presence":
-            blk: object = T.PresenceSample(stamp, bool(first % 2))
+            blk: object = rt.PresenceSample(stamp, bool(first % 2))
         elif kind == "force":
-            blk = T.ForceBlock(stamp, first, 1e-3, vals)
+            blk = rt.ForceBlock(stamp, first, 1e-3, vals)
         else:
             cnt = np.arange(n, dtype=np.int64) * (first % 5)
-            blk = T.SpeedBlock(kind, stamp, first, 1e-3, vals, cnt, 4096)
+            blk = rt.SpeedBlock(kind, stamp, first, 1e-3, vals, cnt, 4096)
         s, est = step(s, blk)  # type: ignore[arg-type]
         for e in est:
             assert len(e.sample_status) == len(e.mu)
             bad = ~np.isfinite(e.mu_corrected)
             assert np.all(e.sample_status[bad] != 0), "a NaN output without a flag"
     s, _ = flush(s)
+
+
+@pytest.mark.parametrize("streaming", [False, True])
+def test_streaming_and_batch_agree_on_bad_input(short_run: dict, streaming: bool) -> None:
+    """Gaps and a dead load cell give the same flags and values in both paths."""
+    blocks = [b for i, b in enumerate(make_blocks(short_run))
+              if i != 3 * 20 and not (i % 3 == 2 and i // 3 >= 45)]
+    a = run_batch(CFG, blocks, sp.JC, streaming=streaming)
+    b = run_batch(CFG, blocks, sp.JC, streaming=not streaming)
+    np.testing.assert_array_equal(_flags(a), _flags(b))
+    np.testing.assert_allclose(_cat(a, "mu_corrected"), _cat(b, "mu_corrected"), atol=1e-12, equal_nan=True)
+
+
+def test_presence_switch_is_time_resolved(short_run: dict) -> None:
+    blocks = make_blocks(short_run)
+    t_on = blocks[0].stamp_ns + 200_000_000  # switch closes at sample 200
+    blocks.insert(0, rt.PresenceSample(t_on, True))
+    blocks.insert(0, rt.PresenceSample(blocks[1].stamp_ns - 1, False))
+    for streaming in (False, True):
+        est = run_batch(CFG, blocks, sp.JC, streaming=streaming)
+        wheel = _cat(est, "wheel_present")
+        idler_fast = np.abs(_cat(est, "idler_omega_rad_s")) > CFG.calib_max_idler_speed_rad_s
+        assert np.all(wheel[200:]) and not np.any(wheel[:200] & ~idler_fast[:200])

@@ -7,7 +7,6 @@ import math
 import numpy as np
 import pytest
 import synth_plant as sp
-
 from rbt_estimator.core.config import EstimatorConfig
 from rbt_estimator.core.errors import IdentificationError
 from rbt_estimator.core.inertia import InertiaSamples, calibrate, identify_jc

@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 import sim_util
 from bag_util import write_sensor_bag
-
 from rbt_estimator.core.store import load_calibration
 from rbt_estimator.offline.estimate_cli import main
 
@@ -79,7 +78,7 @@ def test_calibration_bag_option_and_errors(session, tmp_path: Path) -> None:
     r0 = sim_util.run_sim("paper_spinup_no_wheel", 2)
     cbag = tmp_path / "spin"
     write_sensor_bag(r0, cbag)
-    r, bag = session
+    _r, bag = session
     assert main([str(bag), "--out", str(tmp_path / "o"), "--calibration-bag", str(cbag)]) == 0
     assert _read(tmp_path / "o", "/calibration")[0].valid
     assert main([str(tmp_path / "missing"), "--out", str(tmp_path / "x")]) == 1

@@ -19,8 +19,9 @@ FLOW_WINDOW = 50  # blocks in flight before waiting for the estimates to catch u
 
 
 def _publish_run(probe: Any, r: Any, est: list, t_end_s: float) -> int:
-    from rbt_msgs.msg import ForceSamples, SpeedSamples
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    from rbt_msgs.msg import ForceSamples, SpeedSamples
 
     qos = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=100)
     pubs = {t: probe.node.create_publisher(c, f"{NS}/sensors/{t}", qos) for t, c in
@@ -56,10 +57,11 @@ def _publish_run(probe: Any, r: Any, est: list, t_end_s: float) -> int:
 
 def test_estimates_calibration_service_and_reload(workspace_built: Path, shm_guard: None, node_logs: Path,
                                                   tmp_path: Path) -> None:
-    from rbt_msgs.msg import BrakeEstimate, InertiaCalibration
-    from rbt_msgs.srv import Calibrate
     from rbt_tools.testing import GraphProbe, running, start_node
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+    from rbt_msgs.msg import BrakeEstimate, InertiaCalibration
+    from rbt_msgs.srv import Calibrate
 
     cal_file = tmp_path / "cal.json"
     r = sim_util.run_sim("paper_spinup_no_wheel", 1)
