@@ -1,0 +1,206 @@
+"""Driver configuration: one frozen, validated dataclass, read from the ROS parameter YAML.
+
+All limits of the interlocks live here. Defaults follow the German brake-tester guideline where it
+gives a number (slip switch-off 27 +/- 3 %, minimum roller speed under load 4 km/h for M1/N1); the
+shipped ``config/driver.yaml`` adapts them to the paper's tester (see the comments there).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from rbt_driver.core.errors import ConfigError
+
+KMH = 1.0 / 3.6  # [m/s per km/h]
+#: German guideline: actual slip at switch-off 27 +/- 3 %.
+GUIDELINE_SLIP_CUTOFF = 0.27
+GUIDELINE_SLIP_CUTOFF_MIN = 0.24
+GUIDELINE_SLIP_CUTOFF_MAX = 0.30
+#: German guideline: minimum roller surface speed under load for M1/N1 (2 km/h for other classes).
+GUIDELINE_MIN_SPEED_M1_N1_M_S = 4.0 * KMH
+
+
+@dataclass(frozen=True)
+class FieldSpec:
+    """Unit, description and allowed closed range of one numeric config field (ROS descriptors)."""
+
+    unit: str
+    description: str
+    low: float
+    high: float
+    integer: bool = False
+
+
+FIELD_SPECS: dict[str, FieldSpec] = {
+    "slip_cutoff": FieldSpec("-", "inspection-mode slip switch-off (guideline 27 +/- 3 %)", 0.01, 0.99),
+    "slip_cutoff_min": FieldSpec("-", "lowest slip_cutoff the rule set allows", 0.01, 0.99),
+    "slip_cutoff_max": FieldSpec("-", "highest slip_cutoff the rule set allows", 0.01, 0.99),
+    "slip_confirm_samples": FieldSpec("samples", "consecutive samples above the cut-off that trip it", 1, 1000,
+                                      integer=True),
+    "lockup_slip": FieldSpec("-", "slip at or above which the wheel counts as locked", 0.5, 1.0),
+    "lockup_time_limit_s": FieldSpec("s", "tire-modelling mode: longest allowed lock-up", 0.01, 30.0),
+    "min_roller_surface_speed_under_load_m_s": FieldSpec(
+        "m/s", "roller surface speed below which a loaded test is cut off", 0.0, 10.0),
+    "load_threshold_n": FieldSpec("N", "brake force above which the tester is under load", 0.0, 1.0e6),
+    "min_speed_confirm_s": FieldSpec("s", "time below the minimum speed (under load) that trips it", 0.0, 5.0),
+    "max_test_duration_s": FieldSpec("s", "longest test (TESTING state)", 0.1, 3600.0),
+    "sensor_timeout_s": FieldSpec("s", "a sensor block stream silent this long is a FAULT", 0.005, 60.0),
+    "presence_timeout_s": FieldSpec("s", "the wheel-present switch silent this long is a FAULT", 0.005, 60.0),
+    "estimate_timeout_s": FieldSpec("s", "estimates silent this long during a test is a FAULT", 0.005, 60.0),
+    "steady_window_s": FieldSpec("s", "window of the steady-speed detector", 0.02, 10.0),
+    "steady_accel_tol_rad_s2": FieldSpec("rad/s^2", "|fitted roller acceleration| below which speed is steady",
+                                         1e-6, 1.0e3),
+    "spin_up_timeout_s": FieldSpec("s", "spin-up (with wheel) must reach steady speed within this", 0.1, 600.0),
+    "calibration_timeout_s": FieldSpec("s", "no-wheel calibration run must reach steady speed within this",
+                                       0.1, 600.0),
+    "calibration_settle_s": FieldSpec("s", "motor stays on this long after steady speed (calibration run)",
+                                      0.0, 60.0),
+    "min_calibration_surface_speed_m_s": FieldSpec("m/s", "steady speed of a calibration run must exceed this",
+                                                   0.0, 10.0),
+    "standstill_speed_rad_s": FieldSpec("rad/s", "roller speed below which the rollers are at rest", 0.0, 100.0),
+    "roller_radius_m": FieldSpec("m", "roller radius r_r", 0.01, 2.0),
+    "beta_rad": FieldSpec("rad", "angle between the roller contacts beta (retainer rule mu_p >= sin beta)",
+                          0.01, 3.0),
+    "peak_window_samples": FieldSpec("samples", "moving-average length of the peak detector", 1, 1000,
+                                     integer=True),
+}
+
+
+@dataclass(frozen=True)
+class DriverConfig:
+    """Interlock limits and sequence timing of the cell controller. SI units; slip is [-] (0..1)."""
+
+    slip_cutoff: float = GUIDELINE_SLIP_CUTOFF
+    slip_cutoff_min: float = GUIDELINE_SLIP_CUTOFF_MIN
+    slip_cutoff_max: float = GUIDELINE_SLIP_CUTOFF_MAX
+    slip_confirm_samples: int = 3
+    lockup_slip: float = 0.95
+    lockup_time_limit_s: float = 1.0
+    min_roller_surface_speed_under_load_m_s: float = GUIDELINE_MIN_SPEED_M1_N1_M_S
+    load_threshold_n: float = 500.0
+    min_speed_confirm_s: float = 0.05
+    max_test_duration_s: float = 10.0
+    sensor_timeout_s: float = 0.1
+    presence_timeout_s: float = 0.5
+    estimate_timeout_s: float = 0.25
+    steady_window_s: float = 0.3
+    steady_accel_tol_rad_s2: float = 1.0
+    spin_up_timeout_s: float = 8.0
+    calibration_timeout_s: float = 8.0
+    calibration_settle_s: float = 0.2
+    min_calibration_surface_speed_m_s: float = 0.5
+    standstill_speed_rad_s: float = 0.3
+    roller_radius_m: float = 0.12
+    beta_rad: float = math.radians(58.2)
+    peak_window_samples: int = 5
+    require_calibration_for_tire_modelling: bool = True
+    calibration_requires_standstill: bool = True
+    request_calibration_fit: bool = False  # the estimator fits by itself when CALIBRATING ends
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.name not in FIELD_SPECS:
+                if not isinstance(value, bool):
+                    raise ConfigError(f"{f.name} = {value!r}: must be true or false")
+                continue
+            spec = FIELD_SPECS[f.name]
+            if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(float(value)):
+                raise ConfigError(f"{f.name} = {value!r} is not a finite number "
+                                  f"(allowed [{spec.low:g}, {spec.high:g}] {spec.unit})")
+            if spec.integer and float(value) != int(value):
+                raise ConfigError(f"{f.name} = {value!r} must be an integer in [{spec.low:g}, {spec.high:g}]")
+            if not spec.low <= float(value) <= spec.high:
+                raise ConfigError(f"{f.name} = {value!r} is outside the allowed range "
+                                  f"[{spec.low:g}, {spec.high:g}] {spec.unit}")
+        if self.slip_cutoff_min > self.slip_cutoff_max:
+            raise ConfigError(f"slip_cutoff_min = {self.slip_cutoff_min!r} > slip_cutoff_max = "
+                              f"{self.slip_cutoff_max!r}: the allowed cut-off range is empty")
+        if not self.slip_cutoff_min <= self.slip_cutoff <= self.slip_cutoff_max:
+            raise ConfigError(f"slip_cutoff = {self.slip_cutoff!r} is outside the rule set's range "
+                              f"[{self.slip_cutoff_min:g}, {self.slip_cutoff_max:g}] (German guideline "
+                              f"27 +/- 3 %; widen slip_cutoff_min/max for another rule set)")
+        if self.lockup_slip <= self.slip_cutoff:
+            raise ConfigError(f"lockup_slip = {self.lockup_slip!r} must exceed slip_cutoff = {self.slip_cutoff!r}")
+
+    @property
+    def sin_beta(self) -> float:
+        """sin(beta): a retainer is needed when the tire's peak friction mu_p >= sin(beta) (Eq. 23)."""
+        return math.sin(self.beta_rad)
+
+    def replace(self, **changes: Any) -> DriverConfig:
+        """A validated copy with some fields changed."""
+        values = {f.name: getattr(self, f.name) for f in fields(self)}
+        values.update(changes)
+        return DriverConfig(**values)
+
+
+#: keys of the shared plant parameter file that the driver reads
+_TESTER_KEYS = {"tester.roller_radius_m": "roller_radius_m", "tester.beta_rad": "beta_rad"}
+
+
+def _get(tree: Mapping[str, Any], dotted: str) -> Any:
+    node: Any = tree
+    for part in dotted.split("."):
+        if not isinstance(node, Mapping) or part not in node:
+            return None
+        node = node[part]
+    return node
+
+
+def _unwrap(params: Mapping[str, Any]) -> Mapping[str, Any]:
+    tree: Mapping[str, Any] = params
+    for wrapper in ("/**", "ros__parameters"):
+        inner = tree.get(wrapper) if isinstance(tree, Mapping) else None
+        if isinstance(inner, Mapping):
+            tree = inner
+    return tree
+
+
+def config_from_mapping(*trees: Mapping[str, Any], **overrides: Any) -> DriverConfig:
+    """Build the config from parameter trees (``/**: ros__parameters:`` wrapped or not), later wins.
+
+    Reads ``tester.roller_radius_m`` and ``tester.beta_rad`` (shared with the plant and the
+    estimator) and every ``driver.<field>`` key. Unknown ``driver.*`` keys are an error (typos in a
+    safety limit must not pass silently).
+    """
+    names = {f.name for f in fields(DriverConfig)}
+    values: dict[str, Any] = {}
+    for raw in trees:
+        tree = _unwrap(raw)
+        for key, name in _TESTER_KEYS.items():
+            v = _get(tree, key)
+            if v is not None:
+                values[name] = float(v)
+        drv = _get(tree, "driver")
+        if drv is None:
+            continue
+        if not isinstance(drv, Mapping):
+            raise ConfigError(f"driver = {drv!r}: must be a mapping of driver parameters")
+        for k, v in drv.items():
+            if k not in names:
+                raise ConfigError(f"driver.{k}: unknown driver parameter (known: {', '.join(sorted(names))})")
+            values[k] = v
+    values.update(overrides)
+    return DriverConfig(**values)
+
+
+def load_config(*paths: str | Path, **overrides: Any) -> DriverConfig:
+    """Read parameter YAML files (e.g. the plant's paper_table1.yaml and driver.yaml), later wins."""
+    trees: list[Mapping[str, Any]] = []
+    for path in paths:
+        try:
+            text = Path(path).read_text(encoding="utf-8")
+        except OSError as exc:
+            raise ConfigError(f"cannot read parameter file {path}: {exc}") from exc
+        data = yaml.safe_load(text)
+        if not isinstance(data, Mapping):
+            raise ConfigError(f"parameter file {path} does not hold a mapping")
+        trees.append(data)
+    return config_from_mapping(*trees, **overrides)

@@ -1,0 +1,498 @@
+"""The cell controller: a pure state machine ``step(config, state, event) -> (state, actions)``.
+
+The node turns messages, service calls and a watchdog timer into events (``core.types``) and
+executes the returned actions (motor command first, then ``cell/state``, results, replies), so all
+decisions are here and are unit-tested without ROS. Every check runs on the event that carries the
+offending data (the estimate or sensor block), not on a slow timer; the timer only detects silence.
+
+Rules (see the package README for the table):
+
+* The motor runs only with a wheel on the rollers (SPINNING_UP, READY, TESTING), except the explicit
+  no-wheel calibration run (CALIBRATING), which is refused while a wheel is detected and aborted
+  (FAULT) if one appears.
+* A start request spins the rollers up, waits for steady speed (READY) and starts the test
+  (TESTING). The test ends (motor off, STOPPED, a result) on: the slip cut-off (inspection mode),
+  the lock-up time limit (tire-modelling mode), the roller speed under load below the minimum,
+  the maximum test duration, or a stop request.
+* FAULT (motor off, result if a test was running): the wheel leaving the rollers during a test, a
+  sensor stream silent for ``sensor_timeout_s`` (the switch: ``presence_timeout_s``; estimates
+  during a test: ``estimate_timeout_s``), a wheel during calibration, no steady speed in time.
+* EMERGENCY_STOP from the e-stop topic or service, from any state. FAULT and EMERGENCY_STOP need a
+  reset (refused while the cause persists: silent sensors, e-stop button still pressed).
+* Retainer warning when the tire's peak friction mu_p (mu_tire, averaged) reaches sin(beta)
+  (paper Eq. 23): published with the state and in the result; the test goes on.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from rbt_driver.core.config import DriverConfig
+from rbt_driver.core.detectors import PeakTracker, SteadyWindow
+from rbt_driver.core.types import (
+    MOTOR_ON_STATES,
+    SENSOR_STREAMS,
+    Action,
+    CalibrateCmd,
+    CalibrationObs,
+    Cell,
+    EstimateObs,
+    EStopCmd,
+    Event,
+    ForceObs,
+    Mode,
+    MotorAction,
+    PresenceObs,
+    ReplyAction,
+    RequestCalibrationFit,
+    ResetCmd,
+    ResultAction,
+    SpeedObs,
+    StartTestCmd,
+    StateAction,
+    StopCmd,
+    Stream,
+    TestResult,
+    Tick,
+    WarnAction,
+)
+
+_S = 1_000_000_000
+
+
+@dataclass(frozen=True)
+class Liveness:
+    """Receive time of the last message of each stream (None: never seen)."""
+
+    last_ns: tuple[tuple[Stream, int], ...] = ()
+
+    def get(self, stream: Stream) -> int | None:
+        for s, t in self.last_ns:
+            if s is stream:
+                return t
+        return None
+
+    def seen(self, stream: Stream, t_ns: int) -> Liveness:
+        return Liveness((*((s, t) for s, t in self.last_ns if s is not stream), (stream, t_ns)))
+
+
+@dataclass(frozen=True)
+class TestRun:
+    """A running test."""
+
+    __test__ = False
+
+    test_id: str
+    mode: Mode
+    start_ns: int
+    tracker: PeakTracker
+    slip_over: int = 0  # consecutive samples at or above the cut-off
+    lockup_since_ns: int | None = None
+    low_speed_since_ns: int | None = None
+    min_surface_speed_m_s: float = math.nan  # lowest roller surface speed while under load
+    retainer_warned: bool = False
+    last_estimate_ns: int | None = None
+
+
+@dataclass(frozen=True)
+class DriverState:
+    cell: Cell = Cell.WAITING_FOR_WHEEL
+    reason: str = "driver started"
+    wheel_present: bool | None = None  # None until the switch reported
+    motor_on: bool = False
+    entered_ns: int = 0  # when the current state was entered
+    live: Liveness = field(default_factory=Liveness)
+    roller_omega_rad_s: float = math.nan  # last roller block mean
+    steady: SteadyWindow = field(default_factory=SteadyWindow)
+    steady_since_ns: int | None = None  # calibration run: steady speed reached at
+    pending: StartTestCmd | None = None  # test to start once the rollers are steady
+    test: TestRun | None = None
+    last_test_id: str = ""
+    tests_started: int = 0
+    calibration: CalibrationObs | None = None
+    awaiting_fit: bool = False
+    estop_button: bool = False  # the e-stop topic's last value
+
+
+def initial_state(t_ns: int = 0) -> DriverState:
+    return DriverState(entered_ns=t_ns)
+
+
+# ----------------------------------------------------------------------------- helpers
+def _publish(s: DriverState) -> StateAction:
+    tid = s.test.test_id if s.test is not None else (s.pending.test_id if s.pending is not None else s.last_test_id)
+    return StateAction(s.cell, s.reason, bool(s.wheel_present), s.motor_on, tid)
+
+
+def _go(s: DriverState, cell: Cell, reason: str, t_ns: int, out: list[Action]) -> DriverState:
+    """Transition (motor command first when the motor state changes, then the state publication)."""
+    motor = cell in MOTOR_ON_STATES
+    if motor != s.motor_on:
+        out.append(MotorAction(motor, reason))
+    if cell in (Cell.SPINNING_UP, Cell.CALIBRATING) and s.cell != cell:
+        s = replace(s, steady=SteadyWindow(), steady_since_ns=None)
+    if cell not in (Cell.SPINNING_UP, Cell.READY):
+        s = replace(s, pending=None)
+    s = replace(s, cell=cell, reason=reason, motor_on=motor, entered_ns=t_ns)
+    out.append(_publish(s))
+    return s
+
+
+def _idle_cell(s: DriverState) -> Cell:
+    return Cell.IDLE if s.wheel_present else Cell.WAITING_FOR_WHEEL
+
+
+def _dead_streams(cfg: DriverConfig, s: DriverState, t_ns: int) -> list[str]:
+    """Streams that were seen and then went silent (never-seen streams are 'missing', not dead)."""
+    dead = []
+    for st in SENSOR_STREAMS:
+        last = s.live.get(st)
+        limit = cfg.presence_timeout_s if st is Stream.PRESENCE else cfg.sensor_timeout_s
+        if last is not None and t_ns - last > round(limit * _S):
+            dead.append(f"{st.value} silent for {(t_ns - last) / _S * 1e3:.0f} ms > {limit * 1e3:.0f} ms")
+    if s.cell is Cell.TESTING and s.test is not None:
+        last_e = s.test.last_estimate_ns if s.test.last_estimate_ns is not None else s.test.start_ns
+        if t_ns - last_e > round(cfg.estimate_timeout_s * _S):
+            dead.append(f"estimate silent for {(t_ns - last_e) / _S * 1e3:.0f} ms > "
+                        f"{cfg.estimate_timeout_s * 1e3:.0f} ms")
+    return dead
+
+
+def _not_alive(cfg: DriverConfig, s: DriverState, t_ns: int) -> list[str]:
+    """Sensor streams that are missing or dead (commands that start the motor are refused)."""
+    bad = [f"{st.value} never received" for st in SENSOR_STREAMS if s.live.get(st) is None]
+    return bad + _dead_streams(cfg, s, t_ns)
+
+
+def _end_test(s: DriverState, t_ns: int, cell: Cell, reason: str, out: list[Action]) -> DriverState:
+    """Motor off, publish the result and the transition."""
+    run = s.test
+    if run is not None:
+        tr = run.tracker
+        out_res = TestResult(
+            test_id=run.test_id, mode=run.mode, start_ns=run.start_ns, end_ns=t_ns,
+            peak_brake_force_n=tr.peak_brake_force_n, peak_brake_force_corrected_n=tr.peak_brake_force_corrected_n,
+            peak_efficiency=tr.peak_mu, peak_efficiency_corrected=tr.peak_mu_corrected,
+            slip_at_peak=tr.reported_slip_at_peak, peak_mu_tire=tr.peak_mu_tire, max_slip=tr.max_slip,
+            min_roller_surface_speed_m_s=run.min_surface_speed_m_s, cutoff_reason=reason,
+            retainer_warning=run.retainer_warned, samples=tr.samples)
+        s = replace(s, test=None, last_test_id=run.test_id)
+        s = _go(s, cell, reason, t_ns, out)
+        out.append(ResultAction(out_res))
+        return s
+    return _go(s, cell, reason, t_ns, out)
+
+
+def _stop_everything(s: DriverState, t_ns: int, cell: Cell, reason: str, out: list[Action]) -> DriverState:
+    """Go to FAULT / EMERGENCY_STOP / STOPPED from any state (ends a running test)."""
+    s = replace(s, awaiting_fit=False)
+    return _end_test(s, t_ns, cell, reason, out)
+
+
+# ----------------------------------------------------------------------------- checks
+def _check_silence(cfg: DriverConfig, s: DriverState, t_ns: int, out: list[Action]) -> DriverState:
+    if s.cell in (Cell.FAULT, Cell.EMERGENCY_STOP):
+        return s
+    dead = _dead_streams(cfg, s, t_ns)
+    if dead:
+        return _stop_everything(s, t_ns, Cell.FAULT, "sensor timeout: " + "; ".join(dead), out)
+    return s
+
+
+def _check_durations(cfg: DriverConfig, s: DriverState, t_ns: int, out: list[Action]) -> DriverState:
+    elapsed_s = (t_ns - s.entered_ns) / _S
+    if s.cell is Cell.TESTING and s.test is not None and (t_ns - s.test.start_ns) / _S >= cfg.max_test_duration_s:
+        return _end_test(s, t_ns, Cell.STOPPED,
+                         f"maximum test duration {cfg.max_test_duration_s:g} s reached", out)
+    if s.cell is Cell.SPINNING_UP and elapsed_s >= cfg.spin_up_timeout_s:
+        return _stop_everything(s, t_ns, Cell.FAULT,
+                                f"spin-up: no steady roller speed within {cfg.spin_up_timeout_s:g} s", out)
+    if s.cell is Cell.CALIBRATING and s.steady_since_ns is None and elapsed_s >= cfg.calibration_timeout_s:
+        return _stop_everything(s, t_ns, Cell.FAULT,
+                                f"calibration run: no steady roller speed within {cfg.calibration_timeout_s:g} s",
+                                out)
+    return s
+
+
+def _start_test_now(s: DriverState, cmd: StartTestCmd, t_ns: int, cfg: DriverConfig,
+                    out: list[Action]) -> DriverState:
+    run = TestRun(test_id=cmd.test_id, mode=cmd.mode, start_ns=t_ns, tracker=PeakTracker(cfg.peak_window_samples))
+    s = replace(s, test=run, pending=None)
+    mode = "tire-modelling" if cmd.mode is Mode.TIRE_MODELLING else "inspection"
+    return _go(s, Cell.TESTING, f"test {cmd.test_id} started ({mode} mode)", t_ns, out)
+
+
+def _on_roller(cfg: DriverConfig, s: DriverState, ev: SpeedObs, out: list[Action]) -> DriverState:
+    s = replace(s, roller_omega_rad_s=ev.omega_mean_rad_s)
+    if s.cell not in (Cell.SPINNING_UP, Cell.CALIBRATING):
+        return s
+    s = replace(s, steady=s.steady.add(ev.t_ns, ev.omega_mean_rad_s, cfg.steady_window_s))
+    rr = cfg.roller_radius_m
+    if s.cell is Cell.SPINNING_UP:
+        min_w = cfg.min_roller_surface_speed_under_load_m_s / rr
+        if s.steady.steady(cfg.steady_window_s, cfg.steady_accel_tol_rad_s2, min_w):
+            w = s.steady.mean_rad_s()
+            s = _go(s, Cell.READY, f"steady roller speed {w:.2f} rad/s ({w * rr * 3.6:.2f} km/h)", ev.t_ns, out)
+            if s.pending is not None:
+                s = _start_test_now(s, s.pending, ev.t_ns, cfg, out)
+        return s
+    # calibration run
+    if s.steady_since_ns is None:
+        min_w = cfg.min_calibration_surface_speed_m_s / rr
+        if s.steady.steady(cfg.steady_window_s, cfg.steady_accel_tol_rad_s2, min_w):
+            s = replace(s, steady_since_ns=ev.t_ns)
+    if s.steady_since_ns is not None and ev.t_ns - s.steady_since_ns >= round(cfg.calibration_settle_s * _S):
+        w = s.steady.mean_rad_s()
+        run_start = s.entered_ns
+        s = _go(s, Cell.STOPPED, f"calibration run complete: steady {w:.2f} rad/s after "
+                f"{(s.steady_since_ns - run_start) / _S:.2f} s", ev.t_ns, out)
+        s = replace(s, awaiting_fit=True)
+        if cfg.request_calibration_fit:
+            out.append(RequestCalibrationFit(run_start, ev.t_ns))
+    return s
+
+
+def _on_presence(cfg: DriverConfig, s: DriverState, ev: PresenceObs, out: list[Action]) -> DriverState:
+    if s.wheel_present is not None and ev.present == s.wheel_present:
+        return s
+    first = s.wheel_present is None
+    s = replace(s, wheel_present=ev.present)
+    t = ev.t_ns
+    what = "wheel detected on the rollers" if ev.present else "wheel left the rollers"
+    if first and not ev.present:
+        what = "no wheel on the rollers"
+    c = s.cell
+    if c in (Cell.IDLE, Cell.WAITING_FOR_WHEEL, Cell.STOPPED):
+        return _go(s, _idle_cell(s), what, t, out)
+    if c is Cell.CALIBRATING and ev.present:
+        return _stop_everything(s, t, Cell.FAULT, "wheel detected during the no-wheel calibration run: "
+                                "calibration aborted, motor off", out)
+    if c in (Cell.SPINNING_UP, Cell.READY) and not ev.present:
+        return _go(s, Cell.WAITING_FOR_WHEEL, what + ": motor off", t, out)
+    if c is Cell.TESTING and not ev.present:
+        tid = s.test.test_id if s.test is not None else ""
+        return _end_test(s, t, Cell.FAULT, f"wheel left the rollers during test {tid}: test aborted, "
+                         "motor off", out)
+    # FAULT / EMERGENCY_STOP (or a state where the flag changes nothing): republish the flag
+    out.append(_publish(s))
+    return s
+
+
+def _on_estimate(cfg: DriverConfig, s: DriverState, ev: EstimateObs, out: list[Action]) -> DriverState:
+    if s.cell is not Cell.TESTING or s.test is None:
+        return s
+    run = replace(s.test, last_estimate_ns=ev.t_ns, tracker=s.test.tracker.update(ev))
+    n = len(ev)
+    rr = cfg.roller_radius_m
+    period_ns = ev.sample_period_s * _S
+    omega = ev.roller_omega_rad_s if ev.roller_omega_rad_s.shape[0] == n else np.full(n, s.roller_omega_rad_s)
+    slip_l = ev.slip.tolist()
+    bf_l = ev.brake_force_n.tolist()
+    om_l = omega.tolist()
+    cutoff = cfg.slip_cutoff
+    over = run.slip_over
+    lock_since = run.lockup_since_ns
+    low_since = run.low_speed_since_ns
+    vmin = run.min_surface_speed_m_s
+    reason = ""
+    for i in range(n):
+        ti = ev.stamp_ns + round(i * period_ns)
+        sl = slip_l[i]
+        if run.mode is Mode.INSPECTION and math.isfinite(sl):
+            over = over + 1 if sl >= cutoff else 0
+            if over >= cfg.slip_confirm_samples:
+                reason = f"slip cut-off {sl * 100:.1f} % >= {cutoff * 100:.1f} %"
+                break
+        if run.mode is Mode.TIRE_MODELLING and math.isfinite(sl):
+            if sl >= cfg.lockup_slip:
+                lock_since = ti if lock_since is None else lock_since
+                if ti - lock_since >= round(cfg.lockup_time_limit_s * _S):
+                    reason = (f"lock-up time limit {cfg.lockup_time_limit_s:g} s reached "
+                              f"(slip {sl * 100:.1f} %)")
+                    break
+            else:
+                lock_since = None
+        bf = bf_l[i]
+        v = om_l[i] * rr
+        if math.isfinite(bf) and bf >= cfg.load_threshold_n and math.isfinite(v):
+            vmin = v if not math.isfinite(vmin) else min(vmin, v)
+            if v < cfg.min_roller_surface_speed_under_load_m_s:
+                low_since = ti if low_since is None else low_since
+                if ti - low_since >= round(cfg.min_speed_confirm_s * _S):
+                    reason = (f"roller speed {v * 3.6:.2f} km/h under load below the minimum "
+                              f"{cfg.min_roller_surface_speed_under_load_m_s * 3.6:.2f} km/h")
+                    break
+            else:
+                low_since = None
+        elif math.isfinite(v):
+            low_since = None
+    run = replace(run, slip_over=over, lockup_since_ns=lock_since, low_speed_since_ns=low_since,
+                  min_surface_speed_m_s=vmin)
+    mu_p = run.tracker.peak_mu_tire
+    if not run.retainer_warned and math.isfinite(mu_p) and mu_p >= cfg.sin_beta:
+        run = replace(run, retainer_warned=True)
+        msg = (f"retainer warning: tire peak friction mu_p = {mu_p:.3f} >= sin(beta) = {cfg.sin_beta:.3f}: "
+               "the vehicle may move backwards, chock the non-tested wheel")
+        s = replace(s, test=run, reason=msg)
+        out.append(WarnAction(msg))
+        out.append(_publish(s))
+    s = replace(s, test=run)
+    if reason:
+        return _end_test(s, ev.t_ns, Cell.STOPPED, reason, out)
+    return s
+
+
+def _on_calibration(s: DriverState, ev: CalibrationObs, out: list[Action]) -> DriverState:
+    s = replace(s, calibration=ev if ev.valid or s.calibration is None or not s.calibration.valid else s.calibration)
+    if s.awaiting_fit:
+        verdict = "valid" if ev.valid else "INVALID"
+        s = replace(s, awaiting_fit=False,
+                    reason=f"calibration {verdict}: Jc = {ev.inertia_jc_kg_m2:.4f} kg m^2 ({ev.message})")
+        out.append(_publish(s))
+    return s
+
+
+# ----------------------------------------------------------------------------- commands
+def _refuse(s: DriverState, msg: str, out: list[Action]) -> DriverState:
+    out.append(ReplyAction(False, msg))
+    return s
+
+
+def _on_calibrate(cfg: DriverConfig, s: DriverState, ev: CalibrateCmd, out: list[Action]) -> DriverState:
+    t = ev.t_ns
+    if s.cell in (Cell.FAULT, Cell.EMERGENCY_STOP):
+        return _refuse(s, f"calibration refused: cell in {s.cell.name} ({s.reason}); reset first", out)
+    if s.cell not in (Cell.IDLE, Cell.WAITING_FOR_WHEEL, Cell.STOPPED):
+        return _refuse(s, f"calibration refused: cell busy ({s.cell.name})", out)
+    if s.wheel_present is None:
+        return _refuse(s, "calibration refused: the wheel-present switch has not reported yet", out)
+    if s.wheel_present:
+        return _refuse(s, "calibration refused: a wheel is detected on the rollers (the calibration run is "
+                       "a no-wheel run; remove the wheel)", out)
+    bad = _not_alive(cfg, s, t)
+    if bad:
+        return _refuse(s, "calibration refused: sensors not alive: " + "; ".join(bad), out)
+    if cfg.calibration_requires_standstill and not abs(s.roller_omega_rad_s) <= cfg.standstill_speed_rad_s:
+        return _refuse(s, f"calibration refused: rollers turning at {s.roller_omega_rad_s:.2f} rad/s; the run "
+                       f"starts from rest (< {cfg.standstill_speed_rad_s:g} rad/s)", out)
+    s = _go(s, Cell.CALIBRATING, "no-wheel calibration run: motor on", t, out)
+    out.append(ReplyAction(True, "calibration run started"))
+    return s
+
+
+def _on_start(cfg: DriverConfig, s: DriverState, ev: StartTestCmd, out: list[Action]) -> DriverState:
+    t = ev.t_ns
+    if s.cell in (Cell.FAULT, Cell.EMERGENCY_STOP):
+        return _refuse(s, f"test refused: cell in {s.cell.name} ({s.reason}); reset first", out)
+    if not s.wheel_present:
+        return _refuse(s, "test refused: no wheel on the rollers (the motor runs only with a wheel present)", out)
+    if s.cell not in (Cell.IDLE, Cell.STOPPED, Cell.READY):
+        return _refuse(s, f"test refused: cell busy ({s.cell.name})", out)
+    if (ev.mode is Mode.TIRE_MODELLING and cfg.require_calibration_for_tire_modelling
+            and (s.calibration is None or not s.calibration.valid)):
+        return _refuse(s, "test refused: tire-modelling mode needs a valid inertia calibration (run calibrate "
+                       "without the wheel first)", out)
+    bad = _not_alive(cfg, s, t)
+    if bad:
+        return _refuse(s, "test refused: sensors not alive: " + "; ".join(bad), out)
+    tid = ev.test_id or f"test-{s.tests_started + 1:03d}"
+    cmd = replace(ev, test_id=tid)
+    s = replace(s, tests_started=s.tests_started + 1)
+    if s.cell is Cell.READY:
+        s = _start_test_now(s, cmd, t, cfg, out)
+    else:
+        s = replace(s, pending=cmd)
+        s = _go(s, Cell.SPINNING_UP, f"spin-up for test {tid}: motor on", t, out)
+    out.append(ReplyAction(True, f"test {tid} accepted"))
+    return s
+
+
+def _on_stop(cfg: DriverConfig, s: DriverState, ev: StopCmd, out: list[Action]) -> DriverState:
+    if s.cell in MOTOR_ON_STATES:
+        s = _stop_everything(s, ev.t_ns, Cell.STOPPED, ev.reason, out)
+        out.append(ReplyAction(True, "stopped"))
+        return s
+    out.append(ReplyAction(True, f"nothing to stop ({s.cell.name})"))
+    return s
+
+
+def _on_estop(cfg: DriverConfig, s: DriverState, ev: EStopCmd, out: list[Action]) -> DriverState:
+    if ev.source == "topic":
+        s = replace(s, estop_button=ev.active)
+    if not ev.active:
+        out.append(ReplyAction(True, "e-stop released (reset to leave EMERGENCY_STOP)"))
+        return s
+    if s.cell is not Cell.EMERGENCY_STOP:
+        s = _stop_everything(s, ev.t_ns, Cell.EMERGENCY_STOP, f"emergency stop ({ev.source}): motor off", out)
+    out.append(ReplyAction(True, "emergency stop"))
+    return s
+
+
+def _on_reset(cfg: DriverConfig, s: DriverState, ev: ResetCmd, out: list[Action]) -> DriverState:
+    if s.cell not in (Cell.FAULT, Cell.EMERGENCY_STOP):
+        out.append(ReplyAction(True, f"nothing to reset ({s.cell.name})"))
+        return s
+    if s.cell is Cell.EMERGENCY_STOP and s.estop_button:
+        return _refuse(s, "reset refused: the e-stop button is still pressed", out)
+    bad = _not_alive(cfg, replace(s, cell=Cell.IDLE), ev.t_ns)
+    if bad:
+        return _refuse(s, "reset refused: sensors not alive: " + "; ".join(bad), out)
+    s = _go(s, _idle_cell(s), f"reset from {s.cell.name}", ev.t_ns, out)
+    out.append(ReplyAction(True, "reset"))
+    return s
+
+
+# ----------------------------------------------------------------------------- step
+_EVENT_TYPES = (SpeedObs, ForceObs, PresenceObs, EstimateObs, CalibrationObs, Tick, CalibrateCmd, StartTestCmd,
+                StopCmd, EStopCmd, ResetCmd)
+
+def step(cfg: DriverConfig, s: DriverState, ev: Event) -> tuple[DriverState, list[Action]]:
+    """Advance the machine by one event; returns the new state and the actions to execute in order."""
+    out: list[Action] = []
+    if not isinstance(ev, _EVENT_TYPES):
+        raise TypeError(f"unknown driver event {type(ev).__name__}")
+    t = ev.t_ns
+    if isinstance(ev, SpeedObs):
+        s = replace(s, live=s.live.seen(ev.stream, t))
+    elif isinstance(ev, ForceObs):
+        s = replace(s, live=s.live.seen(Stream.LOAD_CELL, t))
+    elif isinstance(ev, PresenceObs):
+        s = replace(s, live=s.live.seen(Stream.PRESENCE, t))
+    # silence of the other streams first: a command after a dead sensor meets a FAULT
+    s = _check_silence(cfg, s, t, out)
+    if isinstance(ev, SpeedObs):
+        if ev.stream is Stream.ROLLER:
+            s = _on_roller(cfg, s, ev, out)
+    elif isinstance(ev, PresenceObs):
+        s = _on_presence(cfg, s, ev, out)
+    elif isinstance(ev, EstimateObs):
+        s = _on_estimate(cfg, s, ev, out)
+    elif isinstance(ev, CalibrationObs):
+        s = _on_calibration(s, ev, out)
+    elif isinstance(ev, CalibrateCmd):
+        s = _on_calibrate(cfg, s, ev, out)
+    elif isinstance(ev, StartTestCmd):
+        s = _on_start(cfg, s, ev, out)
+    elif isinstance(ev, StopCmd):
+        s = _on_stop(cfg, s, ev, out)
+    elif isinstance(ev, EStopCmd):
+        s = _on_estop(cfg, s, ev, out)
+    elif isinstance(ev, ResetCmd):
+        s = _on_reset(cfg, s, ev, out)
+    s = _check_durations(cfg, s, t, out)
+    return s, out
+
+
+class Driver:
+    """Stateful wrapper: ``Driver(config).step(event) -> actions``."""
+
+    def __init__(self, config: DriverConfig, t_ns: int = 0) -> None:
+        self.config = config
+        self.state = initial_state(t_ns)
+
+    def step(self, event: Event) -> list[Action]:
+        self.state, actions = step(self.config, self.state, event)
+        return actions

@@ -1,0 +1,220 @@
+"""States, events and actions of the cell controller (plain dataclasses, no ROS types).
+
+Times are integer nanoseconds on the driver's clock (``t_ns``: when the node received the message
+or the timer fired); sample times inside an estimate block are ``stamp_ns + i * period``.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+
+FloatArray = npt.NDArray[np.float64]
+_EMPTY = np.zeros(0)
+
+
+class Cell(enum.IntEnum):
+    """Cell states; the values are the constants of rbt_msgs/msg/CellState."""
+
+    IDLE = 0  # motor off, wheel on the rollers
+    WAITING_FOR_WHEEL = 1  # motor off, no wheel
+    SPINNING_UP = 2  # motor on with the wheel, waiting for steady speed
+    READY = 3  # steady speed with the wheel
+    CALIBRATING = 4  # no-wheel calibration run (motor on without a wheel)
+    TESTING = 5  # brake test running
+    STOPPED = 6  # a run or test ended normally, motor off
+    FAULT = 7  # an interlock tripped, motor off, needs reset
+    EMERGENCY_STOP = 8  # e-stop, motor off, needs release + reset
+
+
+MOTOR_ON_STATES = frozenset({Cell.SPINNING_UP, Cell.READY, Cell.CALIBRATING, Cell.TESTING})
+
+
+class Mode(enum.IntEnum):
+    """Test modes; the values are the constants of rbt_msgs/srv/StartTest."""
+
+    INSPECTION = 0  # slip cut-off active
+    TIRE_MODELLING = 1  # lock-up allowed for lockup_time_limit_s
+
+
+class Stream(enum.Enum):
+    ROLLER = "roller_speed"
+    IDLER = "idler_speed"
+    LOAD_CELL = "load_cell"
+    PRESENCE = "wheel_present"
+    ESTIMATE = "estimate"
+
+
+SENSOR_STREAMS = (Stream.ROLLER, Stream.IDLER, Stream.LOAD_CELL, Stream.PRESENCE)
+
+
+# ----------------------------------------------------------------------------- events
+@dataclass(frozen=True)
+class SpeedObs:
+    """One block of a speed sensor, reduced to its mean speed."""
+
+    t_ns: int
+    stream: Stream  # ROLLER or IDLER
+    omega_mean_rad_s: float
+
+
+@dataclass(frozen=True)
+class ForceObs:
+    """One load-cell block (the driver needs its liveness only)."""
+
+    t_ns: int
+
+
+@dataclass(frozen=True)
+class PresenceObs:
+    t_ns: int
+    present: bool
+
+
+@dataclass(frozen=True)
+class EstimateObs:
+    """One estimator block (arrays of equal length, one entry per sample)."""
+
+    t_ns: int
+    stamp_ns: int
+    sample_period_s: float
+    slip: FloatArray
+    brake_force_n: FloatArray
+    brake_force_corrected_n: FloatArray
+    mu: FloatArray
+    mu_corrected: FloatArray
+    mu_tire: FloatArray
+    roller_omega_rad_s: FloatArray = field(default_factory=lambda: _EMPTY)  # empty: use the sensor's
+
+    def __len__(self) -> int:
+        return int(self.slip.shape[0])
+
+
+@dataclass(frozen=True)
+class CalibrationObs:
+    """An InertiaCalibration record (from the ``calibration`` topic or the calibrate service)."""
+
+    t_ns: int
+    valid: bool
+    inertia_jc_kg_m2: float
+    message: str
+
+
+@dataclass(frozen=True)
+class Tick:
+    """Watchdog timer."""
+
+    t_ns: int
+
+
+@dataclass(frozen=True)
+class CalibrateCmd:
+    t_ns: int
+
+
+@dataclass(frozen=True)
+class StartTestCmd:
+    t_ns: int
+    test_id: str
+    mode: Mode
+
+
+@dataclass(frozen=True)
+class StopCmd:
+    t_ns: int
+    reason: str = "stop requested"
+
+
+@dataclass(frozen=True)
+class EStopCmd:
+    """E-stop: ``active`` True presses it (topic or service), False releases the topic's button."""
+
+    t_ns: int
+    active: bool
+    source: str = "service"
+
+
+@dataclass(frozen=True)
+class ResetCmd:
+    t_ns: int
+
+
+Command = CalibrateCmd | StartTestCmd | StopCmd | EStopCmd | ResetCmd
+Event = SpeedObs | ForceObs | PresenceObs | EstimateObs | CalibrationObs | Tick | Command
+
+
+# ----------------------------------------------------------------------------- actions
+@dataclass(frozen=True)
+class MotorAction:
+    enable: bool
+    reason: str
+
+
+@dataclass(frozen=True)
+class StateAction:
+    """Publish cell/state (on every transition, and when the wheel flag or a warning changes)."""
+
+    state: Cell
+    reason: str
+    wheel_present: bool
+    motor_on: bool
+    test_id: str
+
+
+@dataclass(frozen=True)
+class TestResult:
+    """Result of one test (published on test/result)."""
+
+    __test__ = False  # not a pytest test class
+
+    test_id: str
+    mode: Mode
+    start_ns: int
+    end_ns: int
+    peak_brake_force_n: float
+    peak_brake_force_corrected_n: float
+    peak_efficiency: float
+    peak_efficiency_corrected: float
+    slip_at_peak: float
+    peak_mu_tire: float
+    max_slip: float
+    min_roller_surface_speed_m_s: float
+    cutoff_reason: str
+    retainer_warning: bool
+    samples: int
+
+    @property
+    def duration_s(self) -> float:
+        return (self.end_ns - self.start_ns) * 1e-9
+
+
+@dataclass(frozen=True)
+class ResultAction:
+    result: TestResult
+
+
+@dataclass(frozen=True)
+class ReplyAction:
+    """Answer to a command event."""
+
+    accepted: bool
+    message: str
+
+
+@dataclass(frozen=True)
+class RequestCalibrationFit:
+    """Ask the estimator to fit Jc on the calibration run that just ended."""
+
+    run_start_ns: int
+    run_end_ns: int
+
+
+@dataclass(frozen=True)
+class WarnAction:
+    message: str
+
+
+Action = MotorAction | StateAction | ResultAction | ReplyAction | RequestCalibrationFit | WarnAction
