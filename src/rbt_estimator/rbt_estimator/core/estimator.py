@@ -21,7 +21,7 @@ import functools
 import itertools
 import math
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 import numpy.typing as npt
@@ -667,3 +667,25 @@ def inertia_samples(blocks: Sequence[EstimateBlock], config: EstimatorConfig) ->
     return InertiaSamples(dt, np.concatenate([b.roller_angle_rad for b in blocks]) if blocks else _EMPTY_F,
                           np.concatenate([b.load_torque_nm for b in blocks]) if blocks else _EMPTY_F,
                           ~wheel & ~sat & ~bad, wheel, sat)
+
+
+def split_blocks(blocks: Sequence[EstimateBlock], size: int) -> list[EstimateBlock]:
+    """Re-cut estimate blocks into pieces of `size` samples aligned on first_index % size == 0
+    (the offline tool publishes blocks shaped like the live node's)."""
+    if size <= 0:
+        raise InputError(f"block size {size} must be > 0")
+    out: list[EstimateBlock] = []
+    array_fields = [f for f in fields(EstimateBlock) if isinstance(getattr(blocks[0], f.name), np.ndarray)] \
+        if blocks else []
+    period_ns = 0.0
+    for b in blocks:
+        period_ns = b.sample_period_s * _NS
+        n = len(b)
+        a = 0
+        while a < n:
+            c = min(n, a + size - ((b.first_index + a) % size))
+            sl = slice(a, c)
+            out.append(replace(b, stamp_ns=b.stamp_ns + round(a * period_ns), first_index=b.first_index + a,
+                               **{f.name: getattr(b, f.name)[sl] for f in array_fields}))
+            a = c
+    return out

@@ -23,7 +23,7 @@ from typing import Any
 
 from rbt_estimator.core.config import EstimatorConfig, load_config
 from rbt_estimator.core.errors import EstimatorError, InputError
-from rbt_estimator.core.estimator import inertia_samples, reestimate, run_batch
+from rbt_estimator.core.estimator import inertia_samples, reestimate, run_batch, split_blocks
 from rbt_estimator.core.inertia import calibrate
 from rbt_estimator.core.store import load_calibration, save_calibration
 from rbt_estimator.core.types import IDLER, ROLLER, CalibrationRecord, EstimateBlock
@@ -84,13 +84,15 @@ def _check_topics(bag: Any, path: str) -> None:
         raise InputError(f"{path} has no {', '.join(missing)} topic (it has {sorted(bag.topics())})")
 
 
-def run_bag(path: str, config: EstimatorConfig) -> list[EstimateBlock]:
-    """The causal core over a bag's sensor topics (Jc unknown)."""
+def run_bag(path: str, config: EstimatorConfig) -> tuple[list[EstimateBlock], int]:
+    """The causal core over a bag's sensor topics (Jc unknown); also the roller block size."""
     from rbt_bag.reader import open_bag
 
     with open_bag(path) as bag:
         _check_topics(bag, path)
-        return run_batch(config, _blocks(bag))
+        blocks = list(_blocks(bag))
+    sizes = [len(b) for b in blocks if getattr(b, "sensor", None) == ROLLER]
+    return run_batch(config, blocks), (max(set(sizes), key=sizes.count) if sizes else 10)
 
 
 def identify(blocks: list[EstimateBlock], config: EstimatorConfig, source: str) -> CalibrationRecord:
@@ -181,19 +183,19 @@ def main(argv: list[str] | None = None) -> int:
     try:
         params = args.params or default_params_file()
         config = load_config(params) if params else EstimatorConfig()
-        blocks = run_bag(args.in_bag, config)
+        blocks, block_size = run_bag(args.in_bag, config)
         if not blocks:
             raise InputError(f"{args.in_bag}: no roller samples to estimate from")
         if args.calibration:
             record = load_calibration(args.calibration)
         elif args.calibration_bag:
-            record = identify(run_bag(args.calibration_bag, config), config, str(args.calibration_bag))
+            record = identify(run_bag(args.calibration_bag, config)[0], config, str(args.calibration_bag))
         else:
             record = identify(blocks, config, str(args.in_bag))
         jc = record.inertia_jc_kg_m2 if record.valid else math.nan
         if not record.valid:
             print(f"estimate: Jc not identified, corrected values are NaN: {record.message}", file=sys.stderr)
-        out_blocks = reestimate(config, blocks, jc, zero_phase=not args.causal)
+        out_blocks = split_blocks(reestimate(config, blocks, jc, zero_phase=not args.causal), block_size)
         n = write_output(args.in_bag, args.out, out_blocks, record)
         if args.save_calibration:
             save_calibration(record, args.save_calibration)

@@ -42,6 +42,8 @@ def test_session_self_calibrates_and_meets_the_offline_target(session, tmp_path:
     mu_c = np.concatenate([e.mu_corrected for e in est])
     assert len(mu_c) == len(r.t_s)
     assert all(e.inertia_jc == cal[0].inertia_jc for e in est)
+    assert {len(e.mu) for e in est} == {10}  # shaped like the live node's blocks
+    assert [e.first_index for e in est] == list(range(0, len(r.t_s), 10))
     mask = sim_util.braking_mask(r)
     err = (mu_c - r.friction_force_n / r.wheel_load_n)[mask]
     assert np.sqrt(np.mean(err**2)) <= 0.004 and np.max(np.abs(err)) <= 0.03
