@@ -24,6 +24,9 @@ from .writer import BagWriter
 
 #: Topics ``--all`` leaves out unless named explicitly (ROS infrastructure, not test data).
 DEFAULT_EXCLUDED = ("/rosout", "/parameter_events")
+#: Message types whose latest recorded message is stored in ``custom_data`` at close (type -> key),
+#: unless the key was set explicitly (e.g. ``recorder --calibration FILE``).
+LATEST_TO_METADATA: Mapping[str, str] = {"rbt_msgs/msg/InertiaCalibration": "calibration"}
 _STAMP_TYPES = ("std_msgs/msg/Header", "builtin_interfaces/msg/Time")
 _CDR_HEADER = 4
 _NODETYPE_NAME = 2  # rosbags Nodetype.NAME: a nested message field
@@ -131,6 +134,26 @@ def stamp_reader(msgtype: str) -> Callable[[bytes], int | None] | None:
     return read
 
 
+def message_to_plain(msg: Any) -> Any:
+    """A decoded (rosbags) message as plain YAML-able data: dicts, lists, numbers, strings."""
+    if hasattr(msg, "__dataclass_fields__"):
+        return {name: message_to_plain(getattr(msg, name)) for name in msg.__dataclass_fields__
+                if name != "__msgtype__"}
+    if hasattr(msg, "tolist"):  # numpy arrays and scalars
+        return msg.tolist()
+    if isinstance(msg, list | tuple):
+        return [message_to_plain(v) for v in msg]
+    return msg
+
+
+def latest_message_yaml(topic: str, msgtype: str, data: bytes) -> str:
+    """The ``custom_data`` text for the latest message of a topic: topic, type and its fields."""
+    decoded = typestore().deserialize_cdr(data, msgtype)
+    text: str = yaml.safe_dump({"topic": topic, "type": msgtype, "message": message_to_plain(decoded)},
+                               sort_keys=False)
+    return text.strip()
+
+
 @dataclass
 class TopicCounts:
     """Per-topic recorder counters."""
@@ -154,7 +177,13 @@ class Recording:
     """A bounded queue between subscription callbacks and one writer thread.
 
     ``offer`` never blocks: when the queue is full the message is dropped and counted. The thread
-    writes, closes chunks when idle (``idle_flush_s``) and fsyncs at most every ``fsync_period_s``.
+    writes and closes the open chunk when idle for ``idle_flush_s``; under continuous load it closes
+    the chunk and fsyncs every ``fsync_period_s`` (so a crash or power loss loses at most about that
+    much); when idle it fsyncs at most every ``fsync_period_s`` too. ``clock`` (monotonic seconds)
+    is injectable for tests.
+
+    The latest message of each type in ``latest_to_metadata`` that was queued for writing is stored
+    in ``custom_data`` under its key at :meth:`stop` (decoded, as YAML), unless that key is set already.
     """
 
     writer: BagWriter
@@ -166,6 +195,8 @@ class Recording:
     counts: dict[str, TopicCounts] = field(default_factory=dict)
     stamp_readers: dict[str, Callable[[bytes], int | None] | None] = field(default_factory=dict)
     error: BaseException | None = None
+    clock: Callable[[], float] = time.monotonic
+    latest_to_metadata: Mapping[str, str] = field(default_factory=lambda: dict(LATEST_TO_METADATA))
 
     def __post_init__(self) -> None:
         if self.queue_size < 1:
@@ -175,6 +206,8 @@ class Recording:
         self._thread = threading.Thread(target=self._run, name="rbt_bag-writer", daemon=True)
         self._started = False
         self._stopped = False
+        self._msgtypes: dict[str, str] = {}
+        self._latest: dict[str, tuple[str, str, bytes]] = {}  # key -> (topic, msgtype, data)
 
     # called from the ROS side
     def add_topic(self, name: str, msgtype: str, qos: Sequence[Mapping[str, Any]] | str | None) -> None:
@@ -183,6 +216,7 @@ class Recording:
             self.counts.setdefault(name, TopicCounts())
             self.stamp_readers[name] = stamp_reader(msgtype)
             self.writer.add_topic(name, msgtype, qos)
+            self._msgtypes[name] = msgtype
 
     def writer_msgtype(self, name: str) -> str:
         """Type a topic was added with."""
@@ -208,6 +242,9 @@ class Recording:
         except queue.Full:
             c.dropped += 1
             return False
+        key = self.latest_to_metadata.get(self._msgtypes.get(topic, ""))
+        if key is not None:
+            self._latest[key] = (topic, self._msgtypes[topic], data)
         return True
 
     def stop(self, timeout_s: float = 4.0) -> None:
@@ -231,6 +268,13 @@ class Recording:
             self._thread.join(max(0.0, deadline - time.monotonic()))
         with self._lock:
             self.writer.set_custom_metadata("rbt_recorder_counts", self.counts_yaml())
+            for key, (topic, msgtype, data) in sorted(self._latest.items()):
+                if key in self.writer.custom_metadata:
+                    continue  # set explicitly (e.g. --calibration FILE): that wins
+                try:
+                    self.writer.set_custom_metadata(key, latest_message_yaml(topic, msgtype, data))
+                except Exception as exc:  # undecodable bytes must not cost the bag; say why instead
+                    self.writer.set_custom_metadata(key + "_error", f"latest {topic} not decodable: {exc}")
             self.writer.close()
 
     def counts_yaml(self) -> str:
@@ -239,7 +283,7 @@ class Recording:
 
     # writer thread
     def _run(self) -> None:
-        last_sync = time.monotonic()
+        last_sync = self.clock()
         dirty = False
         while True:
             try:
@@ -251,7 +295,7 @@ class Recording:
                 if idle:  # close the chunk so that a crash loses nothing that arrived before
                     if dirty:
                         with self._lock:
-                            now = time.monotonic()
+                            now = self.clock()
                             sync = now - last_sync >= self.fsync_period_s
                             self.writer.flush(fsync=sync)
                             if sync:
@@ -262,8 +306,15 @@ class Recording:
                     return
                 with self._lock:
                     self.writer.write(item.topic, item.data, item.log_time_ns, item.publish_time_ns)
+                    now = self.clock()
+                    if now - last_sync >= self.fsync_period_s:
+                        # continuous load never goes idle: close the chunk and sync it anyway
+                        self.writer.flush(fsync=True)
+                        last_sync = now
+                        dirty = False
+                    else:
+                        dirty = True
                 self.counts[item.topic].written += 1
-                dirty = True
             except BagError as exc:
                 self.error = exc
                 if self.on_error is not None:

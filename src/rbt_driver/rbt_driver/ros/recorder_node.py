@@ -11,6 +11,12 @@ transient_local only when every publisher offers it, and incompatible publishers
 Services (std_srvs/Trigger): ``~/pause``, ``~/resume``, ``~/stop``. SIGINT/SIGTERM finish the bag
 (summary + metadata.yaml) and exit 0; after SIGKILL use ``recover``. Exit 1 on bag errors
 (existing output, unwritable path, full disk).
+
+Calibration: a recorded ``calibration`` topic (rbt_msgs/InertiaCalibration, transient local, so
+a recorder started after the estimator still gets the current one) is in the bag like any topic,
+and its latest message is also stored in ``custom_data["calibration"]`` at close (YAML: topic,
+type, message fields), unless ``--calibration FILE`` was given: an explicit file wins.
+Durability: under load the open chunk is closed and fsynced every second (``Recording``).
 """
 
 from __future__ import annotations
@@ -106,6 +112,8 @@ class RecorderNode(Node):
 
     # ---------------------------------------------------------------- discovery
     def _discover(self) -> None:
+        if not self.context.ok():  # a signal shut the context down; main() finishes the bag
+            return
         for topic, types in self.get_topic_names_and_types():
             if not self.selection.selects(topic):
                 continue
@@ -258,7 +266,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--start-paused", action="store_true", help="start paused (call ~/resume to record)")
     p.add_argument("--test-id", default="", help="test identifier stored in custom_data")
     p.add_argument("--tester-config", default=None, help="file (e.g. parameter YAML) stored as tester_configuration")
-    p.add_argument("--calibration", default=None, help="calibration record file stored as calibration")
+    p.add_argument("--calibration", default=None, help="calibration record file stored as custom_data calibration "
+                        "(default: the latest message of a recorded calibration topic)")
     p.add_argument("--licence", default=DEFAULT_LICENCE, help="licence of the recorded data")
     p.add_argument("--metadata", action="append", default=[], metavar="KEY=VALUE", help="extra custom_data entry")
     p.add_argument("--metadata-file", default=None, help="YAML mapping merged into custom_data")
@@ -286,6 +295,11 @@ def main(argv: list[str] | None = None) -> int:
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:
+        if rclpy.ok():
+            raise
+        # a callback that was already due ran into the context SIGINT/SIGTERM had just shut down
+        # (RCLError "context is invalid"): that is a normal stop, not a failure
     finally:
         node.finish()
         executor.shutdown()
