@@ -27,6 +27,7 @@ setup(
             "replay = rbt_estimator.ros.replay_node:main",
             "estimate = rbt_estimator.offline.estimate_cli:main",
             "estimator = rbt_estimator.ros.estimator_node:main",
+            "fit = rbt_estimator.offline.fit_cli:main",
 
         ],
     },

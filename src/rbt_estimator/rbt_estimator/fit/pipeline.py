@@ -1,3 +1,5 @@
+# ruff: noqa: N812, PLR0917, E501
+# (models as M: maths-style alias; builders take explicit arguments; HTML/.tir template lines)
 """One bag -> tests, mu-slip points, fits and truth errors; groups of tests -> combined fits.
 
 Results are plain JSON-able dictionaries (they cross process boundaries in the batch) plus the
@@ -159,7 +161,7 @@ def _truth_on(series: Series, st: StationData) -> dict[str, FloatArray] | None:
     if not st.truth or "slip" not in st.truth:
         return None
     t = (st.truth["t_ns"] - series.t0_ns) / 1e9
-    out = {}
+    out: dict[str, FloatArray] = {}
     for k in ("slip", "friction_force", "roller_angular_velocity", "wheel_angular_velocity",
               "idler_angular_velocity"):
         if k in st.truth:

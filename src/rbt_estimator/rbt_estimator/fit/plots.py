@@ -1,3 +1,5 @@
+# ruff: noqa: N812, PLR0917, E501
+# (models as M: maths-style alias; builders take explicit arguments; HTML/.tir template lines)
 """PNG plots of a test (matplotlib, Agg backend; one figure per file, closed after saving)."""
 
 from __future__ import annotations
@@ -8,13 +10,13 @@ from typing import Any
 import matplotlib as mpl
 
 mpl.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from rbt_sim_plant.core.tire import TireModelParams, mu  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+from rbt_sim_plant.core.tire import TireModelParams, mu
 
-from rbt_estimator.fit import models as M  # noqa: E402
-from rbt_estimator.fit.pipeline import StationRun  # noqa: E402
-from rbt_estimator.fit.points import TestWindow  # noqa: E402
+from rbt_estimator.fit import models as M
+from rbt_estimator.fit.pipeline import StationRun
+from rbt_estimator.fit.points import TestWindow
 
 KMH_PER_M_S = 3.6
 MARGIN_S = 0.3
@@ -99,7 +101,7 @@ def plot_spinup(run: StationRun, path: Path) -> str | None:
     fig, ax = plt.subplots(figsize=(8, 4.5))
     ax.plot(sp["t_s"], sp["torque_nm"], color="0.5", lw=0.8, label="measured L F_l (load cell x lever)")
     ax.plot(sp["t_s"], sp["fitted_nm"], color="tab:red", lw=1.5,
-            label=f"fit Jc alpha + offset, Jc = {run.calibration.inertia_jc_kg_m2:.4f} kg m^2")
+            label=f"fitted Jc alpha + L F_0, Jc = {run.calibration.inertia_jc_kg_m2:.4f} kg m^2 (alpha: smoothed estimate)")
     ax.set_xlabel("time [s]")
     ax.set_ylabel("torque at the roller axis [N m]")
     ax.set_title(f"{run.bag}: Jc spin-up fit (no wheel, {run.calibration.method})")

@@ -1,3 +1,5 @@
+# ruff: noqa: N812, PLR0917, E501
+# (models as M: maths-style alias; builders take explicit arguments; HTML/.tir template lines)
 """The batch over many bags and the report: report.json, points.csv, PNG plots, report.html, .tir.
 
 Each bag is processed by a worker (a process pool when ``workers > 1``) that writes that bag's
@@ -96,7 +98,7 @@ def process_one(path: str, options: FitOptions, out_dir: str, make_plots: bool =
             if make_plots:
                 res.plots.update(_plots_for(run, Path(out_dir), cfg.roller_radius_m, cfg.idler_radius_m))
         return res
-    except Exception as exc:  # noqa: BLE001 - a bad bag is reported, never stops the batch
+    except Exception as exc:
         tb = traceback.format_exception_only(type(exc), exc)[-1].strip()
         return BagOutcome(bag=path, ok=False, error=tb)
 

@@ -1,3 +1,5 @@
+# ruff: noqa: E501
+# (models as M: maths-style alias; builders take explicit arguments; HTML/.tir template lines)
 """A fitted Magic Formula as a TNO/MSC ``.tir`` property file (PAC2002, longitudinal pure slip).
 
 Only what a flat-track-free roller test identifies is set: ``FNOMIN`` = the test's normal load

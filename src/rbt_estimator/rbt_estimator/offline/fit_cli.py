@@ -28,7 +28,7 @@ def _default_params() -> Path:
         p = Path(get_package_share_directory("rbt_sim_plant")) / "config/paper_table1.yaml"
         if p.is_file():
             return p
-    except Exception:  # noqa: BLE001 - not installed / no ROS environment: fall back to the checkout
+    except Exception:
         pass
     return Path(__file__).resolve().parents[3] / "rbt_sim_plant/config/paper_table1.yaml"
 

@@ -1,0 +1,127 @@
+"""Issue 7's checked-by numbers on simulated bags of the paper's tire (default sensors).
+
+True curve: Julien, K = 40953 N, mu_p 0.7, mu_s 0.5, slip at peak 9.145 % (model-notes table).
+Targets (the issue): best fit within 0.01 RMS of the true mu_tire curve over slip 0..1, its peak
+within 1 % of 0.7, its slip at the peak within 10 % of 9.145 %; the same fit on uncorrected points
+reported and worse.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rbt_estimator.fit import models as M  # noqa: N812
+from rbt_estimator.fit.pipeline import FitOptions, process_bag
+from rbt_estimator.fit.report import build_report, run_batch_bags
+
+PARAMS = Path(__file__).resolve().parents[4] / "src/rbt_sim_plant/config/paper_table1.yaml"
+JC_TRUE = 3.825  # model-notes: J_ring + 2 J_r
+MU_P, SLIP_PEAK = 0.7, 0.09145
+
+
+@pytest.fixture(scope="module")
+def batch(demo_bags: dict[str, Path], tmp_path_factory: pytest.TempPathFactory) -> tuple[dict, Path]:
+    out = tmp_path_factory.mktemp("report")
+    opts = FitOptions(params_file=PARAMS)
+    bags = [str(demo_bags[c]) for c in ("paper_spinup_no_wheel", "paper_100", "paper_25", "paper_2p5")]
+    outcomes = run_batch_bags(bags, opts, out, workers=2)
+    return build_report(outcomes, opts, out), out
+
+
+def _check(block: dict, truth: dict) -> dict:
+    best = block["best_fit"]
+    return truth["fits"][best] if "fits" in truth else truth[best]
+
+
+def test_combined_best_fit_meets_the_targets(batch: tuple[dict, Path]) -> None:
+    report, _ = batch
+    assert len(report["combined"]) == 1
+    c = report["combined"][0]
+    assert len(c["tests"]) == 3
+    e = c["truth"]["fits"][c["best_fit"]]
+    assert e["rms_vs_true_curve"] < 0.01
+    assert abs(e["peak_mu_tire"] / MU_P - 1.0) < 0.01
+    assert abs(e["slip_at_peak"] / SLIP_PEAK - 1.0) < 0.10
+    # the same fit on uncorrected points: reported, and worse on every measure
+    u = c["truth"]["fits_uncorrected"][c["best_fit"]]
+    assert u["rms_vs_true_curve"] > 2 * e["rms_vs_true_curve"]
+    assert abs(u["peak_rel_error"]) > abs(e["peak_rel_error"])
+
+
+def test_paper_100_alone_meets_the_targets(batch: tuple[dict, Path]) -> None:
+    report, _ = batch
+    t = next(t for t in report["tests"] if t["id"] == "paper_100-1")
+    e = t["truth"]["fits"][t["best_fit"]]
+    assert e["rms_vs_true_curve"] < 0.01
+    assert abs(e["peak_rel_error"]) < 0.01 and abs(e["slip_at_peak_rel_error"]) < 0.10
+    u = t["truth"]["fits_uncorrected"][t["best_fit"]]
+    assert u["rms_vs_true_curve"] > e["rms_vs_true_curve"]
+    # detected onset: the brake ramp starts at 2.0 s; 3-sigma crossing of a 10 kN/s force ramp < 20 ms later
+    assert 2.0 <= t["window"]["start_s"] < 2.02 and t["window"]["source"] == "detected"
+    # braking efficiency peaks at mu_p / cos(beta/2) = 0.801 (model-notes item 9); noise 0.003 -> 1 %
+    assert t["peak_mu_corrected"] == pytest.approx(0.801, rel=0.01)
+    assert t["peak_mu"] < 0.75  # uncorrected: the roller inertia hides ~0.1 (the paper's point)
+    assert t["mu_tire_peak"] == pytest.approx(0.7, rel=0.01)
+    assert t["mu_tire_sliding"] == pytest.approx(0.5, abs=0.005)  # locked wheel: mu_s
+
+
+def test_calibration_from_the_spinup_bag(batch: tuple[dict, Path]) -> None:
+    report, _ = batch
+    cal = report["calibration"]
+    for k in ("inertia_jc", "inertia_jc_stddev", "sample_count", "method"):
+        assert k in cal
+    # issue 4's target: within 0.3 % of 3.825
+    assert cal["inertia_jc"] == pytest.approx(JC_TRUE, rel=3e-3)
+    t = next(t for t in report["tests"] if t["id"] == "paper_25-1")
+    assert t["calibration"]["source"].startswith("batch")
+
+
+def test_report_files(batch: tuple[dict, Path]) -> None:
+    _report, out = batch
+    doc = json.loads((out / "report.json").read_text())
+    for t in doc["tests"]:
+        for k in ("id", "wheel_load_n", "normal_force_n", "peak_mu", "peak_mu_corrected", "slip_at_peak",
+                  "mu_tire_peak", "mu_tire_sliding", "fits", "truth"):
+            assert k in t, k
+        for f in t["fits"].values():
+            assert {"params", "rms", "curve"} <= set(f) and len(f["curve"]["slip"]) == len(f["curve"]["mu_tire"])
+    for names in doc["plots"].values():
+        for n in names:
+            assert (out / n).stat().st_size > 10_000, n  # a rendered 880x500 plot, not an empty canvas
+    assert (out / "points.csv").read_text().count("\n") > 5000
+    html = (out / "report.html").read_text()
+    assert html.count("data:image/png;base64,") >= 10
+    assert (out / "combined-1_magic_formula.tir").is_file()
+
+
+def test_bad_bag_is_skipped(demo_bags: dict[str, Path], tmp_path: Path) -> None:
+    from rbt_estimator.offline.fit_cli import main
+
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    (bad / "x.mcap").write_bytes(b"not an mcap file")
+    rc = main([str(bad), str(demo_bags["paper_100"]), "--out", str(tmp_path / "r"), "--workers", "1",
+               "--no-plots", "--no-progress", "--jc", str(JC_TRUE)])
+    assert rc == 3
+    doc = json.loads((tmp_path / "r/report.json").read_text())
+    assert len(doc["errors"]) == 1 and doc["errors"][0]["bag"] == str(bad)
+    assert [t["id"] for t in doc["tests"]] == ["paper_100-1"]
+
+
+def test_bag_estimate_mode_needs_the_topic(demo_bags: dict[str, Path]) -> None:
+    from rbt_estimator.fit.errors import BagContentError
+
+    with pytest.raises(BagContentError, match="estimate"):
+        process_bag(demo_bags["paper_100"], FitOptions(params_file=PARAMS, use_bag_estimate=True))
+
+
+def test_fit_of_one_test_is_fast_enough_to_use(demo_bags: dict[str, Path]) -> None:
+    """Not a benchmark (benchmarks/bench_fit.py measures); a sanity check that fitting terminates
+    with converged fits and a finite curve."""
+    runs = process_bag(demo_bags["paper_100"], FitOptions(params_file=PARAMS, inertia_jc_kg_m2=JC_TRUE))
+    fits = runs[0].fits["paper_100-1"]
+    assert set(fits) == set(M.MODEL_NAMES)
+    assert all(np.all(np.isfinite(f.curve()[1])) for f in fits.values())
