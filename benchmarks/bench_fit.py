@@ -36,13 +36,12 @@ def _median(fn) -> float:  # type: ignore[no-untyped-def]
 
 
 def run() -> list[dict[str, object]]:
-    from rbt_sim_plant.core.params import load_params
-    from rbt_sim_plant.core.scenario import load_scenario
-    from rbt_sim_plant.offline.simulate_cli import write_bag
-
     from rbt_estimator.fit import models as M  # noqa: N812
     from rbt_estimator.fit.pipeline import FitOptions, process_bag
     from rbt_estimator.fit.report import run_batch_bags
+    from rbt_sim_plant.core.params import load_params
+    from rbt_sim_plant.core.scenario import load_scenario
+    from rbt_sim_plant.offline.simulate_cli import write_bag
 
     rows: list[dict[str, object]] = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -64,7 +63,7 @@ def run() -> list[dict[str, object]]:
 
         t_fit = _median(fit_one)
         rows.append({"name": "fit_one_test_s", "value": round(t_fit, 3), "unit": "s",
-                     "note": f"4 models x (corrected + uncorrected), {len(pts)} points of a 4 s paper_100 test; target < 2 s"})
+                     "note": f"4 models x (corrected + uncorrected), {len(pts)} points, 4 s paper_100; target < 2 s"})
         t_bag = _median(lambda: process_bag(bags[0], opts))
         rows.append({"name": "process_one_bag_s", "value": round(t_bag, 3), "unit": "s",
                      "note": "read + estimator (causal + zero-phase) + detection + fits, no plots"})
