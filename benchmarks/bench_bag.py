@@ -5,9 +5,13 @@
 * ``recording_queue``: the same through rbt_bag.recording.Recording (offer from the caller's
   thread, writing in the writer thread, stamp extraction), i.e. the recorder minus DDS.
 * ``dds_recording``: the recorder node records 4 topics (roller, idler, load cell, truth) from a
-  publisher process at ``FACTOR`` x the cell's nominal rate. Nominal = 5 topics (the 4 above +
-  estimate) at 100 blocks/s = 500 messages/s; FACTOR 5 = 2500 messages/s. Reports messages/s
-  written and drops (sent - written, from the publisher's count and the bag).
+  publisher process at ``FACTOR`` x the cell's nominal rate. Median of REPEATS runs.
+
+The cell's nominal message rate, from the real plant (sim_plant, paper_table1.yaml: 1 kHz sampling,
+10-sample blocks) and the estimator: roller speed, idler speed, load cell (3 x 100 blocks/s) + truth
+(100 blocks/s) + wheel switch (10/s) + estimate (100 blocks/s) = 510 messages/s. FACTOR 5 =
+2550 messages/s, offered here as 4 block topics at 637.5 blocks/s each. Reports messages/s
+written and drops (sent - written, from the publisher's count and the bag); target: 0 drops.
 """
 
 from __future__ import annotations
@@ -33,7 +37,7 @@ from rbt_bag.writer import BagWriter  # noqa: E402
 
 REPEATS = 3
 N_MESSAGES = 100_000
-NOMINAL_MSGS_PER_S = 500.0
+NOMINAL_MSGS_PER_S = 3 * 100.0 + 100.0 + 10.0 + 100.0  # = 510, see the module doc
 FACTOR = 5.0
 DDS_DURATION_S = 4.0
 FAKE = REPO / "src" / "rbt_driver" / "test" / "ros" / "fake_sensors.py"
@@ -68,6 +72,7 @@ def queue_rate(tmp: Path, k: int, payloads: list[bytes]) -> tuple[float, int]:
 def dds_recording(tmp: Path, factor: float) -> dict[str, float]:
     from rbt_tools.testing import start_node
 
+    tmp.mkdir(parents=True, exist_ok=True)
     bag = tmp / f"dds{factor:g}"
     rate_hz = NOMINAL_MSGS_PER_S * factor / 4  # blocks/s per topic over 4 topics
     rec = start_node("rbt_driver", "recorder", ["--out", str(bag), "--regex", "^/rbt/"], log_dir=tmp)
@@ -103,12 +108,18 @@ def run() -> list[dict[str, object]]:
         rows.append({"name": "recording_queue", "value": statistics.median(r for r, _ in q), "unit": "msg/s",
                      "note": f"written/s through offer()+writer thread (incl. close), median of {REPEATS}; "
                              f"a producer faster than the writer overflows the 20k queue: drops {[dr for _, dr in q]}"})
-        res = dds_recording(tmp, FACTOR)
-        rows.append({"name": f"dds_recording_{FACTOR:g}x", "value": res["rate"], "unit": "msg/s",
-                     "note": f"4 topics at {FACTOR:g} x nominal ({NOMINAL_MSGS_PER_S * FACTOR:g} msg/s offered);"
-                             f" sent {res['sent']:.0f}, written {res['written']:.0f}"})
-        rows.append({"name": f"dds_recording_{FACTOR:g}x_drops", "value": res["sent"] - res["written"],
-                     "unit": "msg", "note": "sent - written; target 0"})
+        runs = []
+        for k in range(REPEATS):
+            (tmp / "sent.json").unlink(missing_ok=True)
+            runs.append(dds_recording(tmp / f"dds_run{k}", FACTOR))
+        rates = [r["rate"] for r in runs]
+        drops = [r["sent"] - r["written"] for r in runs]
+        rows.append({"name": f"dds_recording_{FACTOR:g}x", "value": statistics.median(rates), "unit": "msg/s",
+                     "note": f"median of {REPEATS}; 4 topics at {FACTOR:g} x nominal {NOMINAL_MSGS_PER_S:g} msg/s "
+                             f"({NOMINAL_MSGS_PER_S * FACTOR:g} msg/s offered); runs {[round(r) for r in rates]}; "
+                             f"sent {[int(r['sent']) for r in runs]}, written {[int(r['written']) for r in runs]}"})
+        rows.append({"name": f"dds_recording_{FACTOR:g}x_drops", "value": statistics.median(drops),
+                     "unit": "msg", "note": f"sent - written, median of {REPEATS} (runs {drops}); target 0"})
     return rows
 
 

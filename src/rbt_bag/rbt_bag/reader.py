@@ -4,6 +4,10 @@ Messages come out raw (CDR bytes) in log-time order across all files of a split 
 topic, type, log and publish times. :meth:`Bag.deserialize` decodes them with types built from the
 schemas stored in the bag itself (rosbags' parser), so bags from other machines and versions decode
 without an installed type.
+
+Damaged input never hangs and never leaks a library exception: CRCs are validated, and whatever
+goes wrong while opening, iterating or decoding (truncation, flipped bits, bad schema text) is
+raised as :class:`BagFormatError` naming the file; ``recover`` salvages the readable part.
 """
 
 from __future__ import annotations
@@ -11,6 +15,7 @@ from __future__ import annotations
 import heapq
 import os
 import re
+import struct
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -51,6 +56,23 @@ class TopicInfo:
 
 
 _SPLIT_INDEX = re.compile(r"_(\d+)\.mcap$")
+#: What the mcap/zstd/lz4/rosbags libraries raise on damaged bytes (no common base class exists;
+#: zstd and lz4 raise their own error types, rosbags SerdeError/TypesysError).
+_DAMAGE = (McapError, EOFError, ValueError, OSError, struct.error, KeyError, IndexError, RuntimeError,
+           AssertionError, TypeError, OverflowError, MemoryError)
+
+
+def _damage_error(path: Path, what: str, exc: BaseException) -> BagFormatError:
+    return BagFormatError(f"{path}: cannot {what} ({type(exc).__name__}: {exc}); the bag is damaged: "
+                          "rebuild its readable part with `recover`")
+
+
+def _is_damage(exc: BaseException) -> bool:
+    if isinstance(exc, _DAMAGE):
+        return True
+    # zstandard.ZstdError, lz4's errors, rosbags SerdeError/TypesysError: match by module of the type
+    mod = type(exc).__module__ or ""
+    return mod.startswith(("zstandard", "lz4", "rosbags", "mcap"))
 
 
 def _mcap_files(path: Path) -> tuple[list[Path], dict[str, Any] | None]:
@@ -103,11 +125,16 @@ class Bag:
             for fpath in self.files:
                 stream = open(fpath, "rb")  # noqa: SIM115  (closed in close())
                 self._streams.append(stream)
-                reader = make_reader(stream)
+                reader = make_reader(stream, validate_crcs=True)
                 self._readers.append(reader)
                 self._scan(reader, fpath)
-        except (McapError, EOFError, ValueError, OSError) as exc:
+        except BagFormatError:
             self.close()
+            raise
+        except Exception as exc:
+            self.close()
+            if not _is_damage(exc):
+                raise
             raise BagFormatError(f"{self.path}: cannot read MCAP ({type(exc).__name__}: {exc}); "
                                  "if it is damaged, rebuild it with `recover`") from exc
         except BaseException:
@@ -201,21 +228,43 @@ class Bag:
                 yield msg.log_time, seq, BagMessage(chan.topic, schema.name, msg.log_time, msg.publish_time,
                                                     msg.data)
 
-        for _t, _s, item in heapq.merge(*(one(r) for r in self._readers), key=lambda x: (x[0], x[1])):
-            yield item
+        try:
+            for _t, _s, item in heapq.merge(*(one(r) for r in self._readers), key=lambda x: (x[0], x[1])):
+                yield item
+        except BagFormatError:
+            raise
+        except Exception as exc:
+            if not _is_damage(exc):
+                raise
+            raise _damage_error(self.path, "read its messages", exc) from exc
 
     def typestore(self) -> Typestore:
         """Types built from the bag's own schemas."""
         if self._store is None:
             store = get_typestore(Stores.EMPTY)
             for name, text in self._schemas.items():
-                store.register(get_types_from_msg(text, name))
+                try:
+                    store.register(get_types_from_msg(text, name))
+                except Exception as exc:
+                    if not _is_damage(exc):
+                        raise
+                    raise _damage_error(self.path, f"parse the stored schema of {name}", exc) from exc
             self._store = store
         return self._store
 
     def deserialize(self, data: bytes | memoryview, msgtype: str) -> Any:
-        """Decode CDR bytes of ``msgtype`` with the bag's own definitions (rosbags message object)."""
-        return self.typestore().deserialize_cdr(data, msgtype)
+        """Decode CDR bytes of ``msgtype`` with the bag's own definitions (rosbags message object).
+
+        Raises:
+            BagFormatError: the bytes or the stored schema are damaged.
+        """
+        store = self.typestore()
+        try:
+            return store.deserialize_cdr(data, msgtype)
+        except Exception as exc:
+            if not _is_damage(exc):
+                raise
+            raise _damage_error(self.path, f"decode a {msgtype} message", exc) from exc
 
     def close(self) -> None:
         for s in self._streams:

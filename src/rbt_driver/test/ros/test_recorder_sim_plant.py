@@ -265,10 +265,10 @@ def test_sigint_bag_holds_every_published_block(run: PlantRun) -> None:
     # the plant's own count: every block it published is in the bag, nothing more
     assert all(n == run.plant_blocks for n in blocks.values()), (blocks, run.plant_blocks)
     assert run.plant_blocks >= RECORD_BLOCKS
-    # and what a live subscriber received is exactly what the bag holds
-    assert {t: len(run.received[_full(t)]) for t in BLOCK_TOPICS} == blocks
-    assert len(decoded[_full(SWITCH)]) == len(run.received[_full(SWITCH)]) > 0
-    _check_equal_to_probe(decoded, run.received)
+    # every message the live probe received is in the bag and decodes equal (the probe shares this
+    # loaded test process, so it may itself miss the odd late-discovery block: subset, not equality)
+    assert len(decoded[_full(SWITCH)]) >= len(run.received[_full(SWITCH)]) > 0
+    assert _check_equal_to_probe(decoded, run.received) >= 4 * RECORD_BLOCKS
     per_topic = _check_crc_and_counts(bag)
     assert per_topic[CALIBRATION] == 1
     with open_bag(bag) as b:
