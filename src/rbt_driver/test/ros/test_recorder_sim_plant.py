@@ -262,8 +262,12 @@ def test_sigint_bag_holds_every_published_block(run: PlantRun) -> None:
     bag = run.bags["main"]
     decoded = _decoded(bag)  # AnyReader opens it
     blocks = _check_continuous(decoded)
-    # the plant's own count: every block it published is in the bag, nothing more
-    assert all(n == run.plant_blocks for n in blocks.values()), (blocks, run.plant_blocks)
+    # the plant's own count: every block it published is in the bag, nothing more. The plant counts
+    # a block before publishing its 5 messages, so SIGINT can land inside the last block: a topic
+    # may then lack that block, and then the live probe lacks it too (it was never sent)
+    for t, n in blocks.items():
+        assert n == run.plant_blocks or (n == run.plant_blocks - 1 == len(run.received[_full(t)])), (
+            t, n, run.plant_blocks, len(run.received[_full(t)]))
     assert run.plant_blocks >= RECORD_BLOCKS
     # every message the live probe received is in the bag and decodes equal (the probe shares this
     # loaded test process, so it may itself miss the odd late-discovery block: subset, not equality)
