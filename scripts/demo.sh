@@ -30,10 +30,11 @@ kill -TERM "$pub" 2>/dev/null || true
 wait "$pub" 2>/dev/null || true
 
 echo
-echo "== 2. simulated tester: no-wheel spin-up (calibration run) and the paper's 100 % slip case =="
+echo "== 2. offline: simulated tester -> bags (no-wheel spin-up, the paper's 100 %, 25 % and 2.5 % slip cases) =="
+offline="$out/offline"
 if has rbt_sim_plant simulate; then
-  for scenario in paper_spinup_no_wheel paper_100; do
-    run rbt_sim_plant simulate --scenario "$scenario" --out "$out/$scenario" --seed 1
+  for scenario in paper_spinup_no_wheel paper_100 paper_25 paper_2p5; do
+    run rbt_sim_plant simulate --scenario "$scenario" --out "$offline/$scenario" --seed 1
   done
 else
   missing+=("offline simulator (issue 3)")
@@ -41,22 +42,35 @@ else
 fi
 
 echo
-echo "== 3. estimator: Jc from the spin-up, inertia-corrected mu on the braking run =="
-if has rbt_estimator estimate && [ -d "$out/paper_100" ]; then
-  run rbt_estimator estimate "$out/paper_100" --out "$out/paper_100_estimated" --calibration-bag "$out/paper_spinup_no_wheel"
+echo "== 3. offline: estimator (Jc from the spin-up, inertia-corrected mu) =="
+if has rbt_estimator estimate && [ -d "$offline/paper_100" ]; then
+  run rbt_estimator estimate "$offline/paper_100" --out "$offline/paper_100_estimated" \
+    --calibration-bag "$offline/paper_spinup_no_wheel"
 else
   missing+=("offline estimator (issue 4)")
   echo "   not built yet: rbt_estimator estimate (issue 4)"
 fi
 
 echo
-echo "== 4. full session on the launched graph, tire fit and report =="
+echo "== 4. offline: tire fit and report over the simulated bags =="
+if has rbt_estimator fit && [ -d "$offline/paper_100" ]; then
+  run rbt_estimator fit "$offline/paper_spinup_no_wheel" "$offline/paper_100" "$offline/paper_25" \
+    "$offline/paper_2p5" --out "$out/offline_report" --workers 2
+  python "$RBT_ROOT/scripts/report_headline.py" "$out/offline_report/report.json"
+else
+  missing+=("tire fitting and report (issue 7)")
+  echo "   not built yet: rbt_estimator fit (issue 7)"
+fi
+
+echo
+echo "== 5. live: a full session on the launched graph (plant, estimator, driver, recorder), fit and report =="
 if [ -x scripts/session.sh ] && has rbt_estimator fit; then
   scripts/session.sh --out "$out/session"
-  run rbt_estimator fit "$out/session"/*/ --out "$out/report"
+  run rbt_estimator fit "$out/session" --out "$out/session_report" --workers 2
+  python "$RBT_ROOT/scripts/report_headline.py" "$out/session_report/report.json"
 else
-  missing+=("cell controller session (issue 6)" "tire fitting and report (issue 7)")
-  echo "   not built yet: scripts/session.sh (issue 6), rbt_estimator fit (issue 7)"
+  missing+=("cell controller session (issue 6)")
+  echo "   not built yet: scripts/session.sh (issue 6)"
 fi
 
 echo
