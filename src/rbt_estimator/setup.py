@@ -20,7 +20,10 @@ setup(
     zip_safe=True,
     maintainer="rbt developers",
     maintainer_email="rbt@example.org",
-    description="Roller acceleration, inertia (Jc) identification, slip and inertia-corrected brake force and friction; live node and offline tools.",
+    description=(
+        "Roller acceleration, inertia (Jc) identification, slip and inertia-corrected brake force and friction; "
+        "live node and offline tools."
+    ),
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
