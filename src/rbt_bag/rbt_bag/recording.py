@@ -76,12 +76,18 @@ class QosChoice:
     warnings: tuple[str, ...] = ()
 
 
-def choose_qos(offered: Sequence[Mapping[str, Any]], *, min_depth: int = 100) -> QosChoice:
+#: Smallest subscription depth: joining a running transient-local publisher delivers its whole
+#: history (sim_plant: 100 blocks) at once; a queue of only that depth then evicts the oldest unread
+#: block as soon as one live block arrives before the executor drains it (a gap seen in graph tests).
+MIN_SUBSCRIPTION_DEPTH = 1000
+
+
+def choose_qos(offered: Sequence[Mapping[str, Any]], *, min_depth: int = MIN_SUBSCRIPTION_DEPTH) -> QosChoice:
     """rosbag2's rule: reliable / transient_local only when *every* publisher offers it.
 
     A reliable subscription does not match a best-effort publisher, and a transient-local one does
     not match a volatile publisher, so mixing them would silently lose those publishers. Depth is
-    the largest offered depth, at least ``min_depth`` (the queue absorbs bursts, not the history).
+    the largest offered depth, at least ``min_depth`` (the queue absorbs bursts and the history replay).
     """
     profiles = [normalize_qos(p) for p in offered]
     if not profiles:

@@ -33,12 +33,12 @@ def test_selection_rules() -> None:
 
 def test_qos_rule_every_publisher_must_offer_it() -> None:
     rel_tl = qos_profile("reliable", "transient_local", depth=1)
-    rel_vol = qos_profile("reliable", "volatile", depth=500)
+    rel_vol = qos_profile("reliable", "volatile", depth=5000)
     be = qos_profile("best_effort", "volatile")
     c = choose_qos([rel_tl])
-    assert (c.reliability, c.durability, c.depth, c.warnings) == ("reliable", "transient_local", 100, ())
+    assert (c.reliability, c.durability, c.depth, c.warnings) == ("reliable", "transient_local", 1000, ())
     c = choose_qos([rel_tl, rel_vol])
-    assert (c.reliability, c.durability, c.depth) == ("reliable", "volatile", 500)
+    assert (c.reliability, c.durability, c.depth) == ("reliable", "volatile", 5000)
     assert c.warnings and "transient_local" in c.warnings[0]
     c = choose_qos([rel_vol, be])
     assert c.reliability == "best_effort" and "best_effort" in c.warnings[0]

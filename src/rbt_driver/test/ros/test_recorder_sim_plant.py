@@ -238,17 +238,20 @@ def _check_continuous(decoded: dict[str, list[Any]], *, from_zero: bool = True) 
 
 
 def _check_equal_to_probe(decoded: dict[str, list[Any]], received: dict[str, list[Any]],
-                          upto_ns: int | None = None, *, from_first: bool = False) -> int:
-    """Every probe message (stamped <= upto_ns; from the bag's first one per topic if ``from_first``)
-    is in the bag and decodes equal; returns how many were compared."""
+                          *, from_first: bool = False) -> int:
+    """Every probe message is in the bag and decodes equal; returns how many were compared.
+
+    ``from_first``: only the probe messages within the bag's first..last stamp of each topic (a
+    recorder that joined late, or was stopped or killed while the plant ran).
+    """
     compared = 0
     for t in (*BLOCK_TOPICS, SWITCH):
         stored = {_stamp_ns(m): m for m in decoded.get(_full(t), [])}
         assert len(stored) == len(decoded.get(_full(t), [])), f"{t}: duplicate stamps in the bag"
-        lo = min(stored) if from_first and stored else None
+        lo, hi = (min(stored), max(stored)) if from_first and stored else (None, None)
         for live in received[_full(t)]:
             ns = _stamp_ns(live)
-            if (upto_ns is not None and ns > upto_ns) or (lo is not None and ns < lo):
+            if lo is not None and hi is not None and not lo <= ns <= hi:
                 continue
             assert ns in stored, f"{t}: message stamped {ns} received live but not in the bag"
             _same(live, stored[ns], t)
@@ -292,8 +295,7 @@ def test_sigterm_writes_metadata_within_5_s(run: PlantRun) -> None:
     # joined the running plant: gap-free from the first block it got (transient local: <= 1 s back)
     blocks = _check_continuous(decoded, from_zero=False)
     assert min(blocks.values()) >= RECORD_BLOCKS
-    last_ns = min(_stamp_ns(decoded[_full(t)][-1]) for t in BLOCK_TOPICS)
-    assert _check_equal_to_probe(decoded, run.received, upto_ns=last_ns, from_first=True) >= 4 * RECORD_BLOCKS
+    assert _check_equal_to_probe(decoded, run.received, from_first=True) >= 4 * RECORD_BLOCKS
     _check_crc_and_counts(bag)
     with open_bag(bag) as b:
         assert yaml.safe_load(b.custom_data["calibration"])["message"]["inertia_jc"] == run.calibration_jc
@@ -332,8 +334,7 @@ def test_sigkill_then_recover_loses_at_most_the_last_chunk(run: PlantRun) -> Non
     _check_crc_and_counts(run.recovered)
     sent_before_kill = _sent_to_recorder_before(run, decoded, run.kill_ns)
     recovered_plant = sum(len(decoded.get(_full(t), [])) for t in (*BLOCK_TOPICS, SWITCH))
-    last_recovered_ns = max(_stamp_ns(decoded[_full(t)][-1]) for t in BLOCK_TOPICS)
-    _check_equal_to_probe(decoded, run.received, upto_ns=last_recovered_ns, from_first=True)
+    _check_equal_to_probe(decoded, run.received, from_first=True)
     chunks = _messages_per_chunk(run.bags["kill"] / "kill_0.mcap")
     assert chunks and max(chunks) > 0
     lost = sent_before_kill - recovered_plant
