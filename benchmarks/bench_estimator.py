@@ -110,15 +110,49 @@ def _split_rows() -> list[dict[str, object]]:
              "note": "streaming in blocks of 1, 7, 10, 33 vs batch; target <= 1e-12"}]
 
 
+LONG_S = 60.0  # length of the throughput record (issue 4: "a long run")
+
+
+def _long_run(tmp: Path) -> tuple[Any, Path]:
+    """60 s of paper_100 (the scenario with a longer duration; the wheel stays locked) in memory and
+    as a bag written by the simulator's `simulate` CLI."""
+    import sim_util
+    import yaml
+    from rbt_sim_plant.core.params import params_from_dict
+    from rbt_sim_plant.core.scenario import load_scenario
+    from rbt_sim_plant.core.simulator import simulate
+
+    doc = yaml.safe_load((ROOT / "src/rbt_sim_plant/scenarios/paper_100.yaml").read_text())
+    doc["scenario"]["duration_s"] = LONG_S
+    doc["scenario"]["name"] = "paper_100_long"
+    scen = tmp / "paper_100_long.yaml"
+    scen.write_text(yaml.safe_dump(doc))
+    r = simulate(params_from_dict(sim_util.param_tree()), load_scenario(str(scen)), 0)
+    bag = tmp / "long_bag"
+    import contextlib
+    import io
+
+    from rbt_sim_plant.offline import simulate_cli
+
+    with contextlib.redirect_stdout(io.StringIO()):
+        rc = simulate_cli.main(["--scenario", str(scen), "--out", str(bag), "--no-truth"])
+    if rc != 0:
+        raise RuntimeError(f"simulate exited {rc}")
+    return r, bag
+
+
 def _throughput_rows() -> list[dict[str, object]]:
+    import tempfile
+
     import sim_util
     from rbt_estimator.core.estimator import Estimator, merge_contiguous, run_batch, smooth
 
-    r = sim_util.run_sim("paper_session", 0)
-    cfg = sim_util.estimator_config()
-    n = len(r.t_s)
     rows: list[dict[str, object]] = []
-    live = sim_util.blocks_of(r, 10)
+    cfg = sim_util.estimator_config()
+    # live path: the core step on the node's block layout (paper_session, 7.2 s)
+    rs = sim_util.run_sim("paper_session", 0)
+    n_s = len(rs.t_s)
+    live = sim_util.blocks_of(rs, 10)
 
     def live_run() -> None:
         e = Estimator(cfg, 3.825)
@@ -126,39 +160,82 @@ def _throughput_rows() -> list[dict[str, object]]:
             e.step(b)
 
     live_run()  # warm-up
-
     t = _median(live_run)
-    per_s = n / t
-    rows.append({"name": "live path (blocks of 10, 3 streams) core step", "value": round(per_s / 1000.0, 1),
+    rows.append({"name": "live path (blocks of 10, 3 streams) core step", "value": round(n_s / t / 1000.0, 1),
                  "unit": "x real time", "note": f"median of {RUNS}; needs >= 3 (3 sensors x 1 kHz)"})
-    long_blocks, n_long = _long_record(r, repeats=20)
+    with tempfile.TemporaryDirectory() as tmpdir:
+        tmp = Path(tmpdir)
+        r, bag = _long_run(tmp)
+        n = len(r.t_s)
+        blocks = sim_util.blocks_of(r, 10)
+        what = (f"{n} estimator samples = {LONG_S:g} s of paper_100 (1 sample = roller + idler + load-cell "
+                "sample aligned, filtered, smoothed, outputs)")
 
-    def offline() -> None:
-        smooth(cfg, run_batch(cfg, long_blocks, 3.825))
+        def offline_blocks() -> None:
+            smooth(cfg, run_batch(cfg, blocks, 3.825))
 
-    offline()  # warm-up (filter design cache)
-    t = _median(offline)
-    rows.append({"name": "offline core (batch causal + RTS smoother)", "value": round(n_long / t / 1e6, 2),
-                 "unit": "M samples/s",
-                 "note": f"median of {RUNS}; {n_long} samples x 3 streams in blocks of 10 (bag layout), "
-                         "excluding bag decoding; target >= 1"})
-    merged = merge_contiguous(long_blocks)
+        offline_blocks()  # warm-up (filter design cache)
+        t = _median(offline_blocks)
+        rows.append({"name": "offline core, bag layout (3 x 6000 blocks of 10)", "value": round(n / t / 1e6, 2),
+                     "unit": "M samples/s",
+                     "note": f"median of {RUNS}; core only: merge_contiguous + batch causal filter + RTS "
+                             f"smoother + outputs; {what}; no bag I/O; target >= 1"})
+        merged = merge_contiguous(blocks)
 
-    def offline_arrays() -> None:
-        smooth(cfg, run_batch(cfg, merged, 3.825))
+        def offline_arrays() -> None:
+            smooth(cfg, run_batch(cfg, merged, 3.825))
 
-    t = _median(offline_arrays)
-    rows.append({"name": "offline core from whole-record arrays", "value": round(n_long / t / 1e6, 2),
-                 "unit": "M samples/s", "note": f"median of {RUNS}; {n_long} samples, one block per stream "
-                                                "(DAQ-file layout); target >= 1"})
-    # the live node's per-message work: convert + step + build the output message
+        t = _median(offline_arrays)
+        rows.append({"name": "offline core, whole-record arrays", "value": round(n / t / 1e6, 2),
+                     "unit": "M samples/s", "note": f"median of {RUNS}; core only, one block per stream "
+                                                    f"(DAQ-file layout); {what}; target >= 1"})
+        rows.extend(_cli_rows(tmp, bag, n))
+    rows.extend(_node_path_rows(cfg, live, n_s))
+    return rows
+
+
+def _cli_rows(tmp: Path, bag: Path, n: int) -> list[dict[str, object]]:
+    """`estimate IN_BAG --out OUT_BAG --calibration F` end to end, in process (no interpreter start-up)."""
+    import contextlib
+    import io
+    import shutil
+
+    from rbt_estimator.core.store import save_calibration
+    from rbt_estimator.core.types import CalibrationRecord
+    from rbt_estimator.offline import estimate_cli
+
+    cal = tmp / "cal.json"
+    save_calibration(CalibrationRecord(3.825, 0.002, 1000, 0.1, "integral-ls", True, "bench", 0, "bench", ""), cal)
+    out = tmp / "out_bag"
+
+    def cli() -> None:
+        shutil.rmtree(out, ignore_errors=True)
+        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+            rc = estimate_cli.main([str(bag), "--out", str(out), "--calibration", str(cal)])
+        if rc != 0:
+            raise RuntimeError(f"estimate exited {rc}")
+
+    try:
+        cli()
+    except ImportError as exc:  # rbt_bag / rosbags missing
+        return [{"name": "estimate CLI end to end", "value": "", "unit": "", "note": f"not run: {exc}"}]
+    t = _median(cli)
+    return [{"name": "estimate CLI end to end on a 60 s bag", "value": round(n / t / 1e6, 3), "unit": "M samples/s",
+             "note": f"median of {RUNS}: {t:.2f} s wall for {n} samples ({LONG_S:g} s, 24600 messages): bag read + "
+                     "CDR decode + core + CDR encode + copy into a new MCAP bag; mostly rbt_bag/mcap I/O "
+                     "(the core is ~0.05 s of it); no target"}]
+
+
+def _node_path_rows(cfg: Any, live: list[Any], n: int) -> list[dict[str, object]]:
+    """The live node's per-message work: convert + step + build the output message."""
+    from rbt_estimator.core.estimator import Estimator
+
     try:
         from rbt_estimator.ros import convert, estimator_node
 
         from rbt_msgs.msg import BrakeEstimate, ForceSamples, SpeedSamples
     except ImportError:
-        rows.append({"name": "node message path", "value": "", "unit": "", "note": "needs the ROS environment"})
-        return rows
+        return [{"name": "node message path", "value": "", "unit": "", "note": "needs the ROS environment"}]
     from builtin_interfaces.msg import Time
     from std_msgs.msg import Header
 
@@ -189,29 +266,8 @@ def _throughput_rows() -> list[dict[str, object]]:
                 convert.estimate_msg(est, classes)
 
     t = _median(node_path)
-    rows.append({"name": "node callback path (convert + step + BrakeEstimate)", "value": round(n / t / 1000.0, 1),
-                 "unit": "x real time", "note": f"median of {RUNS}; without DDS; needs >= 3"})
-    return rows
-
-
-def _long_record(r: Any, repeats: int) -> tuple[list[Any], int]:
-    """`repeats` copies of a run back to back (indices, stamps and counts continued), blocks of 10."""
-    import sim_util
-    from rbt_estimator.core.types import ForceBlock, SpeedBlock
-
-    n = len(r.t_s)
-    out: list[Any] = []
-    period_ns = round(r.sample_period_s * 1e9)
-    for k in range(repeats):
-        for b in sim_util.blocks_of(r, 10):
-            di, dt_ns = k * n, k * n * period_ns
-            if isinstance(b, SpeedBlock):
-                dc = k * int(r.roller_count[-1] if b.sensor == "roller" else r.idler_count[-1])
-                out.append(SpeedBlock(b.sensor, b.stamp_ns + dt_ns, b.first_index + di, b.sample_period_s,
-                                      b.omega_rad_s, b.count + dc, b.counts_per_rev))
-            else:
-                out.append(ForceBlock(b.stamp_ns + dt_ns, b.first_index + di, b.sample_period_s, b.force_n))
-    return out, n * repeats
+    return [{"name": "node callback path (convert + step + BrakeEstimate)", "value": round(n / t / 1000.0, 1),
+             "unit": "x real time", "note": f"median of {RUNS}; without DDS; needs >= 3"}]
 
 
 def run() -> list[dict[str, object]]:

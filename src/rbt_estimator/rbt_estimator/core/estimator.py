@@ -290,42 +290,57 @@ def _design(config: EstimatorConfig, period_s: float, cpr_roller: int, cpr_idler
     return _Filter(lti.SteadyStateFilter.design(m)), _Filter(lti.SteadyStateFilter.design(mi))
 
 
-def _run_filter(f: _Filter, y: FloatArray, x0_of: tuple[float, ...],
+def _fill_invalid(col: FloatArray, first_val: float) -> FloatArray:
+    """Hold the last valid value over non-finite samples (first_val before the first valid one)."""
+    bad = ~np.isfinite(col)
+    if not bad.any():
+        return col
+    idx = np.maximum.accumulate(np.where(bad, -1, np.arange(len(bad))))
+    return np.where(idx >= 0, col[np.maximum(idx, 0)], first_val)
+
+
+def _run_filter(f: _Filter, y: Sequence[FloatArray], x0_of: tuple[float, ...],
                 restart: BoolArray) -> tuple[_Filter, FloatArray, IntArray]:
-    """Filter measurements y (n, m) with restarts; returns states and samples-since-start."""
-    n = y.shape[0]
+    """Filter measurement columns y (m arrays of n) with restarts; states and samples-since-start."""
+    n = len(y[0])
     nx = f.filt.model.A.shape[0]
-    xs = np.empty((n, nx))
+    restarts = np.flatnonzero(restart).tolist()
+    # the common case is one piece: the states are then the filter's own array
+    cuts = [0, n] if not restarts or restarts == [0] else [0, *restarts, n]
+    xs: FloatArray | None = None if len(cuts) == 2 else np.empty((n, nx), order="F")
     since = np.empty(n, dtype=np.int64)
-    cuts = [0, *np.flatnonzero(restart).tolist(), n]
+    inner = set(restarts)  # pieces that start with a restart
     cur = f
     for a, b in itertools.pairwise(cuts):
         if b <= a:
             continue
-        yy = y[a:b].copy()
         # hold the last valid measurement over invalid ones (flagged outputs)
-        hold = np.array(cur.hold, dtype=np.float64) if cur.hold and cur.z is not None and a not in cuts[1:-1] \
-            else None
-        for col in range(yy.shape[1]):
-            bad = ~np.isfinite(yy[:, col])
-            if bad.any():
-                good = np.flatnonzero(~bad)
-                first_val = hold[col] if hold is not None else (yy[good[0], col] if len(good) else 0.0)
-                idx = np.maximum.accumulate(np.where(bad, -1, np.arange(len(bad))))
-                filled = np.where(idx >= 0, yy[np.maximum(idx, 0), col], first_val)
-                yy[:, col] = filled
+        hold = cur.hold if cur.hold and cur.z is not None and a not in inner else None
+        yy = []
+        for col_i, col in enumerate(y):
+            c = col[a:b]
+            if hold is not None:
+                first_val = hold[col_i]
+            else:
+                good = np.flatnonzero(np.isfinite(c))
+                first_val = float(c[good[0]]) if len(good) else 0.0
+            yy.append(_fill_invalid(c, first_val))
         z = cur.z
         since0 = cur.since_start
-        if z is None or (a > 0 and a in cuts[1:-1]) or (a == 0 and restart[0]):
+        if z is None or a in inner or (a == 0 and restart[0]):
             x0 = np.array(x0_of, dtype=np.float64)
-            x0[0] = yy[0, 0] - x0[1] * f.filt.model.A[0, 1]
-            x0 = _init_state(f, yy[0], x0)
+            x0[0] = yy[0][0] - x0[1] * f.filt.model.A[0, 1]
+            x0 = _init_state(f, np.array([c[0] for c in yy]), x0)
             z = f.filt.initial_modal_state(x0)
             since0 = 0
-        x, z = f.filt.run(yy, z)
-        xs[a:b] = x
+        x, z = f.filt.run_columns(yy, z)
+        if xs is None:
+            xs = x
+        else:
+            xs[a:b] = x
         since[a:b] = since0 + np.arange(b - a)
-        cur = replace(cur, z=z, since_start=since0 + (b - a), hold=tuple(float(v) for v in yy[-1]))
+        cur = replace(cur, z=z, since_start=since0 + (b - a), hold=tuple(float(c[-1]) for c in yy))
+    assert xs is not None
     return cur, xs, since
 
 
@@ -349,13 +364,16 @@ def compute_outputs(  # noqa: PLR0917
                     idler_ok: BoolArray) -> tuple[dict[str, FloatArray], UIntArray]:
     """Per-sample outputs from filter states (shared by the causal and the smoothed path)."""
     flags = flags_in.copy()
-    cols = np.ascontiguousarray(xr.T)
     rows = []
     for i in range(C_roller.shape[0]):  # fixed summation order (block-split invariant)
-        acc = cols[0] * C_roller[i, 0]
-        for j in range(1, C_roller.shape[1]):
-            acc = acc + cols[j] * C_roller[i, j]
-        rows.append(acc)
+        acc: FloatArray | None = None
+        for j in range(C_roller.shape[1]):
+            c = float(C_roller[i, j])
+            if c == 0.0:  # exact zeros add nothing (the states are finite)
+                continue
+            term = xr[:, j].copy() if c == 1.0 else xr[:, j] * c
+            acc = term if acc is None else np.add(acc, term, out=acc)
+        rows.append(acc if acc is not None else np.zeros(len(xr)))
     omega_r, alpha, U = rows[0], rows[1], rows[2]
     omega_i = np.where(idler_ok, xi[:, 1], np.nan)
     rr = config.roller_radius_m
@@ -421,9 +439,9 @@ def _emit(state: EstimatorState, final: bool) -> tuple[EstimatorState, list[Esti
     w0 = float(omega_meas[0]) if math.isfinite(float(omega_meas[0])) else 0.0
     nx = rf.filt.model.A.shape[0]
     x0r = tuple([0.0, w0] + [0.0] * (nx - 2))
-    rf, xr, since = _run_filter(rf, np.column_stack((angle, U)), x0r, restart)
+    rf, xr, since = _run_filter(rf, (angle, U), x0r, restart)
     iw = float(np.nan_to_num(state.idler.omega[0])) if len(state.idler.omega) else 0.0
-    ifl, xi, _ = _run_filter(ifl, np.column_stack((np.where(idler_ok, iv, np.nan),)), (0.0, iw, 0.0), restart)
+    ifl, xi, _ = _run_filter(ifl, (np.where(idler_ok, iv, np.nan),), (0.0, iw, 0.0), restart)
     flags[since < rf.filt.warmup_samples] |= STATUS_WARMUP
     outs, sample_status = compute_outputs(cfg, state.inertia_jc_kg_m2, xr, xi, rf.filt.model.C, flags, idler_ok)
     wheel = _presence_at(state.presence, t) | (np.abs(np.nan_to_num(xi[:, 1])) > cfg.calib_max_idler_speed_rad_s)
@@ -545,45 +563,55 @@ def run_batch(config: EstimatorConfig, blocks: Iterable[SpeedBlock | ForceBlock 
     return out
 
 
-def _key(b: SpeedBlock | ForceBlock) -> tuple[str, float, int]:
-    if isinstance(b, SpeedBlock):
-        return (b.sensor, b.sample_period_s, b.counts_per_rev)
-    return ("force", b.sample_period_s, 0)
-
-
 def merge_contiguous(blocks: Iterable[Block]) -> list[Block]:
-    """Per stream, merge runs of blocks that continue each other exactly (index and stamp)."""
-    runs: dict[str, list[list[SpeedBlock | ForceBlock]]] = {}
-    other: list[SpeedBlock | ForceBlock | PresenceSample] = []
+    """Per stream, merge runs of blocks that continue each other exactly (index and stamp).
+
+    Output order: wheel-switch samples, then each stream (in order of first appearance) run by
+    run. The contiguity test is vectorised over the blocks of a stream (a bag holds ~100 blocks
+    per second per stream)."""
+    other: list[Block] = []
+    streams: dict[str, list[SpeedBlock | ForceBlock]] = {}
+    meta: dict[str, list[tuple[int, int, int, float, int]]] = {}
     for b in blocks:
-        if isinstance(b, PresenceSample):
+        if isinstance(b, SpeedBlock):
+            nb, name, cpr_b = len(b.omega_rad_s), b.sensor, b.counts_per_rev
+        elif isinstance(b, ForceBlock):
+            nb, name, cpr_b = len(b.force_n), "force", 0
+        else:
             other.append(b)
             continue
-        if len(b) == 0:
-            continue
-        k = _key(b)
-        lst = runs.setdefault(k[0], [])
-        if lst:
-            last = lst[-1][-1]
-            n = len(last)
-            expect_ns = last.stamp_ns + round(n * last.sample_period_s * _NS)
-            if _key(last) == k and b.first_index == last.first_index + n and b.stamp_ns == expect_ns:
-                lst[-1].append(b)
-                continue
-        lst.append([b])
-    out: list[SpeedBlock | ForceBlock | PresenceSample] = list(other)
-    for lst in runs.values():
-        for group in lst:
-            g0 = group[0]
-            if len(group) == 1:
+        if nb:
+            if name not in streams:
+                streams[name], meta[name] = [], []
+            streams[name].append(b)
+            meta[name].append((nb, b.first_index, b.stamp_ns, b.sample_period_s, cpr_b))
+    out: list[Block] = list(other)
+    for name, lst in streams.items():
+        speed = name != "force"
+        m = meta[name]
+        n = np.array([t[0] for t in m], dtype=np.int64)
+        first = np.array([t[1] for t in m], dtype=np.int64)
+        stamp = np.array([t[2] for t in m], dtype=np.int64)
+        period = np.array([t[3] for t in m], dtype=np.float64)
+        cpr = np.array([t[4] for t in m], dtype=np.int64)
+        # same rule as a block-by-block check: same key, index and stamp continue the previous block
+        # (the expected stamp is rounded half to even like Python's round)
+        expect = stamp[:-1] + np.rint((n[:-1] * period[:-1]) * _NS).astype(np.int64)
+        cont = ((period[1:] == period[:-1]) & (cpr[1:] == cpr[:-1]) & (first[1:] == first[:-1] + n[:-1])
+                & (stamp[1:] == expect))
+        starts = [0, *(np.flatnonzero(~cont) + 1).tolist(), len(lst)]
+        for s0, s1 in itertools.pairwise(starts):
+            g0 = lst[s0]
+            if s1 - s0 == 1:
                 out.append(g0)
-            elif isinstance(g0, SpeedBlock):
-                sb = [x for x in group if isinstance(x, SpeedBlock)]
+            elif speed:
+                sb = [x for x in lst[s0:s1] if isinstance(x, SpeedBlock)]
+                assert isinstance(g0, SpeedBlock)
                 out.append(SpeedBlock(g0.sensor, g0.stamp_ns, g0.first_index, g0.sample_period_s,
                                       np.concatenate([x.omega_rad_s for x in sb]),
                                       np.concatenate([x.count for x in sb]).astype(np.int64), g0.counts_per_rev))
             else:
-                fb = [x for x in group if isinstance(x, ForceBlock)]
+                fb = [x for x in lst[s0:s1] if isinstance(x, ForceBlock)]
                 out.append(ForceBlock(g0.stamp_ns, g0.first_index, g0.sample_period_s,
                                       np.concatenate([x.force_n for x in fb]), fb[0].range_min_n, fb[0].range_max_n))
     return out

@@ -2,8 +2,11 @@
 
 Why steady state: the sensors are sampled on a fixed grid with fixed noise, so the Kalman gain
 converges within a few hundred samples; a constant gain turns the filter into a linear
-time-invariant system that is evaluated in its eigenbasis as first-order complex recursions
-(`scipy.signal.lfilter`, C speed, exact block continuation). The first samples after a (re)start
+time-invariant system that is evaluated in its eigenbasis as first-order recursions
+(`scipy.signal.lfilter`, C speed, exact block continuation; one complex recursion per conjugate
+pair of poles, real poles in real arithmetic; the mixing into and out of the eigenbasis is done
+with real element-wise multiply-adds in a fixed order, so a sample's result never depends on how
+the record was split into blocks). The first samples after a (re)start
 are flagged as warm-up instead of running a time-varying gain.
 
 Models (state x, continuous white noise on the last derivative of each chain):
@@ -22,6 +25,7 @@ All matrices are discretised exactly (matrix exponential, Van Loan for Q).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -36,6 +40,8 @@ ComplexArray = npt.NDArray[np.complex128]
 
 # Convergence level that ends the warm-up: slowest filter mode decayed to this fraction.
 WARMUP_DECAY = 1e-3
+# Samples per evaluation chunk of long records (temporaries stay in cache; results do not depend on it).
+CHUNK = 8192
 
 
 @dataclass(frozen=True)
@@ -110,33 +116,119 @@ def speed_model(dt_s: float, angle_var: float, q_jerk: float) -> LinearModel:
     return LinearModel(A, Q, H, np.array([[angle_var]]), C)
 
 
-def _rowmul_real(a: FloatArray, m: ComplexArray) -> ComplexArray:
-    """a @ m.T for real a, as column-wise multiply-adds in a fixed order (block-split invariant)."""
-    cols = np.ascontiguousarray(a.T)
-    n_out, n_in = m.shape
-    out = np.empty((a.shape[0], n_out), dtype=np.complex128)
-    for i in range(n_out):
-        re = cols[0] * m[i, 0].real
-        im = cols[0] * m[i, 0].imag
-        for j in range(1, n_in):
-            re = re + cols[j] * m[i, j].real
-            im = im + cols[j] * m[i, j].imag
-        out[:, i] = re + 1j * im
-    return out
+@dataclass(frozen=True)
+class Mode:
+    """One first-order modal recursion z_k = lam z_(k-1) + sum_j drive_j u_j,k.
+
+    A complex-conjugate pair of eigenvalues is evaluated once (its partner is the conjugate, so
+    the pair contributes 2 Re(v z)): `out_*` already hold the factor 2. Real modes run in real
+    arithmetic. All coefficients are split into real and imaginary parts so that the evaluation
+    uses real element-wise multiply-adds only, in a fixed order: the result of a sample does not
+    depend on the array length (no BLAS, no SIMD complex kernels), i.e. on the block split.
+    """
+
+    index: int  # position in the eigenvalue vector (the modal state)
+    partner: int  # index of the conjugate eigenvalue (-1: real mode)
+    lam: complex
+    drive_re: tuple[float, ...]  # per input column
+    drive_im: tuple[float, ...]
+    out_re: tuple[float, ...]  # per state
+    out_im: tuple[float, ...]
 
 
-def _rowmul_to_real(a: ComplexArray, m: ComplexArray) -> FloatArray:
-    """Real part of a @ m.T, column-wise in a fixed order."""
-    ar = np.ascontiguousarray(a.real.T)
-    ai = np.ascontiguousarray(a.imag.T)
-    n_out, n_in = m.shape
-    out = np.empty((a.shape[0], n_out))
-    for i in range(n_out):
-        acc = ar[0] * m[i, 0].real - ai[0] * m[i, 0].imag
-        for j in range(1, n_in):
-            acc = acc + (ar[j] * m[i, j].real - ai[j] * m[i, j].imag)
-        out[:, i] = acc
-    return out
+def _modes(eig: ComplexArray, drive: ComplexArray, out: ComplexArray) -> tuple[Mode, ...]:
+    """Representative modes of a real system (drive: modes x inputs, out: states x modes)."""
+    modes: list[Mode] = []
+    k = 0
+    n = len(eig)
+    while k < n:
+        lam = complex(eig[k])
+        if lam.imag == 0.0:
+            modes.append(Mode(k, -1, complex(lam.real, 0.0), tuple(float(v) for v in drive[k].real),
+                              (0.0,) * drive.shape[1], tuple(float(v) for v in out[:, k].real),
+                              (0.0,) * out.shape[0]))
+            k += 1
+            continue
+        # LAPACK returns conjugate pairs adjacent, the one with positive imaginary part first
+        if k + 1 >= n or eig[k + 1] != np.conj(eig[k]) or lam.imag < 0.0:
+            raise ConfigError(f"filter eigenvalues {eig} are not in conjugate pairs")
+        modes.append(Mode(k, k + 1, lam, tuple(float(v) for v in drive[k].real),
+                          tuple(float(v) for v in drive[k].imag), tuple(2.0 * float(v) for v in out[:, k].real),
+                          tuple(2.0 * float(v) for v in out[:, k].imag)))
+        k += 2
+    return tuple(modes)
+
+
+def _lincomb(cols: Sequence[FloatArray], coef: Sequence[float], buf: FloatArray) -> FloatArray:
+    """sum_j coef_j cols_j in a fixed order (zero coefficients skipped), new array."""
+    acc: FloatArray | None = None
+    for c, col in zip(coef, cols, strict=True):
+        if c == 0.0:
+            continue
+        if acc is None:
+            acc = np.multiply(col, c)
+        else:
+            np.multiply(col, c, out=buf)
+            np.add(acc, buf, out=acc)
+    return acc if acc is not None else np.zeros(len(buf))
+
+
+def _modal_run(modes: Sequence[Mode], cols: Sequence[FloatArray], zi: Sequence[complex], n_states: int,
+               first: Sequence[complex] | None = None) -> tuple[FloatArray, list[complex]]:
+    """Run the modal recursions over input columns; states (n, n_states) Fortran-ordered, last z.
+
+    first: replaces the drive of the first sample (per mode), e.g. a known initial modal state.
+    Long inputs are processed in chunks of CHUNK samples (cache-sized temporaries); every
+    operation is element-wise or an exactly continued recursion, so chunking changes no bit."""
+    n = len(cols[0])
+    x = np.empty((n, n_states), order="F")
+    z = list(zi)
+    buf = np.empty(min(n, CHUNK))
+    for a in range(0, n, CHUNK):
+        b = min(n, a + CHUNK)
+        z = _modal_chunk(modes, [c[a:b] for c in cols], z, x[a:b], buf=buf[:b - a], first=first if a == 0 else None)
+    return x, z
+
+
+def _modal_chunk(modes: Sequence[Mode], cols: Sequence[FloatArray], zi: Sequence[complex], x: FloatArray, *,
+                 buf: FloatArray, first: Sequence[complex] | None) -> list[complex]:
+    """One chunk of `_modal_run`: states written into x (n, n_states); returns the last z per mode."""
+    n = len(cols[0])
+    zs: list[tuple[FloatArray, FloatArray | None]] = []
+    last: list[complex] = []
+    for k, (m, z0) in enumerate(zip(modes, zi, strict=True)):
+        ur = _lincomb(cols, m.drive_re, buf)
+        if first is not None:
+            ur[0] = first[k].real
+        if m.partner < 0:
+            zr, _ = sig.lfilter([1.0], [1.0, -m.lam.real], ur, zi=[m.lam.real * z0.real])
+            zs.append((zr, None))
+            last.append(complex(zr[-1], 0.0))
+            continue
+        u = np.empty(n, dtype=np.complex128)
+        u.real = ur
+        u.imag = _lincomb(cols, m.drive_im, buf)
+        if first is not None:
+            u[0] = first[k]
+        zc, _ = sig.lfilter([1.0 + 0j], [1.0 + 0j, -m.lam], u, zi=[m.lam * z0])
+        zs.append((np.ascontiguousarray(zc.real), np.ascontiguousarray(zc.imag)))
+        last.append(complex(zc[-1]))
+    for i in range(x.shape[1]):
+        acc = x[:, i]
+        empty = True
+        for m, (zr, zim) in zip(modes, zs, strict=True):
+            for c, col in ((m.out_re[i], zr), (-m.out_im[i], zim)):
+                if c == 0.0 or col is None:
+                    continue
+                if empty:
+                    np.multiply(col, c, out=acc)
+                    empty = False
+                else:
+                    np.multiply(col, c, out=buf)
+                    np.add(acc, buf, out=acc)
+        if empty:
+            acc[:] = 0.0
+    return last
 
 
 @dataclass(frozen=True)
@@ -155,6 +247,8 @@ class SteadyStateFilter:
     sm_v: ComplexArray
     sm_vinv: ComplexArray
     warmup_samples: int
+    modes: tuple[Mode, ...] = ()  # filter: drive V^-1 K, output V
+    smoother_modes: tuple[Mode, ...] = ()  # smoother: drive W^-1 (I - S A), output W
 
     @staticmethod
     def design(model: LinearModel) -> SteadyStateFilter:
@@ -175,10 +269,13 @@ class SteadyStateFilter:
         if not slow < 1.0:
             raise ConfigError(f"filter is not stable (largest pole {slow}); check noise settings")
         warm = int(np.ceil(np.log(WARMUP_DECAY) / np.log(slow)))
-        return SteadyStateFilter(model, K, F, eig.astype(np.complex128), V.astype(np.complex128),
-                                 np.linalg.inv(V).astype(np.complex128), Sm,
-                                 s_eig.astype(np.complex128), s_V.astype(np.complex128),
-                                 np.linalg.inv(s_V).astype(np.complex128), warm)
+        eig_c, V_c = eig.astype(np.complex128), V.astype(np.complex128)
+        Vinv = np.linalg.inv(V_c).astype(np.complex128)
+        s_eig_c, s_V_c = s_eig.astype(np.complex128), s_V.astype(np.complex128)
+        s_Vinv = np.linalg.inv(s_V_c).astype(np.complex128)
+        modes = _modes(eig_c, Vinv @ K, V_c)
+        s_modes = _modes(s_eig_c, s_Vinv @ (np.eye(n) - Sm @ A), s_V_c)
+        return SteadyStateFilter(model, K, F, eig_c, V_c, Vinv, Sm, s_eig_c, s_V_c, s_Vinv, warm, modes, s_modes)
 
     def initial_modal_state(self, x0: FloatArray) -> ComplexArray:
         """Modal filter memory such that the state before the first sample is x0."""
@@ -186,31 +283,31 @@ class SteadyStateFilter:
 
     def run(self, y: FloatArray, z_prev: ComplexArray) -> tuple[FloatArray, ComplexArray]:
         """Filter measurements y (n, m) starting from modal state z_prev; returns states (n, nx)."""
-        # element-wise products (not BLAS matmul, whose summation order depends on the array size):
-        # the result of a sample must not depend on how the samples were split into blocks
-        drive = _rowmul_real(np.asarray(y, dtype=np.float64), self.Vinv @ self.K)  # (n, nx)
-        zs = np.empty_like(drive)
-        for i, lam in enumerate(self.eig):
-            out, _ = sig.lfilter([1.0 + 0j], [1.0 + 0j, -lam], drive[:, i], zi=[lam * z_prev[i]])
-            zs[:, i] = out
-        x = _rowmul_to_real(zs, self.V)
-        z_last = zs[-1].copy() if len(zs) else z_prev
-        return np.ascontiguousarray(x), z_last
+        y = np.asarray(y, dtype=np.float64)
+        return self.run_columns([np.ascontiguousarray(y[:, j]) for j in range(y.shape[1])], z_prev)
+
+    def run_columns(self, cols: Sequence[FloatArray], z_prev: ComplexArray) -> tuple[FloatArray, ComplexArray]:
+        """`run` on measurement columns (each (n,)); states (n, nx) in Fortran order."""
+        if len(cols[0]) == 0:
+            return np.empty((0, len(self.eig)), order="F"), z_prev
+        x, last = _modal_run(self.modes, cols, [complex(z_prev[m.index]) for m in self.modes], len(self.eig))
+        z = np.empty(len(self.eig), dtype=np.complex128)
+        for m, v in zip(self.modes, last, strict=True):
+            z[m.index] = v
+            if m.partner >= 0:
+                z[m.partner] = v.conjugate()
+        return x, z
 
     def smooth(self, xf: FloatArray) -> FloatArray:
         """Steady-state RTS smoother over one contiguous segment of filtered states (n, nx)."""
         n, nx = xf.shape
         if n == 0:
             return xf.copy()
-        d = xf @ (np.eye(nx) - self.S @ self.model.A).T
-        dm = np.ascontiguousarray((d @ self.sm_vinv.T)[::-1].T)  # (nx, n), reversed in time
-        # start the backward pass at the last filtered state: x_s,N = x_f,N
+        # backward pass in modal form, z_k = lam z_(k+1) + W^-1 (I - S A) x_f,k, started at the last
+        # filtered state (x_s,N = x_f,N): a forward run over the time-reversed columns whose first
+        # drive is replaced by z_N, from a zero initial condition
         z_end = self.sm_vinv @ xf[-1]
-        zs = np.empty((nx, n), dtype=np.complex128)
-        zs[:, 0] = z_end
-        for i, lam in enumerate(self.s_eig):
-            if n > 1:
-                out, _ = sig.lfilter([1.0 + 0j], [1.0 + 0j, -lam], dm[i, 1:], zi=[lam * z_end[i]])
-                zs[i, 1:] = out
-        zr = np.ascontiguousarray(zs[:, ::-1].T)
-        return np.ascontiguousarray((zr @ self.sm_v.T).real)
+        cols = [xf[::-1, j] for j in range(nx)]
+        modes = self.smoother_modes
+        xs, _ = _modal_run(modes, cols, [0j] * len(modes), nx, first=[complex(z_end[m.index]) for m in modes])
+        return np.ascontiguousarray(xs[::-1])

@@ -78,6 +78,34 @@ def test_filter_matches_a_textbook_kalman_loop() -> None:
         np.testing.assert_allclose(xs[k], x, rtol=1e-7, atol=1e-9)
 
 
+def test_smoother_matches_a_textbook_rts_loop() -> None:
+    """Modal smoother == x_s,k = S x_s,k+1 + (I - S A) x_f,k from x_s,N = x_f,N, evaluated directly
+    (tolerance as above: the eigenvector matrices are ill-conditioned)."""
+    q = 2 * math.pi / 4096
+    f = lti.SteadyStateFilter.design(lti.drive_model(1e-3, q * q / 12, 6.25, 6.086, 1e6, 1.5e3))
+    rng = np.random.default_rng(2)
+    y = np.column_stack((np.cumsum(rng.normal(0.01, 0.001, 400)), rng.normal(100, 3, 400)))
+    xf, _ = f.run(y, f.initial_modal_state(np.array([0.0, 10.0, 100.0, 0.0, 100.0])))
+    xs = f.smooth(xf)
+    ref = xf[-1].copy()
+    D = np.eye(5) - f.S @ f.model.A
+    for k in range(len(xf) - 1, -1, -1):
+        if k < len(xf) - 1:
+            ref = f.S @ ref + D @ xf[k]
+        np.testing.assert_allclose(xs[k], ref, rtol=1e-7, atol=1e-9)
+
+
+def test_chunked_evaluation_changes_no_bit(short_run: dict, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Long records are evaluated in chunks of lti.CHUNK samples: any chunk size gives the same bits."""
+    blocks = make_blocks(short_run, block=len(short_run["t"]))
+    ref = smooth(CFG, run_batch(CFG, blocks, sp.JC))
+    for chunk in (1, 7, 64):
+        monkeypatch.setattr(lti, "CHUNK", chunk)
+        got = smooth(CFG, run_batch(CFG, blocks, sp.JC))
+        for name in ("roller_alpha_rad_s2", "mu_corrected", "slip"):
+            np.testing.assert_array_equal(_cat(got, name), _cat(ref, name))
+
+
 def _split(blocks: list, cuts: list[int]) -> list:
     """Re-split each stream's blocks into pieces (cuts in samples) keeping the interleaving order."""
     out = []
