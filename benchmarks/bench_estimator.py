@@ -47,6 +47,12 @@ def _accuracy_rows() -> list[dict[str, object]]:
                              "note": f"{suite}; {tgt}; true Jc; {s.samples} braking samples"})
                 rows.append({"name": f"{case} {mode} mu uncorrected RMS / max", "unit": "-",
                              "value": f"{s.rms_uncorrected:.4f} / {s.max_uncorrected:.4f}", "note": suite})
+    for case in CASES:  # the causal target over seeds of the sensor noise (the live path)
+        per = [sim_util.estimate_case(case, seed=seed)[0] for seed in JC_SEEDS]
+        rows.append({"name": f"{case} causal mu_corrected RMS / max, seeds 0-{len(per) - 1}", "unit": "-",
+                     "value": " ".join(f"{p.rms_corrected:.4f}/{p.max_corrected:.3f}" for p in per),
+                     "note": f"worst {max(p.rms_corrected for p in per):.4f} / "
+                             f"{max(p.max_corrected for p in per):.4f}; target <= 0.006 / 0.04; true Jc"})
     errs = []
     for seed in JC_SEEDS:
         jc, sigma, truth = sim_util.jc_of_spinup(seed)
