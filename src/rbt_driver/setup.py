@@ -26,6 +26,9 @@ setup(
         "console_scripts": [
             "recorder = rbt_driver.ros.recorder_node:main",
             "recover = rbt_driver.offline.recover_cli:main",
+            "driver = rbt_driver.ros.driver_node:main",
+            "session = rbt_driver.ros.session_runner:main",
+            "session_plant = rbt_driver.ros.session_plant_node:main",
 
         ],
     },

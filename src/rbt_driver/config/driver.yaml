@@ -9,7 +9,7 @@
       slip_cutoff: 0.27
       slip_cutoff_min: 0.24
       slip_cutoff_max: 0.30
-      slip_confirm_samples: 3          # 3 ms above the cut-off (rejects single-sample noise)
+      slip_confirm_samples: 2          # 2 ms above the cut-off (rejects single-sample noise)
       # Tire-modelling mode: the wheel may lock (slip >= lockup_slip) for at most this long.
       lockup_slip: 0.95
       lockup_time_limit_s: 0.5
@@ -20,10 +20,18 @@
       load_threshold_n: 500.0          # brake force above which the tester is "under load"
       min_speed_confirm_s: 0.05
       max_test_duration_s: 10.0
-      # 10 blocks of 10 ms: a stream this silent is dead (FAULT, motor off).
-      sensor_timeout_s: 0.1
+      # A stream this silent is dead (FAULT, motor off): 25 blocks of 10 ms. The simulator is a
+      # Python process; on a shared 2-core machine it was seen to pause 100-120 ms (then it catches
+      # up without losing samples), so 0.1 s gave false FAULTs. Judged by a 200 Hz watchdog; a
+      # watchdog tick more than watchdog_stall_s after the previous one means the driver process
+      # itself was not scheduled, and only re-arms (its queued blocks are delivered first).
+      sensor_timeout_s: 0.25
+      watchdog_stall_s: 0.03
       presence_timeout_s: 0.5          # the switch reports every 0.1 s and on every change
       estimate_timeout_s: 0.25
+      # The idler drops with a leaving wheel: its slip jump can stop a test an instant before the
+      # switch reports; a wheel loss this soon after a cut-off is reported as a FAULT of that test.
+      wheel_loss_attribution_s: 0.2
       steady_window_s: 0.3
       steady_accel_tol_rad_s2: 1.0     # 1 % of the no-load speed per time constant (0.143 s)
       spin_up_timeout_s: 8.0

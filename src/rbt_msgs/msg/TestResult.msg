@@ -10,3 +10,10 @@ float64 peak_efficiency_corrected   # [-] peak brake_force_corrected / W
 float64 slip_at_peak                # [-] slip at the corrected peak
 string cutoff_reason                # why the test ended
 float64 duration                    # [s]
+# Additions (issue 6, driver):
+uint8 mode                          # rbt_msgs/srv/StartTest MODE_* of the test
+float64 peak_mu_tire                # [-] peak corrected Fx/N (tire-surface friction mu_p)
+float64 max_slip                    # [-] highest slip seen during the test
+float64 min_roller_surface_speed    # [m/s] lowest roller surface speed while under load (NaN: never loaded)
+bool retainer_warning               # mu_p reached sin(beta): a retainer on the non-tested wheel was needed
+uint32 sample_count                 # estimate samples the result is computed from

@@ -51,8 +51,13 @@ FIELD_SPECS: dict[str, FieldSpec] = {
     "min_speed_confirm_s": FieldSpec("s", "time below the minimum speed (under load) that trips it", 0.0, 5.0),
     "max_test_duration_s": FieldSpec("s", "longest test (TESTING state)", 0.1, 3600.0),
     "sensor_timeout_s": FieldSpec("s", "a sensor block stream silent this long is a FAULT", 0.005, 60.0),
+    "watchdog_stall_s": FieldSpec("s", "a watchdog tick this late after the previous one only re-arms "
+                                  "(the driver itself was not scheduled)", 0.005, 1.0),
     "presence_timeout_s": FieldSpec("s", "the wheel-present switch silent this long is a FAULT", 0.005, 60.0),
     "estimate_timeout_s": FieldSpec("s", "estimates silent this long during a test is a FAULT", 0.005, 60.0),
+    "wheel_loss_attribution_s": FieldSpec(
+        "s", "the wheel leaving this soon after a test's cut-off is reported as leaving during the test",
+        0.0, 5.0),
     "steady_window_s": FieldSpec("s", "window of the steady-speed detector", 0.02, 10.0),
     "steady_accel_tol_rad_s2": FieldSpec("rad/s^2", "|fitted roller acceleration| below which speed is steady",
                                          1e-6, 1.0e3),
@@ -79,7 +84,7 @@ class DriverConfig:
     slip_cutoff: float = GUIDELINE_SLIP_CUTOFF
     slip_cutoff_min: float = GUIDELINE_SLIP_CUTOFF_MIN
     slip_cutoff_max: float = GUIDELINE_SLIP_CUTOFF_MAX
-    slip_confirm_samples: int = 3
+    slip_confirm_samples: int = 2
     lockup_slip: float = 0.95
     lockup_time_limit_s: float = 1.0
     min_roller_surface_speed_under_load_m_s: float = GUIDELINE_MIN_SPEED_M1_N1_M_S
@@ -87,8 +92,10 @@ class DriverConfig:
     min_speed_confirm_s: float = 0.05
     max_test_duration_s: float = 10.0
     sensor_timeout_s: float = 0.1
+    watchdog_stall_s: float = 0.03
     presence_timeout_s: float = 0.5
     estimate_timeout_s: float = 0.25
+    wheel_loss_attribution_s: float = 0.2
     steady_window_s: float = 0.3
     steady_accel_tol_rad_s2: float = 1.0
     spin_up_timeout_s: float = 8.0

@@ -90,6 +90,7 @@ class TestRun:
     start_ns: int
     tracker: PeakTracker
     slip_over: int = 0  # consecutive samples at or above the cut-off
+    slip_crossing: float = math.nan  # slip of the first of them
     lockup_since_ns: int | None = None
     low_speed_since_ns: int | None = None
     min_surface_speed_m_s: float = math.nan  # lowest roller surface speed while under load
@@ -115,10 +116,17 @@ class DriverState:
     calibration: CalibrationObs | None = None
     awaiting_fit: bool = False
     estop_button: bool = False  # the e-stop topic's last value
+    last_tick_ns: int | None = None
+    last_test_end_ns: int | None = None  # when the last test was cut off (STOPPED)
 
 
 def initial_state(t_ns: int = 0) -> DriverState:
     return DriverState(entered_ns=t_ns)
+
+
+def startup_actions(s: DriverState) -> list[Action]:
+    """What the node publishes once at start: the motor off (latched) and the initial state."""
+    return [MotorAction(False, "driver started: motor off"), _publish(s)]
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -179,7 +187,7 @@ def _end_test(s: DriverState, t_ns: int, cell: Cell, reason: str, out: list[Acti
             slip_at_peak=tr.reported_slip_at_peak, peak_mu_tire=tr.peak_mu_tire, max_slip=tr.max_slip,
             min_roller_surface_speed_m_s=run.min_surface_speed_m_s, cutoff_reason=reason,
             retainer_warning=run.retainer_warned, samples=tr.samples)
-        s = replace(s, test=None, last_test_id=run.test_id)
+        s = replace(s, test=None, last_test_id=run.test_id, last_test_end_ns=t_ns)
         s = _go(s, cell, reason, t_ns, out)
         out.append(ResultAction(out_res))
         return s
@@ -265,6 +273,13 @@ def _on_presence(cfg: DriverConfig, s: DriverState, ev: PresenceObs, out: list[A
     if first and not ev.present:
         what = "no wheel on the rollers"
     c = s.cell
+    if (c is Cell.STOPPED and not ev.present and s.last_test_end_ns is not None
+            and t - s.last_test_end_ns <= round(cfg.wheel_loss_attribution_s * _S)):
+        # The idler drops with the wheel, so a leaving wheel shows as a slip jump that may reach the
+        # driver (through the estimator) just before the switch does: the test then stopped on that
+        # slip an instant ago. Report what happened: the wheel left during the test.
+        return _go(s, Cell.FAULT, f"wheel left the rollers during test {s.last_test_id} (it was cut off "
+                   f"{(t - s.last_test_end_ns) / _S * 1e3:.0f} ms before: {s.reason})", t, out)
     if c in (Cell.IDLE, Cell.WAITING_FOR_WHEEL, Cell.STOPPED):
         return _go(s, _idle_cell(s), what, t, out)
     if c is Cell.CALIBRATING and ev.present:
@@ -294,6 +309,7 @@ def _on_estimate(cfg: DriverConfig, s: DriverState, ev: EstimateObs, out: list[A
     om_l = omega.tolist()
     cutoff = cfg.slip_cutoff
     over = run.slip_over
+    crossing = run.slip_crossing
     lock_since = run.lockup_since_ns
     low_since = run.low_speed_since_ns
     vmin = run.min_surface_speed_m_s
@@ -302,9 +318,15 @@ def _on_estimate(cfg: DriverConfig, s: DriverState, ev: EstimateObs, out: list[A
         ti = ev.stamp_ns + round(i * period_ns)
         sl = slip_l[i]
         if run.mode is Mode.INSPECTION and math.isfinite(sl):
-            over = over + 1 if sl >= cutoff else 0
+            if sl >= cutoff:
+                crossing = sl if over == 0 else crossing
+                over += 1
+            else:
+                over = 0
             if over >= cfg.slip_confirm_samples:
-                reason = f"slip cut-off {sl * 100:.1f} % >= {cutoff * 100:.1f} %"
+                # the reason names the slip where it crossed the cut-off (the trip is confirmed
+                # slip_confirm_samples - 1 samples later; past the tire's peak slip grows ~2 %/ms)
+                reason = f"slip cut-off {crossing * 100:.1f} % >= {cutoff * 100:.1f} %"
                 break
         if run.mode is Mode.TIRE_MODELLING and math.isfinite(sl):
             if sl >= cfg.lockup_slip:
@@ -329,7 +351,7 @@ def _on_estimate(cfg: DriverConfig, s: DriverState, ev: EstimateObs, out: list[A
                 low_since = None
         elif math.isfinite(v):
             low_since = None
-    run = replace(run, slip_over=over, lockup_since_ns=lock_since, low_speed_since_ns=low_since,
+    run = replace(run, slip_over=over, slip_crossing=crossing, lockup_since_ns=lock_since, low_speed_since_ns=low_since,
                   min_surface_speed_m_s=vmin)
     mu_p = run.tracker.peak_mu_tire
     if not run.retainer_warned and math.isfinite(mu_p) and mu_p >= cfg.sin_beta:
@@ -461,8 +483,13 @@ def step(cfg: DriverConfig, s: DriverState, ev: Event) -> tuple[DriverState, lis
         s = replace(s, live=s.live.seen(Stream.LOAD_CELL, t))
     elif isinstance(ev, PresenceObs):
         s = replace(s, live=s.live.seen(Stream.PRESENCE, t))
-    # silence of the other streams first: a command after a dead sensor meets a FAULT
-    s = _check_silence(cfg, s, t, out)
+    if isinstance(ev, Tick):
+        # Silence is judged on watchdog ticks only. A tick that comes much later than the previous
+        # one means this process was not scheduled: its queued sensor messages have not been
+        # delivered yet, so that tick only re-arms the watchdog (no false sensor timeout).
+        prev, s = s.last_tick_ns, replace(s, last_tick_ns=t)
+        if prev is not None and t - prev <= round(cfg.watchdog_stall_s * _S):
+            s = _check_silence(cfg, s, t, out)
     if isinstance(ev, SpeedObs):
         if ev.stream is Stream.ROLLER:
             s = _on_roller(cfg, s, ev, out)

@@ -96,6 +96,7 @@ class Cell_:
         if Stream.PRESENCE not in self.dead and t >= self.next_switch_ns:
             out += self.send(PresenceObs(t, self.present))
             self.next_switch_ns = t + 100 * MS
+        out += self.send(Tick(t))  # the node's watchdog (200 Hz) ticks at least once per block
         return out
 
     def run(self, seconds: float, until: Callable[[], bool] | None = None) -> None:

@@ -226,11 +226,12 @@ def test_slip_cutoff_in_inspection_mode() -> None:
     slip = np.linspace(0.0, 0.5, 501)  # 0.1 % per sample
     feed(c, slip, 2000.0)
     assert c.cell is Cell.STOPPED and not c.state.motor_on
-    # first sample >= 0.27 is index 270; 3 confirming samples -> tripped at sample 272
+    # first sample >= 0.27 is index 270 (the crossing named in the reason); 2 confirming samples
+    # -> tripped at sample 271
     (res,) = c.results()
-    assert res.cutoff_reason == "slip cut-off 27.2 % >= 27.0 %"
+    assert res.cutoff_reason == "slip cut-off 27.0 % >= 27.0 %"
     assert last_state(c).reason == res.cutoff_reason
-    # sample 272 is in the 28th block: the motor-off happens in the step of that estimate block
+    # sample 271 is in the 28th block: the motor-off happens in the step of that estimate block
     assert motor_off_at(c) == c.t_ns
     assert abs(res.max_slip - 0.279) < 1e-12  # the whole offending block (samples 270..279) is in
     assert res.peak_brake_force_n == 2000.0
@@ -241,7 +242,8 @@ def test_a_single_sample_spike_does_not_trip_the_cutoff() -> None:
     start_test(c)
     slip = np.full(200, 0.05)
     slip[55] = 0.9
-    slip[120:122] = 0.5  # two samples < slip_confirm_samples = 3
+    slip[120] = 0.5  # one sample < slip_confirm_samples = 2
+    slip[130:132] = [0.5, 0.01]
     slip[150] = np.nan  # NaN (low speed) neither trips nor resets
     feed(c, slip)
     assert c.cell is Cell.TESTING
@@ -545,3 +547,49 @@ def test_pure_step_matches_the_wrapper() -> None:
 def test_unknown_event_type_raises() -> None:
     with pytest.raises(TypeError, match="unknown driver event"):
         step(DriverConfig(), initial_state(), object())  # type: ignore[arg-type]
+
+
+def test_a_late_watchdog_tick_only_rearms() -> None:
+    """The driver process not being scheduled for 150 ms is not a sensor timeout: the first tick
+    after the pause re-arms; the queued blocks arrive next; a real silence trips on the next tick."""
+    cfg = DriverConfig()
+    c = ready_cell(cfg)
+    start_test(c)
+    c.t_ns += 150 * MS
+    c.send(Tick(c.t_ns))  # late tick: > watchdog_stall_s after the previous one
+    assert c.cell is Cell.TESTING
+    c.block(MS)  # the queued blocks (and a prompt tick)
+    c.send(estimate(c.t_ns, np.full(10, 0.05), 1000.0))
+    assert c.cell is Cell.TESTING
+    # now the load cell really stops: tripped by the ticks, 100 ms after its last block
+    last = c.t_ns
+    c.dead.add(Stream.LOAD_CELL)
+    while c.cell is Cell.TESTING:
+        c.block(5 * MS)
+        c.send(estimate(c.t_ns, np.full(10, 0.05), 1000.0))
+    assert "load_cell silent" in c.state.reason
+    assert 0 < motor_off_at(c) - (last + 100 * MS) <= 5 * MS
+
+
+def test_wheel_leaving_seen_first_as_a_slip_jump_is_reported_as_leaving() -> None:
+    cfg = DriverConfig()
+    c = ready_cell(cfg)
+    start_test(c)
+    feed(c, np.concatenate([np.full(50, 0.01), np.ones(10)]))  # the idler drops to 0: slip 100 %
+    assert c.cell is Cell.STOPPED and c.results()[0].cutoff_reason.startswith("slip cut-off 100.0 %")
+    n_motor = len(c.motor())
+    c.place_wheel(False)  # the switch reports 1 ms later
+    assert c.cell is Cell.FAULT
+    assert c.state.reason.startswith("wheel left the rollers during test t1 (it was cut off 1 ms before")
+    assert len(c.motor()) == n_motor  # the motor was already off
+
+
+def test_a_later_drive_out_after_a_test_is_normal() -> None:
+    cfg = DriverConfig()
+    c = ready_cell(cfg)
+    start_test(c)
+    feed(c, np.concatenate([np.full(50, 0.01), np.full(10, 0.3)]))
+    assert c.cell is Cell.STOPPED
+    c.run(0.5)
+    c.place_wheel(False)
+    assert c.cell is Cell.WAITING_FOR_WHEEL

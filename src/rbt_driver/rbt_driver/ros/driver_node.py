@@ -1,0 +1,321 @@
+"""``driver``: the cell controller node (thin: messages and timers -> core events -> actions).
+
+Topics (relative to the namespace, default /rbt):
+
+* subscribes ``sensors/roller_speed``, ``sensors/idler_speed`` (SpeedSamples), ``sensors/load_cell``
+  (ForceSamples), ``sensors/wheel_present`` (PresenceSwitch), ``estimate`` (BrakeEstimate),
+  ``calibration`` (InertiaCalibration, transient local), ``emergency_stop`` (std_msgs/Bool,
+  transient local: true = button pressed, false = released);
+* publishes ``motor/command`` (MotorCommand) and ``cell/state`` (CellState), both reliable +
+  transient local depth 1, on every change; ``test/result`` (TestResult, reliable, transient
+  local depth 10) at the end of every test.
+
+Services (node-private, i.e. ``/rbt/driver/...``):
+
+* ``~/calibrate`` (std_srvs/Trigger): no-wheel calibration run (refused while a wheel is detected);
+* ``~/start_test`` (rbt_msgs/srv/StartTest): spin up with the wheel, wait for steady speed, test;
+* ``~/stop`` (Trigger), ``~/emergency_stop`` (Trigger), ``~/reset`` (Trigger, leaves FAULT or
+  EMERGENCY_STOP once the cause is gone).
+
+Parameters: ``tester.roller_radius_m``, ``tester.beta_rad`` (shared with the plant file) and
+``driver.<field>`` for every DriverConfig field (units and ranges in the descriptors);
+``watchdog_rate_hz`` (200: sensor-timeout detection granularity); ``results_dir`` ('' = none:
+else one JSON record per test). All decisions are in ``rbt_driver.core.machine``; each callback
+converts its message to an event, steps the machine and executes the actions at once (the motor
+command first), so a cut-off acts in the callback of the offending block.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import time
+from collections.abc import Callable
+from dataclasses import fields
+from pathlib import Path
+from typing import Any
+
+import rclpy
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.duration import Duration
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from std_msgs.msg import Bool
+from std_srvs.srv import Trigger
+
+from rbt_driver.core.config import FIELD_SPECS, DriverConfig, config_from_mapping
+from rbt_driver.core.errors import ConfigError
+from rbt_driver.core.machine import Driver, startup_actions
+from rbt_driver.core.types import (
+    Action,
+    CalibrateCmd,
+    EStopCmd,
+    Event,
+    Mode,
+    MotorAction,
+    ReplyAction,
+    RequestCalibrationFit,
+    ResetCmd,
+    ResultAction,
+    StartTestCmd,
+    StateAction,
+    StopCmd,
+    Stream,
+    Tick,
+    WarnAction,
+)
+from rbt_driver.ros import convert
+from rbt_msgs.msg import (
+    BrakeEstimate,
+    CellState,
+    ForceSamples,
+    InertiaCalibration,
+    MotorCommand,
+    PresenceSwitch,
+    SpeedSamples,
+    TestResult,
+)
+from rbt_msgs.srv import Calibrate, StartTest
+
+SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.VOLATILE)
+LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+RESULT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
+SHARED = {"tester.roller_radius_m": "roller_radius_m", "tester.beta_rad": "beta_rad"}
+
+
+class DriverNode(Node):
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("driver", **kwargs)
+        self.config = self._declare_config()
+        self._watchdog_hz = float(self.declare_parameter("watchdog_rate_hz", 200.0, ParameterDescriptor(
+            description="[Hz] sensor-timeout watchdog rate", read_only=True,
+            floating_point_range=[FloatingPointRange(from_value=10.0, to_value=2000.0)])).value)
+        self._results_dir = str(self.declare_parameter("results_dir", "", ParameterDescriptor(
+            description="folder for one JSON record per test ('' = none)", read_only=True)).value)
+        self.driver = Driver(self.config, self._now())
+        self._pub_motor = self.create_publisher(MotorCommand, "motor/command", LATCHED_QOS)
+        self._pub_state = self.create_publisher(CellState, "cell/state", LATCHED_QOS)
+        self._pub_result = self.create_publisher(TestResult, "test/result", RESULT_QOS)
+        now = self._now
+        subs: list[tuple[Any, str, Callable[[Any], Event], QoSProfile]] = [
+            (SpeedSamples, "sensors/roller_speed", lambda m: convert.speed_obs(m, Stream.ROLLER, now()), SENSOR_QOS),
+            (SpeedSamples, "sensors/idler_speed", lambda m: convert.speed_obs(m, Stream.IDLER, now()), SENSOR_QOS),
+            (ForceSamples, "sensors/load_cell", lambda m: convert.force_obs(m, now()), SENSOR_QOS),
+            (PresenceSwitch, "sensors/wheel_present", lambda m: convert.presence_obs(m, now()), SENSOR_QOS),
+            (BrakeEstimate, "estimate", lambda m: convert.estimate_obs(m, now()), SENSOR_QOS),
+            (InertiaCalibration, "calibration", lambda m: convert.calibration_obs(m, now()), LATCHED_QOS),
+            (Bool, "emergency_stop", lambda m: EStopCmd(now(), bool(m.data), "topic"), LATCHED_QOS),
+        ]
+        for cls, topic, make, qos in subs:
+            self.create_subscription(cls, topic, self._callback(make), qos)
+        self.create_service(Trigger, "~/calibrate", self._srv_calibrate)
+        self.create_service(StartTest, "~/start_test", self._srv_start)
+        self.create_service(Trigger, "~/stop", self._srv_stop)
+        self.create_service(Trigger, "~/emergency_stop", self._srv_estop)
+        self.create_service(Trigger, "~/reset", self._srv_reset)
+        self._fit_client = self.create_client(Calibrate, "estimator/calibrate")
+        self._max_latency_s = 0.0
+        self._execute(startup_actions(self.driver.state), self._now())
+        self.create_timer(1.0 / self._watchdog_hz, self._on_tick)
+        c = self.config
+        self.get_logger().info(
+            f"driver: slip cut-off {c.slip_cutoff * 100:g} %, lock-up limit {c.lockup_time_limit_s:g} s, "
+            f"min speed under load {c.min_roller_surface_speed_under_load_m_s * 3.6:.2f} km/h, "
+            f"sensor timeout {c.sensor_timeout_s * 1e3:g} ms, watchdog {self._watchdog_hz:g} Hz")
+
+    # ------------------------------------------------------------------ parameters
+    def _declare_config(self) -> DriverConfig:
+        default = DriverConfig()
+        tree: dict[str, Any] = {"tester": {}, "driver": {}}
+        for key, name in SHARED.items():
+            tree["tester"][key.split(".")[1]] = self.declare_parameter(
+                key, float(getattr(default, name)), self._descriptor(name)).value
+        for f in fields(DriverConfig):
+            if f.name in SHARED.values():
+                continue
+            dv = getattr(default, f.name)
+            if isinstance(dv, bool):
+                v: Any = bool(self.declare_parameter(f"driver.{f.name}", dv, ParameterDescriptor(
+                    read_only=True)).value)
+            elif FIELD_SPECS[f.name].integer:
+                v = int(self.declare_parameter(f"driver.{f.name}", int(dv), self._descriptor(f.name)).value)
+            else:
+                v = float(self.declare_parameter(f"driver.{f.name}", float(dv), self._descriptor(f.name)).value)
+            tree["driver"][f.name] = v
+        return config_from_mapping(tree)
+
+    @staticmethod
+    def _descriptor(name: str) -> ParameterDescriptor:
+        spec = FIELD_SPECS[name]
+        d = ParameterDescriptor(description=f"[{spec.unit}] {spec.description}", read_only=True)
+        if spec.integer:
+            d.integer_range = [IntegerRange(from_value=int(spec.low), to_value=int(spec.high), step=1)]
+        else:
+            d.floating_point_range = [FloatingPointRange(from_value=float(spec.low), to_value=float(spec.high))]
+        return d
+
+    # ------------------------------------------------------------------ event loop
+    def _now(self) -> int:
+        return int(self.get_clock().now().nanoseconds)
+
+    def _callback(self, make: Callable[[Any], Event]) -> Callable[[Any], None]:
+        def cb(msg: Any) -> None:
+            self._feed(make(msg))
+
+        return cb
+
+    def _on_tick(self) -> None:
+        self._feed(Tick(self._now()))
+
+    def _feed(self, ev: Event) -> list[Action]:
+        t0 = time.monotonic()
+        actions = self.driver.step(ev)
+        if actions:
+            self._execute(actions, ev.t_ns)
+            if any(isinstance(a, MotorAction) for a in actions):
+                dt = time.monotonic() - t0
+                self._max_latency_s = max(self._max_latency_s, dt)
+        return actions
+
+    def _execute(self, actions: list[Action], t_event_ns: int) -> None:
+        """Motor commands first (stamped when published), then the rest (cell/state is stamped with
+        the receive time of the event that caused the transition, so motor.stamp - state.stamp is
+        the driver's own reaction time)."""
+        for a in actions:
+            if isinstance(a, MotorAction):
+                msg = MotorCommand()
+                convert.set_stamp(msg.header.stamp, self._now())
+                msg.enable, msg.reason = a.enable, a.reason
+                self._pub_motor.publish(msg)
+        for a in actions:
+            if isinstance(a, StateAction):
+                self._pub_state.publish(convert.fill_state(CellState(), a, t_event_ns))
+                self.get_logger().info(f"state {a.state.name}: {a.reason}")
+            elif isinstance(a, ResultAction):
+                self._publish_result(a)
+            elif isinstance(a, WarnAction):
+                self.get_logger().warning(a.message)
+            elif isinstance(a, RequestCalibrationFit):
+                self._request_fit(a)
+
+    def _publish_result(self, a: ResultAction) -> None:
+        r = a.result
+        self._pub_result.publish(convert.fill_result(TestResult(), r))
+        self.get_logger().info(
+            f"test {r.test_id}: peak brake force {r.peak_brake_force_n:.0f} N (corrected "
+            f"{r.peak_brake_force_corrected_n:.0f} N), efficiency {r.peak_efficiency:.3f} (corrected "
+            f"{r.peak_efficiency_corrected:.3f}), slip at peak {r.slip_at_peak * 100:.1f} %, {r.cutoff_reason}")
+        if self._results_dir:
+            try:
+                out = Path(self._results_dir)
+                out.mkdir(parents=True, exist_ok=True)
+                (out / f"{r.test_id}.json").write_text(json.dumps(convert.result_dict(r), indent=2) + "\n")
+            except OSError as exc:
+                self.get_logger().error(f"cannot store the result of {r.test_id}: {exc}")
+
+    def _request_fit(self, a: RequestCalibrationFit) -> None:
+        if not self._fit_client.service_is_ready():
+            self.get_logger().warning("estimator/calibrate is not available: no Jc fit requested")
+            return
+        req = Calibrate.Request()
+        req.duration = (a.run_end_ns - a.run_start_ns) * 1e-9
+        fut = self._fit_client.call_async(req)
+
+        def done(f: Any) -> None:
+            res = f.result()
+            if res is not None:
+                self._feed(convert.calibration_obs(res.calibration, self._now()))
+
+        fut.add_done_callback(done)
+
+    # ------------------------------------------------------------------ services
+    def _reply(self, actions: list[Action], res: Any, ok_field: str = "success") -> Any:
+        replies = [a for a in actions if isinstance(a, ReplyAction)]
+        accepted, message = (replies[-1].accepted, replies[-1].message) if replies else (False, "no reply")
+        setattr(res, ok_field, accepted)
+        res.message = message
+        if not accepted:
+            self.get_logger().warning(message)
+        return res
+
+    def _srv_calibrate(self, req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
+        del req
+        return self._reply(self._feed(CalibrateCmd(self._now())), res)
+
+    def _srv_start(self, req: StartTest.Request, res: StartTest.Response) -> StartTest.Response:
+        try:
+            mode = Mode(int(req.mode))
+        except ValueError:
+            res.accepted, res.message = False, f"unknown mode {req.mode} (0 inspection, 1 tire modelling)"
+            return res
+        return self._reply(self._feed(StartTestCmd(self._now(), str(req.test_id), mode)), res, "accepted")
+
+    def _srv_stop(self, req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
+        del req
+        return self._reply(self._feed(StopCmd(self._now(), "stop requested")), res)
+
+    def _srv_estop(self, req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
+        del req
+        return self._reply(self._feed(EStopCmd(self._now(), True, "service")), res)
+
+    def _srv_reset(self, req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
+        del req
+        return self._reply(self._feed(ResetCmd(self._now())), res)
+
+    @property
+    def max_step_latency_s(self) -> float:
+        """Longest step+publish time of an event that switched the motor [s]."""
+        return self._max_latency_s
+
+
+    def shutdown_motor(self) -> None:
+        """Latch 'motor off' before the node goes away (the plant keeps the last command)."""
+        msg = MotorCommand()
+        convert.set_stamp(msg.header.stamp, self._now())
+        msg.enable, msg.reason = False, "driver shut down: motor off"
+        self._pub_motor.publish(msg)
+        self._pub_motor.wait_for_all_acked(Duration(seconds=1.0))
+
+
+def _interrupt(signum: int, frame: Any) -> None:
+    del signum, frame
+    raise KeyboardInterrupt
+
+
+def main(args: list[str] | None = None) -> int:
+    # Own signal handling (not rclpy's): on SIGINT/SIGTERM the context must still be up so that the
+    # driver can latch 'motor off' before it exits.
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    signal.signal(signal.SIGINT, _interrupt)
+    signal.signal(signal.SIGTERM, _interrupt)
+    node: DriverNode | None = None
+    try:
+        node = DriverNode()
+        rclpy.spin(node)
+    except ConfigError as exc:
+        print(f"driver: invalid parameters: {exc}", flush=True)
+        return 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        if node is not None:
+            try:
+                node.shutdown_motor()
+            except Exception as exc:  # the context may already be gone: report, still exit cleanly
+                print(f"[driver] could not latch motor off at shutdown: {exc}", flush=True)
+            print(f"[driver] longest motor-switching step {node.max_step_latency_s * 1e3:.2f} ms", flush=True)
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
