@@ -6,6 +6,7 @@ Rows: name / value / unit / note; timings are medians of RUNS runs.
 
 from __future__ import annotations
 
+import itertools
 import math
 import statistics
 import sys
@@ -276,8 +277,156 @@ def _node_path_rows(cfg: Any, live: list[Any], n: int) -> list[dict[str, object]
              "unit": "x real time", "note": f"median of {RUNS}; without DDS; needs >= 3"}]
 
 
+# ------------------------------------------------------------------------------------ live graph
+_BAD_INPUT = 2 | 4 | 8 | 128 | 1024  # GAP | DUPLICATE | OUT_OF_ORDER | SENSOR_TIMEOUT | STREAM_MISSING
+LIVE_S = 10.0  # seconds of data through the graph
+REPLAY_RATE = 5.0
+REPLAY_S = 20.0
+
+
+def _cpu_s(pid: int) -> float:
+    """utime + stime of a process [s] (/proc/<pid>/stat fields 14 and 15)."""
+    import os
+
+    fields_ = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields_[11]) + int(fields_[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _gaps(first_indices: list[int], block: int) -> int:
+    """Missing blocks in a first_index sequence of blocks of `block` samples (duplicates ignored)."""
+    idx = sorted(set(first_indices))
+    return sum((b - a) // block - 1 for a, b in itertools.pairwise(idx) if b - a > block)
+
+
+def _graph_run(source: str, seconds: float, tmp: Path) -> dict[str, Any]:
+    """estimator + a sensor source (sim_plant live, or replay of a bag) as separate processes; a probe
+    in this process counts sensor blocks and estimate blocks and samples the estimator's CPU time."""
+    import os
+
+    from rbt_tools.testing import GraphProbe, running, start_node
+
+    from rbt_msgs.msg import BrakeEstimate, ForceSamples, SpeedSamples
+
+    ns = f"/bench_est_{source}_{os.getpid()}"
+    logs = tmp / f"logs_{source}"
+    est: list[tuple[int, int, float]] = []
+    sensors: dict[str, list[int]] = {"roller_speed": [], "idler_speed": [], "load_cell": []}
+    with GraphProbe(name=f"bench_est_{source}_{os.getpid()}") as probe:
+        probe.node.create_subscription(BrakeEstimate, f"{ns}/estimate",
+                                       lambda m: est.append((int(m.first_index), int(m.status), time.monotonic())),
+                                       1000)
+        for topic, cls in (("roller_speed", SpeedSamples), ("idler_speed", SpeedSamples),
+                           ("load_cell", ForceSamples)):
+            probe.node.create_subscription(cls, f"{ns}/sensors/{topic}",
+                                           lambda m, t=topic: sensors[t].append(int(m.first_index)), 1000)
+        node = start_node("rbt_estimator", "estimator", namespace=ns, log_dir=logs)
+        with running(node):
+            probe.wait_for_subscriber(f"{ns}/sensors/load_cell", 30.0)
+            probe.wait_for_publisher(f"{ns}/estimate", 30.0)
+            cpu_idle0, t_idle0 = _cpu_s(node.pid), time.monotonic()
+            if source == "live":
+                src = start_node("rbt_sim_plant", "sim_plant", log_dir=logs, namespace=ns,
+                                 parameters={"duration_s": 0.0})
+            else:
+                bag = tmp / "replay_bag"
+                if not bag.exists():
+                    _write_bag(bag, ns, REPLAY_S)
+                src = start_node("rbt_estimator", "replay", [str(bag), "--rate", str(REPLAY_RATE),
+                                                             "--wait-for-subscribers-s", "20"], log_dir=logs)
+            with running(src):
+                probe.wait_for(lambda: len(est) >= 1, 60.0, "first estimate")
+                cpu0, t0 = _cpu_s(node.pid), time.monotonic()
+                idle_load = (cpu0 - cpu_idle0) / max(t0 - t_idle0, 1e-9)  # includes start-up spin: upper bound
+                n_blocks = round(seconds * 100)
+                probe.wait_for(lambda: len(est) >= n_blocks or not src.alive(), seconds / (
+                    1.0 if source == "live" else REPLAY_RATE) * 3 + 30.0, f"{n_blocks} estimates")
+                cpu1, t1 = _cpu_s(node.pid), time.monotonic()
+                n_est_window = len(est)
+                src.stop()
+            # let the estimator drain what it has received
+            last = max(sensors["roller_speed"], default=0)
+            probe.wait_for(lambda: any(e[0] >= last for e in est), 10.0, "estimates up to the last roller block")
+            for _ in range(20):
+                probe.spin_once(0.02)
+    roller = sensors["roller_speed"]
+    first_e = [e[0] for e in est]
+    span = [i for i in roller if i <= max(first_e)] if first_e else []
+    status = 0
+    for e in est[50:]:  # after the filter's warm-up
+        status |= e[1]
+    lo, hi = (min(first_e), max(first_e)) if first_e else (0, -10)
+    return {"published_roller": len(span), "range": (lo, hi), "expected": (hi - lo) // 10 + 1,
+            "sensor_blocks": sum(len(v) for v in sensors.values()),
+            "estimates": len(est), "estimate_gaps": _gaps(first_e, 10),
+            "input_gaps": {k: _gaps(v, 10) for k, v in sensors.items()},
+            "input_flags": status & _BAD_INPUT, "load": (cpu1 - cpu0) / (t1 - t0), "window_s": t1 - t0,
+            "window_blocks": n_est_window, "idle_load": idle_load}
+
+
+def _write_bag(bag: Path, ns: str, seconds: float) -> None:
+    import contextlib
+    import io
+
+    import yaml
+    from rbt_sim_plant.offline import simulate_cli
+
+    doc = yaml.safe_load((ROOT / "src/rbt_sim_plant/scenarios/paper_100.yaml").read_text())
+    doc["scenario"]["duration_s"] = seconds
+    scen = bag.parent / "replay_scenario.yaml"
+    scen.write_text(yaml.safe_dump(doc))
+    with contextlib.redirect_stdout(io.StringIO()):
+        rc = simulate_cli.main(["--scenario", str(scen), "--out", str(bag), "--namespace", ns, "--no-truth"])
+    if rc != 0:
+        raise RuntimeError(f"simulate exited {rc}")
+
+
+def _live_graph_rows() -> list[dict[str, object]]:
+    import tempfile
+
+    try:
+        import rclpy  # noqa: F401
+
+        from rbt_msgs.msg import BrakeEstimate  # noqa: F401
+    except ImportError as exc:
+        return [{"name": "estimator node through the graph", "value": "", "unit": "", "note": f"skipped: {exc}"}]
+    rows: list[dict[str, object]] = []
+    with tempfile.TemporaryDirectory() as tmpdir:
+        tmp = Path(tmpdir)
+        for source, seconds in (("live", LIVE_S), ("replay", REPLAY_S)):
+            try:
+                r = _graph_run(source, seconds, tmp)
+            except Exception as exc:
+                rows.append({"name": f"estimator node, {source}", "value": "", "unit": "", "note": f"failed: {exc}"})
+                continue
+            what = ("sim_plant real time (1 kHz, blocks of 10: 3 x 100 blocks/s + sim/truth)" if source == "live"
+                    else f"replay --rate {REPLAY_RATE:g} of a {REPLAY_S:g} s simulate bag (3 x "
+                         f"{100 * REPLAY_RATE:g} blocks/s)")
+            dropped = r["estimate_gaps"]
+            rows.append({"name": f"estimator node {source}: dropped estimate blocks", "value": dropped,
+                         "unit": "blocks",
+                         "note": f"{what}; {r['estimates']} estimates, first_index {r['range'][0]}.."
+                                 f"{r['range'][1]} = {r['expected']} blocks expected (the probe's own roller "
+                                 f"subscription saw {r['published_roller']}: it may match late); first_index gaps in"
+                                 f" the input seen by the probe "
+                                 f"{r['input_gaps']}; node's input flags (gap/dup/order/timeout/missing) after "
+                                 f"warm-up: {r['input_flags']}; target 0"})
+            load = r["load"]
+            rows.append({"name": f"estimator node {source}: CPU load", "value": round(100 * load, 1), "unit": "%",
+                         "note": f"(utime+stime)/wall of the estimator process over {r['window_s']:.1f} s "
+                                 f"({r['window_blocks']} estimate blocks); idle/start-up load "
+                                 f"{100 * r['idle_load']:.1f} %; one core = 100 %"})
+            if source == "live":
+                rows.append({"name": "estimator node live: headroom (1 / load)", "value": round(1.0 / load, 1)
+                             if load > 0 else math.inf, "unit": "x", "note": "target >= 3"})
+            else:
+                rows.append({"name": f"estimator node at {REPLAY_RATE:g}x real time: headroom (1 / load)",
+                             "value": round(1.0 / load, 2) if load > 0 else math.inf, "unit": "x",
+                             "note": "> 1 with 0 dropped = the node keeps up at this rate"})
+    return rows
+
+
 def run() -> list[dict[str, object]]:
-    return [*_accuracy_rows(), *_design_rows(), *_split_rows(), *_throughput_rows()]
+    return [*_accuracy_rows(), *_design_rows(), *_split_rows(), *_throughput_rows(), *_live_graph_rows()]
 
 
 if __name__ == "__main__":
