@@ -169,11 +169,14 @@ def config_from_mapping(params: Mapping[str, Any], **overrides: Any) -> Estimato
     if lo is not None and hi is not None:
         values["load_cell_range_n"] = min(abs(float(lo)), abs(float(hi)))
     est = _get(tree, "estimator")
+    if est is not None and not isinstance(est, Mapping):
+        raise ConfigError(f"estimator = {est!r} must be a mapping of EstimatorConfig fields")
     if isinstance(est, Mapping):
         names = {f.name for f in fields(EstimatorConfig)}
         for k, v in est.items():
-            if k in names:
-                values[k] = v
+            if k not in names:  # a typo must not fall back to the default silently
+                raise ConfigError(f"estimator.{k} = {v!r} is not an estimator parameter; known: {sorted(names)}")
+            values[k] = v
     values.update(overrides)
     return EstimatorConfig(**values)
 

@@ -66,8 +66,8 @@ def _uint_array(a: np.ndarray) -> array.array:
 
 
 class EstimatorNode(Node):
-    def __init__(self) -> None:
-        super().__init__("estimator")
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("estimator", **kwargs)  # kwargs: rclpy Node options (context, overrides)
         from builtin_interfaces.msg import Time
         from std_msgs.msg import Header
 

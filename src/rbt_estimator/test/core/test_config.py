@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import yaml
 from rbt_estimator.core import types
 from rbt_estimator.core.config import EstimatorConfig, config_from_mapping, load_config
 from rbt_estimator.core.errors import ConfigError
@@ -65,3 +66,32 @@ def test_core_does_not_import_rclpy() -> None:
             "rbt_estimator.core.store; assert 'rclpy' not in sys.modules")
     subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT,
                    env={"PYTHONPATH": str(ROOT / "src/rbt_estimator"), "PATH": "/usr/bin:/bin"})
+
+
+def _shared_file_with_estimator_section(tmp_path: Path, est: dict) -> Path:
+    src = Path(__file__).resolve().parents[3] / "rbt_sim_plant/config/paper_table1.yaml"
+    doc = yaml.safe_load(src.read_text(encoding="utf-8"))
+    doc["/**"]["ros__parameters"]["estimator"] = est
+    p = tmp_path / "shared.yaml"
+    p.write_text(yaml.safe_dump(doc), encoding="utf-8")
+    return p
+
+
+def test_estimator_section_in_the_shared_file(tmp_path: Path) -> None:
+    """One file for the plant and the estimator (the `estimate` CLI reads it with load_config)."""
+    p = _shared_file_with_estimator_section(tmp_path, {"q_load_nm2_s": 2000.0, "sensor_timeout_s": 0.2})
+    c = load_config(p)
+    assert c.q_load_nm2_s == 2000.0 and c.sensor_timeout_s == 0.2
+    assert c.roller_radius_m == 0.12  # the shared tester keys still apply
+    try:
+        from rbt_sim_plant.core.params import load_params, params_from_dict
+    except ImportError:
+        return
+    tree = yaml.safe_load(p.read_text(encoding="utf-8"))["/**"]["ros__parameters"]
+    assert params_from_dict(tree) == load_params(p)  # the plant ignores the estimator's section
+
+
+def test_unknown_estimator_key_is_rejected(tmp_path: Path) -> None:
+    p = _shared_file_with_estimator_section(tmp_path, {"q_lod_nm2_s": 2000.0})
+    with pytest.raises(ConfigError, match=r"estimator\.q_lod_nm2_s = 2000.0 is not an estimator parameter"):
+        load_config(p)

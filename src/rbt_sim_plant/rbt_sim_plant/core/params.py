@@ -402,13 +402,21 @@ def _build(cls: type[Any], values: object, prefix: str) -> Any:
     return cls(**kwargs)
 
 
+#: Top-level sections of the shared parameter file that belong to other nodes (not checked here).
+OTHER_NODES_SECTIONS = frozenset({"estimator", "driver", "recorder"})
+
+
 def params_from_dict(d: dict[str, Any]) -> PlantParams:
-    """Build :class:`PlantParams` from the nested mapping under ``ros__parameters``."""
-    d = dict(d)
+    """Build :class:`PlantParams` from the nested mapping under ``ros__parameters``.
+
+    The sections of other nodes (`OTHER_NODES_SECTIONS`) are ignored; any other unknown
+    section, and any unknown key inside this package's sections, is an error (a typo)."""
+    d = {k: v for k, v in d.items() if k not in OTHER_NODES_SECTIONS}
     known = {"tester", "vehicle", "motor", "tire", "sensors", "integrator"}
     for key in d:
         if key not in known:
-            raise ParameterError(key, d[key], f"unknown section; known: {sorted(known)}")
+            raise ParameterError(key, d[key], f"unknown section; known: {sorted(known)} "
+                                 f"(ignored: {sorted(OTHER_NODES_SECTIONS)})")
     tire_d = dict(d.pop("tire", None) or {})
     model = tire_d.pop("model", "julien")
     if not isinstance(model, str):

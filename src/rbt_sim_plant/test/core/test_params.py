@@ -93,6 +93,19 @@ def test_unknown_section_rejected_by_params_from_dict() -> None:
         params_from_dict({"wheels": {}})
 
 
+def test_other_nodes_sections_ignored_by_params_from_dict_but_typos_rejected() -> None:
+    # the shared file carries estimator/driver/recorder sections; the whole tree may be passed
+    tree = yaml.safe_load(CONFIG.read_text(encoding="utf-8"))["/**"]["ros__parameters"]
+    tree = {**tree, "estimator": {"q_load_nm2_s": 2000.0}, "driver": {"x": 1}, "recorder": {}}
+    assert params_from_dict(tree) == load_params(CONFIG)
+    with pytest.raises(ParameterError, match=r"estimater .*unknown section"):
+        params_from_dict({**tree, "estimater": {}})
+    with pytest.raises(ParameterError, match=r"tester\.roller_radious_m .*unknown key"):
+        params_from_dict({**tree, "tester": {**tree["tester"], "roller_radious_m": 0.1}})
+    with pytest.raises(ParameterError, match=r"sensors\.load_cell\.noise_sigma .*unknown key"):
+        params_from_dict({"estimator": {}, "sensors": {"load_cell": {"noise_sigma": 5.0}}})
+
+
 def test_other_packages_sections_are_ignored_and_models_selectable(tmp_path: Path) -> None:
     p = load_params(_write(tmp_path, {
         "estimator": {"anything": 1},
