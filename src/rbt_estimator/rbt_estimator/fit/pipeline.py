@@ -50,8 +50,12 @@ class FitOptions:
     use_bag_estimate: bool = False
     causal: bool = False
     calibration_file: Path | None = None
-    inertia_jc_kg_m2: float | None = None  # batch-level Jc (a calibration found in another bag)
-    calibration_from: str = ""
+    inertia_jc_kg_m2: float | None = None  # a Jc given by hand (--jc) for bags without a calibration
+    calibration_from: str = ""  # where inertia_jc_kg_m2 came from ("--jc", "bench", ...)
+    #: the batch's identifying calibration (e.g. the no-wheel spin-up bag's), lent to bags without one
+    batch_calibration: CalibrationRecord | None = None
+    batch_calibration_bag: str = ""  # the bag it was identified on
+    batch_calibration_source: str = ""  # namespace and how it was identified there
     models: tuple[str, ...] = M.MODEL_NAMES
     loss: str = "soft_l1"
     f_scale: float = M.DEFAULT_F_SCALE
@@ -68,6 +72,8 @@ class StationRun:
     series: Series
     calibration: CalibrationRecord | None
     calibration_source: str
+    calibration_kind: str
+    calibration_bag: str | None
     spinup: dict[str, FloatArray] | None
     truth: dict[str, FloatArray] | None
     true_tire: TireModelParams | None
@@ -82,13 +88,29 @@ def _nan_to_none(v: float) -> float | None:
     return float(v) if v is not None and math.isfinite(v) else None
 
 
-def calibration_dict(c: CalibrationRecord | None, source: str) -> dict[str, Any]:
-    """The report's calibration keys (interfaces.md) plus provenance."""
+#: provenance kinds of a calibration in the report (``source_kind``)
+CAL_SPINUP = "spin-up"  # identified by the fit on this bag's no-wheel spin-up
+CAL_TOPIC = "calibration topic"  # the bag's recorded ``calibration`` topic (the live estimator's)
+CAL_BATCH = "batch"  # identified on another bag of the batch (source_bag), lent to this one
+CAL_FILE = "file"  # --calibration FILE
+CAL_MANUAL = "manual"  # --jc (no identification: sigma and sample count unknown)
+CAL_NONE = "none"
+
+
+def calibration_dict(c: CalibrationRecord | None, source: str, kind: str = CAL_NONE,
+                     source_bag: str | None = None) -> dict[str, Any]:
+    """The report's calibration keys (interfaces.md) plus provenance.
+
+    ``inertia_jc_stddev``, ``sample_count`` and ``method`` are those of the identification itself,
+    also when the Jc is lent by another bag of the batch (``source_kind`` "batch", ``source_bag``).
+    """
     if c is None:
         return {"inertia_jc": None, "inertia_jc_stddev": None, "sample_count": 0, "method": "none",
-                "valid": False, "source": source or "none", "message": "no calibration: corrected values are absent"}
+                "valid": False, "source": source or "none", "source_kind": CAL_NONE, "source_bag": None,
+                "message": "no calibration: corrected values are absent"}
     return {"inertia_jc": _nan_to_none(c.inertia_jc_kg_m2), "inertia_jc_stddev": _nan_to_none(c.inertia_jc_stddev_kg_m2),
             "sample_count": int(c.sample_count), "method": c.method, "valid": bool(c.valid), "source": source,
+            "source_kind": kind, "source_bag": source_bag, "data_source": c.data_source or None,
             "residual_rms_nm": _nan_to_none(c.residual_rms_nm), "message": c.message}
 
 
@@ -230,14 +252,15 @@ def _spinup(blocks: list[EstimateBlock], cfg: EstimatorConfig, c: CalibrationRec
 def process_station(bagd: BagData, st: StationData, cfg: EstimatorConfig, o: FitOptions) -> StationRun:
     bag_name = bagd.path.name.rstrip("/") or str(bagd.path)
     calib: CalibrationRecord | None = None
-    source = ""
+    source, kind, cal_bag = "", CAL_NONE, None
     spin: dict[str, FloatArray] | None = None
     if o.use_bag_estimate:
         if not st.estimate:
             raise BagContentError(f"{bagd.path}: --use-bag-estimate but no {st.namespace}/estimate topic")
         series = _series_from_bag_estimate(st, cfg)
         calib = last_valid_calibration(st)
-        source = f"{st.namespace}/calibration topic" if calib else ""
+        if calib is not None:
+            source, kind, cal_bag = f"{st.namespace}/calibration topic", CAL_TOPIC, str(bagd.path)
     else:
         sensor_blocks = st.blocks
         if not any(getattr(b, "sensor", "") == "roller" for b in sensor_blocks):
@@ -247,19 +270,24 @@ def process_station(bagd: BagData, st: StationData, cfg: EstimatorConfig, o: Fit
             raise BagContentError(f"{bagd.path}: the estimator produced no output (no aligned samples)")
         own: CalibrationRecord | None = None
         if o.calibration_file is not None:
-            calib, source = load_calibration(o.calibration_file), f"file {o.calibration_file}"
+            calib, source, kind = load_calibration(o.calibration_file), f"file {o.calibration_file}", CAL_FILE
         else:
             rec = last_valid_calibration(st)
             if rec is not None:
-                calib, source = rec, f"{st.namespace}/calibration topic"
+                calib, source, kind, cal_bag = rec, f"{st.namespace}/calibration topic", CAL_TOPIC, str(bagd.path)
             else:
                 own = calibrate(inertia_samples(causal, cfg), cfg, 0, str(bagd.path))
                 if own.valid:
-                    calib, source = own, "identified on this bag's no-wheel spin-up"
+                    calib, source, kind = own, "identified on this bag's no-wheel spin-up", CAL_SPINUP
+                    cal_bag = str(bagd.path)
+                elif o.batch_calibration is not None and o.batch_calibration.valid:
+                    calib, kind, cal_bag = o.batch_calibration, CAL_BATCH, o.batch_calibration_bag
+                    source = f"batch: lent by {o.batch_calibration_bag} ({o.batch_calibration_source})"
                 elif o.inertia_jc_kg_m2 is not None and math.isfinite(o.inertia_jc_kg_m2):
-                    calib = CalibrationRecord(o.inertia_jc_kg_m2, math.nan, 0, math.nan, "batch", True,
-                                              "Jc of another bag of the batch", 0, o.calibration_from, cfg.digest())
-                    source = f"batch: {o.calibration_from}"
+                    calib = CalibrationRecord(o.inertia_jc_kg_m2, math.nan, 0, math.nan, "manual", True,
+                                              f"Jc given by hand ({o.calibration_from or 'option'}); not identified",
+                                              0, o.calibration_from, cfg.digest())
+                    source, kind = f"manual: {o.calibration_from or 'option'}", CAL_MANUAL
         jc = calib.inertia_jc_kg_m2 if calib is not None and calib.valid else math.nan
         blocks = reestimate(cfg, causal, jc, zero_phase=not o.causal)
         series = _series_from_blocks(blocks, cfg)
@@ -267,7 +295,7 @@ def process_station(bagd: BagData, st: StationData, cfg: EstimatorConfig, o: Fit
             spin = _spinup(blocks, cfg, own, series)
     truth = _truth_on(series, st)
     true_tire = true_tire_from(o.params_file) if truth is not None else None
-    run = StationRun(bag_name, st.namespace, st.side, series, calib, source, spin, truth, true_tire)
+    run = StationRun(bag_name, st.namespace, st.side, series, calib, source, kind, cal_bag, spin, truth, true_tire)
     prefix = bag_name if st.namespace in ("", "/rbt") else f"{bag_name}{st.namespace.replace('/', '_')}"
     windows = windows_from_states(series, st.states, prefix) if st.states else []
     if not windows:
@@ -315,7 +343,8 @@ def _test(run: StationRun, w: TestWindow, o: FitOptions, cfg: EstimatorConfig) -
         "mu_tire_peak": _nan_to_none(float(np.nanmax(ref_mu_tire))) if len(pts) else None,
         "mu_tire_sliding": mu_sliding, "mu_tire_sliding_source": sliding_source,
         "corrected": corrected_ok,
-        "calibration": calibration_dict(run.calibration, run.calibration_source),
+        "calibration": calibration_dict(run.calibration, run.calibration_source, run.calibration_kind,
+                                        run.calibration_bag),
         **fits_block(fits_c, err_c, pts.slip),
         "uncorrected": fits_block(fits_u, err_u, pts.slip),
     }

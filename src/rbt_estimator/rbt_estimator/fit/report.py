@@ -24,8 +24,12 @@ from typing import Any
 
 import numpy as np
 
+from rbt_estimator.core.types import CalibrationRecord
 from rbt_estimator.fit import models as M
 from rbt_estimator.fit.pipeline import (
+    CAL_BATCH,
+    CAL_SPINUP,
+    CAL_TOPIC,
     FitOptions,
     StationRun,
     TestRef,
@@ -48,6 +52,9 @@ class BagOutcome:
     stations: list[dict[str, Any]] = field(default_factory=list)
     refs: list[TestRef] = field(default_factory=list)
     needs_jc: bool = False
+    #: (namespace, record, source text) of calibrations identified on this bag (spin-up or topic):
+    #: the candidates to lend to the batch's bags without one
+    identified: list[tuple[str, CalibrationRecord, str]] = field(default_factory=list)
     plots: dict[str, list[str]] = field(default_factory=dict)
 
 
@@ -90,8 +97,12 @@ def process_one(path: str, options: FitOptions, out_dir: str, make_plots: bool =
             if run.tests and run.calibration is None:
                 res.needs_jc = True
             res.stations.append({"namespace": run.namespace, "side": run.side,
-                                 "calibration": calibration_dict(run.calibration, run.calibration_source),
+                                 "calibration": calibration_dict(run.calibration, run.calibration_source,
+                                                                 run.calibration_kind, run.calibration_bag),
                                  "tests": run.tests})
+            if (run.calibration is not None and run.calibration.valid
+                    and run.calibration_kind in (CAL_SPINUP, CAL_TOPIC)):
+                res.identified.append((run.namespace, run.calibration, run.calibration_source))
             for t in run.tests:
                 res.refs.append(TestRef(t["id"], run.side, t["wheel_load_n"], t["normal_force_n"],
                                         run.points[t["id"]], "truth" in t))
@@ -125,13 +136,15 @@ def run_batch_bags(bags: Sequence[str], options: FitOptions, out_dir: Path, work
         return [results[p] for p in paths]
 
     outcomes = run_all(list(bags), options)
-    # second pass: bags with tests but no Jc take the batch's first valid calibration
+    # second pass: bags with tests but no Jc take the batch's first identified calibration (with its
+    # own sigma, sample count and method; source_bag says where it was identified)
     if options.inertia_jc_kg_m2 is None and options.calibration_file is None:
-        donor = next(((o.bag, st["calibration"]) for o in outcomes if o.ok for st in o.stations
-                      if st["calibration"].get("valid") and st["calibration"].get("inertia_jc")), None)
+        donor = next(((o.bag, ns, rec, src) for o in outcomes if o.ok for ns, rec, src in o.identified), None)
         redo = [o.bag for o in outcomes if o.ok and o.needs_jc]
         if donor is not None and redo:
-            opts2 = replace(options, inertia_jc_kg_m2=float(donor[1]["inertia_jc"]), calibration_from=donor[0])
+            bag, ns, rec, src = donor
+            opts2 = replace(options, batch_calibration=rec, batch_calibration_bag=str(Path(bag)),
+                            batch_calibration_source=f"{ns}: {src}")
             again = {o.bag: o for o in run_all(redo, opts2)}
             outcomes = [again.get(o.bag, o) for o in outcomes]
     return outcomes
@@ -178,8 +191,7 @@ def build_report(outcomes: list[BagOutcome], options: FitOptions, out_dir: Path,
             tests.extend(st["tests"])
         refs.extend(o.refs)
         plots.update(o.plots)
-    used = [c for c in calibs if c.get("valid")]
-    top_cal = dict(used[0]) if used else calibration_dict(None, "")
+    top_cal = _top_calibration(calibs, tests)
     combined: list[dict[str, Any]] = []
     for i, g in enumerate(combine_groups(refs), start=1):
         summary, arrays = combined_fit(g, options, i)
@@ -231,6 +243,32 @@ def build_report(outcomes: list[BagOutcome], options: FitOptions, out_dir: Path,
     (out_dir / "report.json").write_text(json.dumps(report, indent=1) + "\n", encoding="utf-8")
     write_html(out_dir / "report.html", report, out_dir)
     return report
+
+
+def _top_calibration(calibs: list[dict[str, Any]], tests: list[dict[str, Any]]) -> dict[str, Any]:
+    """The calibration the tests used, as identified (a lent Jc shows its identifying bag's record).
+
+    Preference: the first test's valid calibration; else the first valid calibration of any bag.
+    ``used_by_tests`` lists the tests corrected with the same Jc from the same source bag.
+    """
+    def key(c: dict[str, Any]) -> tuple[Any, Any]:
+        return (c.get("inertia_jc"), c.get("source_bag"))
+
+    first = next((t["calibration"] for t in tests if t["calibration"].get("valid")), None)
+    if first is None:
+        valid = [c for c in calibs if c.get("valid")]
+        return dict(valid[0]) if valid else calibration_dict(None, "")
+    top: dict[str, Any] | None = None
+    if first.get("source_kind") == CAL_BATCH:
+        top = next((dict(c) for c in calibs if c.get("source_kind") in (CAL_SPINUP, CAL_TOPIC)
+                    and key(c) == key(first)), None)
+        if top is not None:
+            top["lent_to_batch"] = True
+    if top is None:
+        top = dict(next((c for c in calibs if key(c) == key(first) and c.get("source_kind") == first.get("source_kind")),
+                        first))
+    top["used_by_tests"] = [t["id"] for t in tests if t["calibration"].get("valid") and key(t["calibration"]) == key(first)]
+    return top
 
 
 def _write_tir(out_dir: Path, ident: str, f: M.FitResult, tests: list[str]) -> str:
@@ -296,7 +334,8 @@ def write_html(path: Path, report: dict[str, Any], out_dir: Path) -> None:
         "<h2>Calibration</h2>",
         f"<p>Jc = {_fmt(c.get('inertia_jc'), 5)} &plusmn; {_fmt(c.get('inertia_jc_stddev'), 3)} kg m&sup2; (1 sigma), "
         f"{c.get('sample_count')} samples, method {html.escape(str(c.get('method')))}, "
-        f"source: {html.escape(str(c.get('source')))}</p>",
+        f"source: {html.escape(str(c.get('source')))}, bag {html.escape(str(c.get('source_bag')))}; "
+        f"used by tests: {html.escape(', '.join(c.get('used_by_tests') or []) or '-')}</p>",
     ]
     if report["errors"]:
         parts.append("<h2 class='fail'>Skipped bags</h2><ul>" + "".join(

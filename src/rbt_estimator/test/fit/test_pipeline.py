@@ -68,15 +68,31 @@ def test_paper_100_alone_meets_the_targets(batch: tuple[dict, Path]) -> None:
     assert t["mu_tire_sliding"] == pytest.approx(0.5, abs=0.005)  # locked wheel: mu_s
 
 
-def test_calibration_from_the_spinup_bag(batch: tuple[dict, Path]) -> None:
+def test_calibration_from_the_spinup_bag(batch: tuple[dict, Path], demo_bags: dict[str, Path]) -> None:
     report, _ = batch
     cal = report["calibration"]
     for k in ("inertia_jc", "inertia_jc_stddev", "sample_count", "method"):
         assert k in cal
     # issue 4's target: within 0.3 % of 3.825
     assert cal["inertia_jc"] == pytest.approx(JC_TRUE, rel=3e-3)
-    t = next(t for t in report["tests"] if t["id"] == "paper_25-1")
-    assert t["calibration"]["source"].startswith("batch")
+    # the Jc is lent to the test bags: the block is the identification's own record, not "batch"
+    spin_bag = str(demo_bags["paper_spinup_no_wheel"])
+    own = next(c for c in report["calibrations"] if c["bag"] == spin_bag)
+    assert own["source_kind"] == "spin-up"
+    for k in ("inertia_jc", "inertia_jc_stddev", "sample_count", "method", "residual_rms_nm"):
+        assert cal[k] == own[k], k
+    assert cal["source_bag"] == spin_bag and cal["method"] == "integral-ls"
+    # a 3 s no-wheel spin-up at 1 kHz: thousands of usable samples, a sigma well below the 0.3 % target
+    assert cal["sample_count"] > 1000
+    assert 0.0 < cal["inertia_jc_stddev"] < 3e-3 * JC_TRUE
+    assert sorted(cal["used_by_tests"]) == ["paper_100-1", "paper_25-1", "paper_2p5-1"]
+    for tid in cal["used_by_tests"]:
+        t = next(t for t in report["tests"] if t["id"] == tid)
+        tc = t["calibration"]
+        assert tc["source"].startswith("batch") and tc["source_kind"] == "batch"
+        assert tc["source_bag"] == spin_bag
+        for k in ("inertia_jc", "inertia_jc_stddev", "sample_count", "method"):
+            assert tc[k] == own[k], k
 
 
 def test_report_files(batch: tuple[dict, Path]) -> None:
