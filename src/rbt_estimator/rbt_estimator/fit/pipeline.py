@@ -37,9 +37,15 @@ from rbt_estimator.fit.points import (
 
 FloatArray = npt.NDArray[np.float64]
 
-#: slip above which a sample counts as fully sliding (mu_tire_sliding) and the minimum count
+#: mu_tire_sliding criterion: a test "reaches sliding" when it holds at least MIN_SLIDING_S worth of
+#: valid points at slip >= SLIDING_SLIP (a locked or nearly locked wheel; the reported value is the
+#: median of those points, so for a wheel that locks it is the slip-1 value: the paper's tire is 4 %
+#: above mu_s at slip 0.9, 0 % at 1). 50 ms = 50 samples at 1 kHz: averages the
+#: load-cell noise (sigma ~0.0025 in mu) to < 0.001, and a sweep that merely passes 0.9 on its way
+#: to lock-up and is released at once does not count. Otherwise mu_tire_sliding is null with a reason
+#: (a fit's value at slip 1 is an extrapolation, not a measured sliding friction).
 SLIDING_SLIP = 0.9
-MIN_SLIDING_SAMPLES = 10
+MIN_SLIDING_S = 0.05
 #: groups of tests are combined when their loads agree to this fraction
 COMBINE_LOAD_TOLERANCE = 0.01
 
@@ -307,6 +313,23 @@ def process_station(bagd: BagData, st: StationData, cfg: EstimatorConfig, o: Fit
     return run
 
 
+def _sample_period_s(s: Series) -> float:
+    return float(np.median(np.diff(s.t_s))) if len(s) > 1 else 1e-3
+
+
+def sliding_friction(slip: FloatArray, mu_tire: FloatArray, sample_period_s: float) -> tuple[float | None, str]:
+    """(mu_tire_sliding, its source): the median mu_tire of the points at slip >= SLIDING_SLIP when
+    there are at least MIN_SLIDING_S worth of them, else (None, why not)."""
+    need = max(1, math.ceil(MIN_SLIDING_S / sample_period_s - 1e-9))
+    sliding = (slip >= SLIDING_SLIP) & np.isfinite(mu_tire)
+    n = int(np.count_nonzero(sliding))
+    if n >= need:
+        return float(np.median(mu_tire[sliding])), f"median of {n} points at slip >= {SLIDING_SLIP}"
+    top = float(np.nanmax(slip)) if len(slip) and np.any(np.isfinite(slip)) else math.nan
+    return None, (f"not reached: the test never slides ({n} points at slip >= {SLIDING_SLIP}, "
+                  f"{need} needed = {MIN_SLIDING_S} s; max slip {top:.3f})")
+
+
 def _test(run: StationRun, w: TestWindow, o: FitOptions, cfg: EstimatorConfig) -> dict[str, Any]:
     s = run.series
     pts = extract_points(s, w)
@@ -320,15 +343,8 @@ def _test(run: StationRun, w: TestWindow, o: FitOptions, cfg: EstimatorConfig) -
     fits_u, err_u = _fit_set(pts.slip, pts.mu_tire_uncorrected, N, o)
     run.fits[w.test_id] = fits_c
     run.fits_uncorrected[w.test_id] = fits_u
-    sliding = pts.slip > SLIDING_SLIP
     ref_mu_tire = pts.mu_tire if corrected_ok else pts.mu_tire_uncorrected
-    if np.count_nonzero(sliding) >= MIN_SLIDING_SAMPLES:
-        mu_sliding: float | None = float(np.median(ref_mu_tire[sliding]))
-        sliding_source = f"median of {int(np.count_nonzero(sliding))} samples at slip > {SLIDING_SLIP}"
-    else:
-        best = M.best_model(fits_c or fits_u)
-        mu_sliding = float((fits_c or fits_u)[best].mu(1.0)) if best else None
-        sliding_source = f"best fit ({best}) at slip 1 (extrapolated: the test did not slide)"
+    mu_sliding, sliding_source = sliding_friction(pts.slip, ref_mu_tire, _sample_period_s(s))
     t: dict[str, Any] = {
         "id": w.test_id, "bag": run.bag, "station": run.namespace, "side": run.side,
         "window": {"start_s": float(s.t_s[w.start]), "stop_s": float(s.t_s[w.stop - 1]), "source": w.source,

@@ -141,3 +141,30 @@ def test_fit_of_one_test_is_fast_enough_to_use(demo_bags: dict[str, Path]) -> No
     fits = runs[0].fits["paper_100-1"]
     assert set(fits) == set(M.MODEL_NAMES)
     assert all(np.all(np.isfinite(f.curve()[1])) for f in fits.values())
+
+
+def test_mu_tire_sliding_only_when_the_test_slides(batch: tuple[dict, Path]) -> None:
+    """paper_100 locks the wheel: mu_s = 0.5 (Table 1); the 25 % and 2.5 % slip holds never reach
+    slip 0.9: null with a reason (the 2.5 % hold used to report a fit's extrapolation, 0.41)."""
+    report, _ = batch
+    by_id = {t["id"]: t for t in report["tests"]}
+    locked = by_id["paper_100-1"]
+    assert locked["mu_tire_sliding"] == pytest.approx(0.5, abs=0.005)  # mu noise ~0.003 / sqrt(>1000 points)
+    assert locked["mu_tire_sliding_source"].startswith("median of")
+    for tid in ("paper_25-1", "paper_2p5-1"):
+        t = by_id[tid]
+        assert t["mu_tire_sliding"] is None, tid
+        assert t["mu_tire_sliding_source"].startswith("not reached"), t["mu_tire_sliding_source"]
+
+
+def test_sliding_criterion_needs_50_ms_at_high_slip() -> None:
+    from rbt_estimator.fit.pipeline import MIN_SLIDING_S, SLIDING_SLIP, sliding_friction
+
+    dt = 1e-3
+    need = round(MIN_SLIDING_S / dt)  # 50 points at 1 kHz
+    slip = np.concatenate([np.linspace(0.0, 0.89, 200), np.full(need - 1, 0.95)])
+    mu_t = np.concatenate([np.full(200, 0.6), np.full(need - 1, 0.52)])
+    value, why = sliding_friction(slip, mu_t, dt)
+    assert value is None and "49 points" in why
+    value, why = sliding_friction(np.append(slip, SLIDING_SLIP), np.append(mu_t, 0.52), dt)
+    assert value == pytest.approx(0.52, abs=1e-12) and "50 points" in why
