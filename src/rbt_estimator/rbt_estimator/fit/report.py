@@ -114,12 +114,25 @@ def process_one(path: str, options: FitOptions, out_dir: str, make_plots: bool =
         return BagOutcome(bag=path, ok=False, error=tb)
 
 
+#: names of the passes of run_batch_bags (the ``on_pass`` callback's first argument)
+PASS_BAGS = "fit"
+PASS_BATCH_JC = "fit (Jc lent by the batch)"
+
+
 def run_batch_bags(bags: Sequence[str], options: FitOptions, out_dir: Path, workers: int = 1,
-                   progress: Callable[[int], None] | None = None, make_plots: bool = True) -> list[BagOutcome]:
-    """Process every bag (in parallel with ``workers`` > 1); results in the input order."""
+                   progress: Callable[[int], None] | None = None, make_plots: bool = True,
+                   on_pass: Callable[[str, int], None] | None = None) -> list[BagOutcome]:
+    """Process every bag (in parallel with ``workers`` > 1); results in the input order.
+
+    There are one or two passes: every bag, then (when another bag of the batch identified a Jc)
+    again the bags with tests but no calibration. ``on_pass(name, n_bags)`` is called before each
+    pass and ``progress(1)`` after each bag of it, so a progress display can show one total per pass.
+    """
     out_dir.mkdir(parents=True, exist_ok=True)
 
-    def run_all(paths: Sequence[str], opts: FitOptions) -> list[BagOutcome]:
+    def run_all(paths: Sequence[str], opts: FitOptions, name: str) -> list[BagOutcome]:
+        if on_pass:
+            on_pass(name, len(paths))
         results: dict[str, BagOutcome] = {}
         if workers <= 1 or len(paths) <= 1:
             for p in paths:
@@ -135,7 +148,7 @@ def run_batch_bags(bags: Sequence[str], options: FitOptions, out_dir: Path, work
                         progress(1)
         return [results[p] for p in paths]
 
-    outcomes = run_all(list(bags), options)
+    outcomes = run_all(list(bags), options, PASS_BAGS)
     # second pass: bags with tests but no Jc take the batch's first identified calibration (with its
     # own sigma, sample count and method; source_bag says where it was identified)
     if options.inertia_jc_kg_m2 is None and options.calibration_file is None:
@@ -145,7 +158,7 @@ def run_batch_bags(bags: Sequence[str], options: FitOptions, out_dir: Path, work
             bag, ns, rec, src = donor
             opts2 = replace(options, batch_calibration=rec, batch_calibration_bag=str(Path(bag)),
                             batch_calibration_source=f"{ns}: {src}")
-            again = {o.bag: o for o in run_all(redo, opts2)}
+            again = {o.bag: o for o in run_all(redo, opts2, PASS_BATCH_JC)}
             outcomes = [again.get(o.bag, o) for o in outcomes]
     return outcomes
 

@@ -19,6 +19,7 @@ import argparse
 import os
 import sys
 from pathlib import Path
+from typing import Any
 
 
 def _default_params() -> Path:
@@ -31,6 +32,28 @@ def _default_params() -> Path:
     except Exception:
         pass
     return Path(__file__).resolve().parents[3] / "rbt_sim_plant/config/paper_table1.yaml"
+
+
+class _PassBars:
+    """One tqdm bar per pass of the batch (its total is that pass's number of bags)."""
+
+    def __init__(self) -> None:
+        self._bar: Any = None
+
+    def start(self, name: str, total: int) -> None:
+        from tqdm import tqdm
+
+        self.close()
+        self._bar = tqdm(total=total, unit="bag", desc=name, file=sys.stderr)
+
+    def update(self, n: int) -> None:
+        if self._bar is not None:
+            self._bar.update(n)
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
+            self._bar = None
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -73,17 +96,14 @@ def main(argv: list[str] | None = None) -> int:
     opts = FitOptions(params_file=params, use_bag_estimate=args.use_bag_estimate, causal=args.causal,
                       calibration_file=args.calibration, inertia_jc_kg_m2=args.jc,
                       calibration_from="--jc" if args.jc is not None else "", models=tuple(args.models))
-    bar = None
-    if not args.no_progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=len(args.bags), unit="bag", desc="fit", file=sys.stderr)
+    progress = None if args.no_progress else _PassBars()
     try:
         outcomes = run_batch_bags(args.bags, opts, args.out, workers=max(1, args.workers),
-                                  progress=bar.update if bar else None, make_plots=not args.no_plots)
+                                  progress=progress.update if progress else None, make_plots=not args.no_plots,
+                                  on_pass=progress.start if progress else None)
     finally:
-        if bar:
-            bar.close()
+        if progress:
+            progress.close()
     for o in outcomes:
         if not o.ok:
             print(f"fit: skipped {o.bag}: {o.error}", file=sys.stderr)

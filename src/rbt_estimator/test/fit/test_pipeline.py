@@ -168,3 +168,23 @@ def test_sliding_criterion_needs_50_ms_at_high_slip() -> None:
     assert value is None and "49 points" in why
     value, why = sliding_friction(np.append(slip, SLIDING_SLIP), np.append(mu_t, 0.52), dt)
     assert value == pytest.approx(0.52, abs=1e-12) and "50 points" in why
+
+
+def test_progress_counts_each_pass_to_its_total(demo_bags: dict[str, Path], tmp_path: Path,
+                                                capsys: pytest.CaptureFixture[str]) -> None:
+    """Two passes (the spin-up bag lends its Jc to paper_2p5): each bar ends at its own total."""
+    from rbt_estimator.offline.fit_cli import main
+
+    bags = [str(demo_bags["paper_2p5"]), str(demo_bags["paper_spinup_no_wheel"])]
+    rc = main([*bags, "--out", str(tmp_path / "r"), "--workers", "1", "--no-plots", "--models", "julien"])
+    assert rc == 0
+    err = capsys.readouterr().err
+    # tqdm redraws with '\r'; the last state of each bar is "<done>/<total>"
+    states = [seg for seg in err.replace("\n", "\r").split("\r") if "bag" in seg and "/" in seg]
+    finals = {}
+    for seg in states:
+        desc = seg.split(":", 1)[0]
+        finals[desc] = seg
+    assert set(finals) == {"fit", "fit (Jc lent by the batch)"}, finals
+    assert "2/2" in finals["fit"] and "1/1" in finals["fit (Jc lent by the batch)"]
+    assert not any("3/2" in s or "2/1" in s or "bag [" in s for s in states)  # never past a total
