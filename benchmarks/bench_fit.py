@@ -13,6 +13,7 @@ import statistics
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -26,7 +27,7 @@ N_BAGS = 20
 JC = 3.825
 
 
-def _median(fn) -> float:  # type: ignore[no-untyped-def]
+def _median(fn: Callable[[], object]) -> float:
     times = []
     for _ in range(RUNS):
         t0 = time.perf_counter()

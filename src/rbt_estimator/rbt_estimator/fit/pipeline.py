@@ -218,7 +218,9 @@ def fits_block(fits: dict[str, M.FitResult], errors: dict[str, str], slip: Float
 
 def curve_errors(f: M.FitResult, true_tire: TireModelParams, n_force: float) -> dict[str, float]:
     """A fitted curve against the true one over slip 0..1 (peak and slip at the peak relative)."""
-    true = lambda s: mu(s, true_tire, n_force)  # noqa: E731
+    def true(x: FloatArray) -> FloatArray:
+        return mu(x, true_tire, n_force)
+
     s = np.linspace(0.0, 1.0, round(1.0 / M.CURVE_SLIP_STEP) + 1)
     yt = true(s)
     kt = int(np.argmax(yt))

@@ -252,7 +252,7 @@ def build_report(outcomes: list[BagOutcome], options: FitOptions, out_dir: Path,
         "plots": plots,
         "points_csv": "points.csv",
     }
-    report = _jsonable(report)
+    report = dict(_jsonable(report))
     (out_dir / "report.json").write_text(json.dumps(report, indent=1) + "\n", encoding="utf-8")
     write_html(out_dir / "report.html", report, out_dir)
     return report
