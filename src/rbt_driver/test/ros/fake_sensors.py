@@ -96,6 +96,11 @@ def main() -> int:
             pub.wait_for_all_acked(Duration(seconds=5))
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:
+        # SIGINT shuts the context down from the signal handler, before KeyboardInterrupt reaches
+        # this thread: a publish in between fails ("context is invalid"). That is a normal stop.
+        if rclpy.ok():
+            raise
     finally:
         args.out.write_text(json.dumps({"sent": sent, "block": args.block}))
         node.destroy_node()

@@ -188,27 +188,59 @@ def test_pause_resume_stop_services_and_start_paused(workspace_built: Path, shm_
 
 
 def test_mixed_qos_subscribes_best_effort_and_warns(workspace_built: Path, shm_guard: None, node_logs: Path,
-                                                    tmp_path: Path) -> None:
-    from rbt_tools.testing import running, start_node
+                                                    tmp_path: Path, probe: Any) -> None:
+    """A best-effort publisher joining a reliable subscription: warning, re-subscription, its data recorded.
 
+    Deterministic order (the recorder subscribes reliable to the first publisher before the
+    best-effort one exists): which publisher DDS discovers first is otherwise a race, and a recorder
+    that sees the best-effort publisher first correctly subscribes best-effort without any warning.
+    """
+    from rbt_tools.testing import running, start_node
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    from rbt_msgs.msg import ForceSamples
+
+    topic = "/rbt/sensors/load_cell"
     bag = tmp_path / "bag"
-    a, _ = start_fake(tmp_path, "rel", "--duration-s", "30", "--topics", "sensors/load_cell")
-    b, _ = start_fake(tmp_path, "be", "--duration-s", "30", "--topics", "sensors/load_cell", "--best-effort",
-                      "--ns", "/rbt")
+    # the probe subscribes best-effort: it matches both publishers
+    seen = probe.collect(topic, ForceSamples, QoSProfile(depth=1000, reliability=ReliabilityPolicy.BEST_EFFORT))
+    rel, _ = start_fake(tmp_path, "rel", "--duration-s", "30", "--topics", "sensors/load_cell")
+    be = None
     try:
         rec = start_node("rbt_driver", "recorder", ["--out", str(bag), "--all"], log_dir=node_logs)
         with running(rec):
-            # whichever publisher is discovered first, the recorder ends up best_effort (re-subscribing
-            # when the best-effort one appears later) and says why
-            wait_for(lambda: "subscribed /rbt/sensors/load_cell [rbt_msgs/msg/ForceSamples] best_effort/volatile"
-                     in rec.log(), 30, "best-effort subscription")
-            assert "mix reliable and best_effort" in rec.log() or "re-subscribing" in rec.log()
+            wait_for(lambda: f"subscribed {topic} [rbt_msgs/msg/ForceSamples] reliable/volatile" in rec.log(), 30,
+                     "reliable subscription to the first (reliable) publisher")
+            be, _ = start_fake(tmp_path, "be", "--duration-s", "30", "--topics", "sensors/load_cell",
+                               "--best-effort", "--ns", "/rbt")
+            wait_for(lambda: f"subscribed {topic} [rbt_msgs/msg/ForceSamples] best_effort/volatile" in rec.log(),
+                     30, "best-effort re-subscription")
+            log = rec.log()
+            assert "be: publisher is best_effort, recorder subscribed reliable; re-subscribing" in log, log
+            assert "publishers mix reliable and best_effort" in log, log
+            assert "(2 publisher(s))" in log.split("best_effort/volatile")[-1].splitlines()[0], log
+            # only the best-effort publisher is left: what it sends must still be recorded
+            rel.send_signal(signal.SIGINT)
+            assert rel.wait(10) == 0
+            rel_gone_ns = time.time_ns()
+            # 0.3 s (~30 blocks) of the best-effort publisher alone, as seen by the probe
+            probe.wait_for(lambda: bool(seen) and _stamp_ns(seen[-1]) > rel_gone_ns + 300_000_000, 30,
+                           "best-effort blocks sent after the reliable publisher exited")
+        assert rec.returncode == 0, rec.log()
+        assert rec.stop_signals == ["SIGINT"]
     finally:
-        for p in (a, b):
-            p.send_signal(signal.SIGINT)
-            p.wait(10)
-    assert rec.returncode == 0
-    assert rec.stop_signals == ["SIGINT"]
+        for p in (rel, be):
+            if p is not None and p.poll() is None:
+                p.send_signal(signal.SIGINT)
+                p.wait(10)
+    with open_bag(bag) as b:
+        stamps = [m.publish_time_ns for m in b.messages([topic])]
+    # header stamps are the fakes' send times: these came from the best-effort publisher alone
+    assert sum(s > rel_gone_ns for s in stamps) >= 10, (len(stamps), rel_gone_ns)
+
+
+def _stamp_ns(msg: Any) -> int:
+    return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
 
 
 def test_refuses_existing_and_unwritable_outputs(workspace_built: Path, node_logs: Path, tmp_path: Path) -> None:

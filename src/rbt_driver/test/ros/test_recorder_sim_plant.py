@@ -46,6 +46,8 @@ BLOCK = 10
 RECORD_BLOCKS = 550
 #: issue 5: metadata.yaml must exist within 5 s of SIGTERM
 CLOSE_DEADLINE_S = 5.0
+#: the plant's sensor and truth writers keep the last 100 blocks (reliable, transient local)
+PLANT_HISTORY_BLOCKS = 100
 #: Fast DDS 2.x (Jazzy) reads its default XML profile from this variable
 PROFILES_ENV = "FASTRTPS_DEFAULT_PROFILES_FILE"
 DISCOVERY_XML = Path(__file__).resolve().parent / "fastdds_test_discovery.xml"
@@ -124,19 +126,21 @@ def run(workspace_built: Path, shm_guard: None, tmp_path_factory: pytest.TempPat
                            parameters={"seed": 5, "duration_s": 0.0, "real_time_factor": 1.0,
                                        "motor_enabled_at_start": True})
         procs.append(plant)
+        # the SIGTERM and SIGKILL recorders join the running plant (sharing its run keeps the module
+        # short; their start-up overlaps the plant's and the probe's discovery)
+        start_rec("term")
+        start_rec("kill")
         first = received[_full("sim/truth")]
         probe.wait_for(lambda: len(first) > 0, 60, "first truth block")
         t_data = time.monotonic()
-        # the SIGTERM and SIGKILL recorders join the running plant (sharing its run keeps the module short)
-        start_rec("term")
-        start_rec("kill")
         for name in ("term", "kill"):
             for t in BLOCK_TOPICS:
                 subscribed(name, _full(t))
-        # >= 5.5 s of recording on every block topic by the late recorders (graph condition: blocks received)
-        n0 = min(len(received[_full(t)]) for t in BLOCK_TOPICS)
-        probe.wait_for(lambda: all(len(received[_full(t)]) >= n0 + RECORD_BLOCKS for t in BLOCK_TOPICS), 30,
-                       f"{RECORD_BLOCKS} more blocks on every topic")
+        # >= 5.5 s of recording on every block topic by the late recorders (graph condition: the blocks
+        # the plant published since, by index: the probe's count may still include its history replay)
+        i0 = max(_last_index(received[_full(t)]) for t in BLOCK_TOPICS)
+        probe.wait_for(lambda: all(_last_index(received[_full(t)]) >= i0 + RECORD_BLOCKS * BLOCK
+                                   for t in BLOCK_TOPICS), 30, f"{RECORD_BLOCKS} more blocks on every topic")
         recs["kill"].send(signal.SIGKILL)
         kill_ns = time.time_ns()
         t_term = time.monotonic()
@@ -152,10 +156,15 @@ def run(workspace_built: Path, shm_guard: None, tmp_path_factory: pytest.TempPat
         m = _TIMING.search(plant.log())
         assert m is not None, plant.log()
         plant_blocks = int(m.group(1))
-        # messages already on the way to the probe: wait for the plant's count (bounded)
+        # messages still on their way (the probe stands in for the main recorder, which SIGINT stops
+        # taking messages): wait for the last blocks by index, not by count (the probe may have joined
+        # the plant late, discovery being slower in the shared test process). The last block of the
+        # first published topic and the one before it on every topic (SIGINT may cut the last block)
+        last = (plant_blocks - 1) * BLOCK
         with contextlib.suppress(Exception):  # asserted (and reported) by the tests
-            probe.wait_for(lambda: all(len(received[_full(t)]) >= plant_blocks for t in BLOCK_TOPICS), 5,
-                           "the probe to receive every published block")
+            probe.wait_for(lambda: _last_index(received[_full(BLOCK_TOPICS[0])]) >= last and all(
+                _last_index(received[_full(t)]) >= last - BLOCK for t in BLOCK_TOPICS), 5,
+                "the probe to receive the plant's last blocks")
         t_sigint = time.monotonic()
         recs["main"].send(signal.SIGINT)
         probe.wait_for(lambda: not recs["main"].alive(), CLOSE_DEADLINE_S * 2, "main recorder to exit")
@@ -194,6 +203,10 @@ def _same(live: Any, stored: Any, path: str) -> None:
         assert live == stored, (path, live, stored)
 
 
+def _last_index(msgs: list[Any]) -> int:
+    return int(msgs[-1].first_index) if msgs else -1
+
+
 def _stamp_ns(msg: Any) -> int:
     return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
 
@@ -223,32 +236,59 @@ def _check_crc_and_counts(bag: Path) -> dict[str, int]:
 
 
 def _check_continuous(decoded: dict[str, list[Any]], *, from_zero: bool = True) -> dict[str, int]:
-    """first_index runs 0 (or the first stored block), +10, +20, ... without a gap on every block topic.
+    """first_index runs 0, +10, +20, ... without a gap on every block topic; returns blocks per topic.
 
-    Returns blocks per topic.
+    ``from_zero=False`` (a recorder that joined the running plant): its first blocks are the
+    writer's transient-local history (at most PLANT_HISTORY_BLOCKS, all published before the
+    match), replayed while the plant keeps publishing. A keep-last writer overwrites its oldest
+    samples meanwhile, and Fast DDS then sends a GAP for them, so on a loaded machine the replay can
+    lack a block (seen: 1490, 1510 at the start of a late bag). That part must only be increasing
+    block starts; from its first block + PLANT_HISTORY_BLOCKS on (published after the match, so
+    never overwritten unacknowledged while the recorder keeps up) the bag must be gap-free.
     """
     n = {}
     for t in BLOCK_TOPICS:
         idx = [int(m.first_index) for m in decoded[_full(t)]]
-        i0 = 0 if from_zero else idx[0]
         gaps = [(a, b) for a, b in itertools.pairwise(idx) if b - a != BLOCK]
-        assert idx == list(range(i0, i0 + BLOCK * len(idx), BLOCK)), (t, idx[:3], gaps[:5])
+        if from_zero:
+            assert idx == list(range(0, BLOCK * len(idx), BLOCK)), (t, idx[:3], gaps[:5])
+        else:
+            cut = idx[0] + PLANT_HISTORY_BLOCKS * BLOCK
+            history, live = [i for i in idx if i < cut], [i for i in idx if i >= cut]
+            assert all(b > a and (b - a) % BLOCK == 0 for a, b in itertools.pairwise(history)), (t, gaps[:5])
+            assert live == list(range(cut, cut + BLOCK * len(live), BLOCK)), (t, idx[:3], gaps[:5])
         n[t] = len(idx)
     return n
 
 
+def _live_since_ns(decoded: dict[str, list[Any]]) -> dict[str, int]:
+    """Per topic: stamp of the late recorder's first block past the history replay (see above).
+
+    The wheel switch (a separate writer, ~10 messages/s) uses the latest of the block topics' stamps.
+    """
+    since = {}
+    for t in BLOCK_TOPICS:
+        msgs = decoded[_full(t)]
+        cut = int(msgs[0].first_index) + PLANT_HISTORY_BLOCKS * BLOCK
+        since[t] = next(_stamp_ns(m) for m in msgs if int(m.first_index) >= cut)
+    since[SWITCH] = max(since.values())
+    return since
+
+
 def _check_equal_to_probe(decoded: dict[str, list[Any]], received: dict[str, list[Any]],
-                          *, from_first: bool = False) -> int:
+                          *, late: bool = False) -> int:
     """Every probe message is in the bag and decodes equal; returns how many were compared.
 
-    ``from_first``: only the probe messages within the bag's first..last stamp of each topic (a
-    recorder that joined late, or was stopped or killed while the plant ran).
+    ``late``: only the probe messages from the end of the bag's history replay (``_live_since_ns``)
+    to its last stamp of each topic (a recorder that joined late, or was stopped or killed while
+    the plant ran).
     """
     compared = 0
+    since = _live_since_ns(decoded) if late else {}
     for t in (*BLOCK_TOPICS, SWITCH):
         stored = {_stamp_ns(m): m for m in decoded.get(_full(t), [])}
         assert len(stored) == len(decoded.get(_full(t), [])), f"{t}: duplicate stamps in the bag"
-        lo, hi = (min(stored), max(stored)) if from_first and stored else (None, None)
+        lo, hi = (since[t], max(stored)) if late and stored else (None, None)
         for live in received[_full(t)]:
             ns = _stamp_ns(live)
             if lo is not None and hi is not None and not lo <= ns <= hi:
@@ -260,17 +300,34 @@ def _check_equal_to_probe(decoded: dict[str, list[Any]], received: dict[str, lis
 
 
 # ------------------------------------------------------------------------------ tests
+def _plant_stopped_by_sigint(rc: int | None, log: str) -> bool:
+    """sim_plant exited 0 on SIGINT, or hit its known shutdown race (exit 1, nothing else wrong).
+
+    sim_plant's 100 Hz timer can be inside ``publish`` when SIGINT shuts the context down: the
+    RCLError "publisher's context is invalid" escapes ``rclpy.spin`` (seen 2 in 7 runs of this module
+    on a loaded machine). A sim_plant bug, reported to its owner; the plant's block count is printed
+    in ``main``'s ``finally`` and stays valid. Remove this tolerance once sim_plant catches it.
+    """
+    race = ("in _on_tick" in log and "RCLError: Failed to publish: publisher's context is invalid" in log
+            and log.count("Traceback (most recent call last)") == 1)
+    return rc == 0 or (rc == 1 and race)
+
+
 def test_sigint_bag_holds_every_published_block(run: PlantRun) -> None:
-    assert run.return_codes["main"] == 0 and run.return_codes["plant"] == 0, run.logs["main"][-2000:]
+    assert run.return_codes["main"] == 0, run.logs["main"][-2000:]
+    assert _plant_stopped_by_sigint(run.return_codes["plant"], run.logs["plant"]), run.logs["plant"][-3000:]
     bag = run.bags["main"]
     decoded = _decoded(bag)  # AnyReader opens it
     blocks = _check_continuous(decoded)
     # the plant's own count: every block it published is in the bag, nothing more. The plant counts
-    # a block before publishing its 5 messages, so SIGINT can land inside the last block: a topic
-    # may then lack that block, and then the live probe lacks it too (it was never sent)
+    # a block before publishing its messages (in BLOCK_TOPICS order), so SIGINT can land inside the
+    # last block: the topics that got it are then a prefix of the publish order, the rest lack it
+    counts = [blocks[t] for t in BLOCK_TOPICS]
+    assert all(n in (run.plant_blocks, run.plant_blocks - 1) for n in counts), (blocks, run.plant_blocks)
+    assert counts == sorted(counts, reverse=True), (blocks, run.plant_blocks)
+    # ... and a block the bag lacks was never sent: the live probe lacks it as well
     for t, n in blocks.items():
-        assert n == run.plant_blocks or (n == run.plant_blocks - 1 == len(run.received[_full(t)])), (
-            t, n, run.plant_blocks, len(run.received[_full(t)]))
+        assert _last_index(run.received[_full(t)]) <= (n - 1) * BLOCK, (t, n, run.plant_blocks)
     assert run.plant_blocks >= RECORD_BLOCKS
     # every message the live probe received is in the bag and decodes equal (the probe shares this
     # loaded test process, so it may itself miss the odd late-discovery block: subset, not equality)
@@ -292,10 +349,11 @@ def test_sigterm_writes_metadata_within_5_s(run: PlantRun) -> None:
     assert run.return_codes["term"] == 0, run.logs["term"][-2000:]
     bag = run.bags["term"]
     decoded = _decoded(bag)
-    # joined the running plant: gap-free from the first block it got (transient local: <= 1 s back)
+    # joined the running plant: gap-free after the transient-local history replay (<= 1 s back)
     blocks = _check_continuous(decoded, from_zero=False)
     assert min(blocks.values()) >= RECORD_BLOCKS
-    assert _check_equal_to_probe(decoded, run.received, from_first=True) >= 4 * RECORD_BLOCKS
+    # compared from the end of the history replay on: the history (<= PLANT_HISTORY_BLOCKS) is not
+    assert _check_equal_to_probe(decoded, run.received, late=True) >= 4 * (RECORD_BLOCKS - PLANT_HISTORY_BLOCKS)
     _check_crc_and_counts(bag)
     with open_bag(bag) as b:
         assert yaml.safe_load(b.custom_data["calibration"])["message"]["inertia_jc"] == run.calibration_jc
@@ -314,27 +372,30 @@ def _messages_per_chunk(mcap_path: Path) -> list[int]:
 
 
 def _sent_to_recorder_before(run: PlantRun, decoded: dict[str, list[Any]], kill_ns: int) -> int:
-    """Plant messages from the first one the recorder got (per topic) that were published before the kill.
+    """Plant messages from the end of the recorder's history replay that were published before the kill.
 
     Stamps are the block's first sample time on the wall clock (real-time plant) and a block is
     published when complete (+10 ms); another 50 ms covers DDS transit and the recorder's queue.
     """
-    n = 0
-    for t in (*BLOCK_TOPICS, SWITCH):
-        first = _stamp_ns(decoded[_full(t)][0])
-        n += sum(1 for m in run.received[_full(t)] if first <= _stamp_ns(m) <= kill_ns - 60_000_000)
-    return n
+    since = _live_since_ns(decoded)
+    return sum(1 for t in (*BLOCK_TOPICS, SWITCH) for m in run.received[_full(t)]
+               if since[t] <= _stamp_ns(m) <= kill_ns - 60_000_000)
+
+
+def _recovered_since(decoded: dict[str, list[Any]]) -> int:
+    since = _live_since_ns(decoded)
+    return sum(1 for t in (*BLOCK_TOPICS, SWITCH) for m in decoded.get(_full(t), []) if _stamp_ns(m) >= since[t])
 
 
 def test_sigkill_then_recover_loses_at_most_the_last_chunk(run: PlantRun) -> None:
     assert run.return_codes["kill"] == -signal.SIGKILL
     assert not (run.bags["kill"] / "metadata.yaml").exists()
     decoded = _decoded(run.recovered)
-    blocks = _check_continuous(decoded, from_zero=False)  # gap-free from its first block, every topic
+    blocks = _check_continuous(decoded, from_zero=False)  # gap-free after the history replay, every topic
     _check_crc_and_counts(run.recovered)
     sent_before_kill = _sent_to_recorder_before(run, decoded, run.kill_ns)
-    recovered_plant = sum(len(decoded.get(_full(t), [])) for t in (*BLOCK_TOPICS, SWITCH))
-    _check_equal_to_probe(decoded, run.received, from_first=True)
+    recovered_plant = _recovered_since(decoded)
+    _check_equal_to_probe(decoded, run.received, late=True)
     chunks = _messages_per_chunk(run.bags["kill"] / "kill_0.mcap")
     assert chunks and max(chunks) > 0
     lost = sent_before_kill - recovered_plant
@@ -357,7 +418,7 @@ def test_report_numbers(run: PlantRun, capsys: pytest.CaptureFixture[str]) -> No
         print(f"[simplant] main bag: { {t: n for t, n in _check_crc_and_counts(run.bags['main']).items()} }")
         print(f"[simplant] SIGTERM -> metadata.yaml {run.sigterm_to_metadata_s:.3f} s; term bag blocks "
               f"{ {t: len(term[_full(t)]) for t in BLOCK_TOPICS} }")
-        rec_n = sum(len(rec.get(_full(t), [])) for t in (*BLOCK_TOPICS, SWITCH))
+        rec_n = _recovered_since(rec)
         print(f"[simplant] SIGKILL: sent before kill {sent_before_kill}, recovered {rec_n}, lost "
               f"{sent_before_kill - rec_n}; closed chunks {len(chunks)}, messages/chunk max {max(chunks)} "
               f"last {chunks[-1]}")
