@@ -75,6 +75,11 @@ class CellClient:
                                 f"(cell: {self.describe()})")
             self.spin_once()
 
+    def spin_for(self, seconds: float) -> None:
+        """Keep processing messages for ``seconds`` (a retry interval, not synchronisation)."""
+        end = time.monotonic() + seconds
+        self.wait(lambda: time.monotonic() >= end, seconds + 1.0, "the retry interval")
+
     def describe(self) -> str:
         if not self.states:
             return "no cell/state yet"

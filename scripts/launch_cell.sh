@@ -1,0 +1,140 @@
+#!/usr/bin/env bash
+# Usage: scripts/launch_cell.sh [--out DIR] [--ns /rbt] [--plant sim|session|none] [--scenario NAME]
+#                               [--seed N] [--params FILE] [--driver-params FILE] [--no-recorder]
+#                               [--ready-file FILE] [--ready-timeout-s S] [--test-id ID]
+#
+# Starts one wheel station: the plant (simulator `sim_plant`, or `session` = sim_plant plus the
+# scripted vehicle of scripts/session.sh; `none` when hardware publishes the sensors), the
+# estimator, the driver and the recorder, all in namespace NS (default /rbt) and a private
+# ROS_DOMAIN_ID with localhost discovery (scripts/_env.sh), with the shipped parameter files:
+# the tester (rbt_sim_plant config/paper_table1.yaml) for plant, estimator and driver, plus the
+# driver's (rbt_driver config/driver.yaml). Nodes run through scripts/ros2run.sh, each in its own
+# session/process group, logging to DIR/logs/<node>.log; the bag goes to DIR/bag, per-test result
+# records to DIR/results. Waits until the graph is ready (`session --wait-ready`), prints
+# "cell ready" (and touches --ready-file), then runs until Ctrl-C / SIGTERM or until a node dies.
+# Stopping (Ctrl-C or SIGTERM; started in the background by a script, use SIGTERM: such jobs start
+# with SIGINT ignored): driver first (it latches motor off), then plant, estimator, recorder last
+# (it finishes the bag): SIGINT, then SIGTERM after 5 s, then SIGKILL; the whole process group
+# each, so no orphan survives. Exit 0 when every node exited 0 on the stop, 1 otherwise (or a node died).
+set -euo pipefail
+. "$(dirname "$0")/_env.sh"
+
+OUT="" NS="/rbt" PLANT="sim" SCENARIO="paper_100" SEED="0" RECORDER=1 READY_FILE="" READY_TIMEOUT=60
+PARAMS="$RBT_ROOT/src/rbt_sim_plant/config/paper_table1.yaml"
+DRIVER_PARAMS="$RBT_ROOT/src/rbt_driver/config/driver.yaml"
+TEST_ID=""
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --out) OUT=$2; shift 2 ;;
+    --ns) NS=$2; shift 2 ;;
+    --plant) PLANT=$2; shift 2 ;;
+    --scenario) SCENARIO=$2; shift 2 ;;
+    --seed) SEED=$2; shift 2 ;;
+    --params) PARAMS=$2; shift 2 ;;
+    --driver-params) DRIVER_PARAMS=$2; shift 2 ;;
+    --no-recorder) RECORDER=0; shift ;;
+    --ready-file) READY_FILE=$2; shift 2 ;;
+    --ready-timeout-s) READY_TIMEOUT=$2; shift 2 ;;
+    --test-id) TEST_ID=$2; shift 2 ;;
+    -h|--help) sed -n '2,21p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+    *) echo "launch_cell: unknown argument $1 (see --help)" >&2; exit 2 ;;
+  esac
+done
+case "$PLANT" in sim|session|none) ;; *) echo "launch_cell: --plant must be sim, session or none" >&2; exit 2 ;; esac
+for f in "$PARAMS" "$DRIVER_PARAMS"; do
+  [ -f "$f" ] || { echo "launch_cell: no parameter file $f" >&2; exit 2; }
+done
+[ -n "$OUT" ] || OUT="$RBT_ROOT/cell-$(date +%Y%m%d-%H%M%S)"
+mkdir -p "$OUT/logs" "$OUT/results"
+LOGS="$OUT/logs"
+if [ "$RECORDER" = 1 ] && [ -e "$OUT/bag" ]; then
+  echo "launch_cell: $OUT/bag exists (the recorder never overwrites a bag)" >&2; exit 2
+fi
+
+names=() pids=()
+start() {  # start NAME PKG EXE ARGS...: own session (process group), log per node
+  local name=$1; shift
+  setsid "$RBT_ROOT/scripts/ros2run.sh" "$@" >"$LOGS/$name.log" 2>&1 </dev/null &
+  names+=("$name"); pids+=("$!")
+  echo "[launch_cell] started $name (pid $!), log $LOGS/$name.log"
+}
+
+stopping=0
+stop_one() {  # stop_one INDEX: SIGINT, SIGTERM, SIGKILL to the node's process group
+  local name=${names[$1]} pid=${pids[$1]} sig waited
+  for sig in INT TERM KILL; do
+    kill -0 "$pid" 2>/dev/null || break
+    kill -"$sig" -- "-$pid" 2>/dev/null || true
+    waited=0
+    while kill -0 "$pid" 2>/dev/null && [ "$waited" -lt 50 ]; do sleep 0.1; waited=$((waited + 1)); done
+    if ! kill -0 "$pid" 2>/dev/null; then break; fi
+    echo "[launch_cell] $name did not stop on SIG$sig" >&2
+  done
+  kill -KILL -- "-$pid" 2>/dev/null || true  # leftovers of its group, if any
+  local rc=0
+  wait "$pid" 2>/dev/null || rc=$?
+  echo "[launch_cell] $name exited $rc"
+  return "$rc"
+}
+
+stop_all() {
+  [ "$stopping" = 0 ] || return 0
+  stopping=1
+  trap '' INT TERM
+  local status=0 i order=()
+  # driver first (motor off), recorder last (everything else ends up in the bag)
+  for want in driver plant estimator recorder; do
+    for i in "${!names[@]}"; do [ "${names[$i]}" = "$want" ] && order+=("$i"); done
+  done
+  for i in "${order[@]}"; do stop_one "$i" || status=1; done
+  return "$status"
+}
+
+on_signal() {
+  echo "[launch_cell] stopping (signal)"
+  if stop_all; then exit 0; else exit 1; fi
+}
+trap on_signal INT TERM
+
+ROS=(--ros-args -r "__ns:=$NS")
+if [ "$RECORDER" = 1 ]; then
+  rec_args=(--out "$OUT/bag" --all --tester-config "$PARAMS" --metadata "namespace=$NS" --metadata "plant=$PLANT")
+  [ -n "$TEST_ID" ] && rec_args+=(--test-id "$TEST_ID")
+  start recorder rbt_driver recorder "${rec_args[@]}" "${ROS[@]}"
+fi
+PLANT_ARGS=(-p "params_file:=$PARAMS" -p "scenario:=$SCENARIO" -p "seed:=$SEED" -p "duration_s:=0.0"
+            -p "motor_enabled_at_start:=false" -p "use_scenario_brake:=false" -p "real_time_factor:=1.0")
+case "$PLANT" in
+  sim) start plant rbt_sim_plant sim_plant "${ROS[@]}" -r __node:=sim_plant "${PLANT_ARGS[@]}" ;;
+  session) start plant rbt_driver session_plant "${ROS[@]}" -r __node:=sim_plant "${PLANT_ARGS[@]}" ;;
+  none) ;;
+esac
+start estimator rbt_estimator estimator "${ROS[@]}" --params-file "$PARAMS"
+start driver rbt_driver driver "${ROS[@]}" --params-file "$PARAMS" --params-file "$DRIVER_PARAMS" \
+  -p "results_dir:=$OUT/results"
+
+expect="estimator,driver"
+[ "$PLANT" != none ] && expect="plant,$expect"
+[ "$RECORDER" = 1 ] && expect="$expect,recorder"
+echo "[launch_cell] ROS_DOMAIN_ID=$ROS_DOMAIN_ID, namespace $NS; waiting for the graph ($expect)"
+if ! "$RBT_ROOT/scripts/ros2run.sh" rbt_driver session --wait-ready --ns "$NS" --expect "$expect" \
+    --ready-timeout-s "$READY_TIMEOUT" >"$LOGS/wait_ready.log" 2>&1; then
+  echo "[launch_cell] the graph did not become ready (see $LOGS/wait_ready.log)" >&2
+  cat "$LOGS/wait_ready.log" >&2
+  stop_all || true
+  exit 1
+fi
+echo "[launch_cell] cell ready ($(tail -n 1 "$LOGS/wait_ready.log"))"
+[ -n "$READY_FILE" ] && echo "$ROS_DOMAIN_ID" >"$READY_FILE"
+
+# run until a signal, or until a node dies on its own
+while :; do
+  for i in "${!pids[@]}"; do
+    if ! kill -0 "${pids[$i]}" 2>/dev/null; then
+      echo "[launch_cell] ${names[$i]} died; stopping the cell" >&2
+      stop_all || true
+      exit 1
+    fi
+  done
+  sleep 0.2 & wait $! || true  # wait is interrupted by the trapped signals
+done
