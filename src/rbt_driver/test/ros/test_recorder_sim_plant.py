@@ -304,7 +304,7 @@ def _plant_stopped_by_sigint(rc: int | None, log: str) -> bool:
     """sim_plant exited 0 on SIGINT, or hit its known shutdown race (exit 1, nothing else wrong).
 
     sim_plant's 100 Hz timer can be inside ``publish`` when SIGINT shuts the context down: the
-    RCLError "publisher's context is invalid" escapes ``rclpy.spin`` (seen 2 in 7 runs of this module
+    RCLError "publisher's context is invalid" escapes ``rclpy.spin`` (exit 1 in 3 of 7 runs of this module
     on a loaded machine). A sim_plant bug, reported to its owner; the plant's block count is printed
     in ``main``'s ``finally`` and stays valid. Remove this tolerance once sim_plant catches it.
     """
