@@ -322,7 +322,7 @@ def _sample_period_s(s: Series) -> float:
 def sliding_friction(slip: FloatArray, mu_tire: FloatArray, sample_period_s: float) -> tuple[float | None, str]:
     """(mu_tire_sliding, its source): the median mu_tire of the points at slip >= SLIDING_SLIP when
     there are at least MIN_SLIDING_S worth of them, else (None, why not)."""
-    need = max(1, math.ceil(MIN_SLIDING_S / sample_period_s - 1e-9))
+    need = max(1, round(MIN_SLIDING_S / sample_period_s))  # a live bag's median period is 1 ms +- jitter
     sliding = (slip >= SLIDING_SLIP) & np.isfinite(mu_tire)
     n = int(np.count_nonzero(sliding))
     if n >= need:

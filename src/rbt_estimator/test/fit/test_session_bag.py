@@ -1,0 +1,116 @@
+"""Session-style bags: tests from cell/state, ids from CellState.test_id, Jc from the calibration
+topic, and the ``--use-bag-estimate`` path on an ``estimate`` topic written by the estimate CLI.
+
+The bag is built from simulate() output (the demo's paper_100 bag) through rbt_bag's writer and
+type store: its messages copied, plus cell/state transitions as the cell controller publishes them.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from rbt_estimator.fit.bagio import STATE_TESTING, CellStateEvent
+from rbt_estimator.fit.points import Series, windows_from_states
+from rbt_estimator.offline.fit_cli import main as fit_main
+
+PARAMS = Path(__file__).resolve().parents[4] / "src/rbt_sim_plant/config/paper_table1.yaml"
+JC_TRUE = 3.825  # model-notes: J_ring + 2 J_r
+MU_P, SLIP_PEAK = 0.7, 0.09145  # model-notes: Table 1 tire peak and slip at the peak
+S = 1_000_000_000
+# (stamp, state, test_id, reason): the brake ramp of paper_100 starts at 2.0 s, the wheel locks ~2.6 s
+STATES = [(0, 2, "", "motor on"), (int(1.5 * S), 3, "", "speed reached"),
+          (int(1.95 * S), STATE_TESTING, "T-0042", "start_test tire_modelling"),
+          (int(3.6 * S), 6, "T-0042", "stop requested")]
+
+
+def _with_cell_state(src: Path, out: Path, states: list[tuple[int, int, str, str]]) -> None:
+    from rbt_bag.qos import qos_profile
+    from rbt_bag.reader import open_bag
+    from rbt_bag.types import typestore
+    from rbt_bag.writer import BagWriter
+
+    store = typestore()
+    T = store.types
+    with open_bag(src) as bag, BagWriter(out, custom_metadata=bag.custom_data) as w:
+        for name, info in bag.topics().items():
+            w.add_topic(name, info.msgtype, qos=info.offered_qos_profiles or None)
+        w.add_topic("/rbt/cell/state", "rbt_msgs/msg/CellState",
+                    qos=[qos_profile("reliable", "transient_local", "keep_last", 1)])
+        pending = sorted(states)
+        for m in bag.messages():
+            while pending and pending[0][0] <= m.log_time_ns:
+                ns, state, tid, reason = pending.pop(0)
+                hdr = T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=ns // S, nanosec=ns % S),
+                                               frame_id="")
+                msg = T["rbt_msgs/msg/CellState"](header=hdr, state=state, wheel_present=True, motor_on=True,
+                                                  test_id=tid, reason=reason)
+                w.write("/rbt/cell/state", store.serialize_cdr(msg, "rbt_msgs/msg/CellState"), ns, ns)
+            w.write(m.topic, m.data, m.log_time_ns, m.publish_time_ns)
+
+
+@pytest.fixture(scope="module")
+def session_bag(demo_bags: dict[str, Path], tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """paper_100 + cell/state, then the estimate CLI adds `estimate` and `calibration` (Jc
+    identified on the spin-up bag), as a live session's bag holds them."""
+    from rbt_estimator.offline.estimate_cli import main as estimate_main
+
+    d = tmp_path_factory.mktemp("session")
+    _with_cell_state(demo_bags["paper_100"], d / "with_state", STATES)
+    out = d / "session_bag"
+    assert estimate_main([str(d / "with_state"), "--out", str(out), "--params", str(PARAMS),
+                          "--calibration-bag", str(demo_bags["paper_spinup_no_wheel"])]) == 0
+    return out
+
+
+def _fit(bag: Path, out: Path, *extra: str) -> dict[str, Any]:
+    rc = fit_main([str(bag), "--out", str(out), "--params", str(PARAMS), "--workers", "1", "--no-plots",
+                   "--no-progress", *extra])
+    assert rc == 0
+    return json.loads((out / "report.json").read_text())
+
+
+@pytest.mark.parametrize("mode", ["sensors", "bag_estimate"])
+def test_session_bag_tests_from_cell_state(session_bag: Path, tmp_path: Path, mode: str) -> None:
+    extra = ("--use-bag-estimate",) if mode == "bag_estimate" else ()
+    report = _fit(session_bag, tmp_path / "r", *extra)
+    assert [t["id"] for t in report["tests"]] == ["T-0042"]  # CellState.test_id, not a detected id
+    t = report["tests"][0]
+    assert t["window"]["source"] == "cell/state"
+    assert t["window"]["end_reason"] == "stop requested"
+    # the window is the TESTING interval (1.95-3.6 s after the first sample at 0): the first and
+    # last estimator samples inside it, 1 ms grid
+    assert t["window"]["start_s"] == pytest.approx(1.95, abs=1.5e-3)
+    assert t["window"]["stop_s"] == pytest.approx(3.6, abs=1.5e-3)
+    # Jc from the bag's calibration topic (identified by the estimate CLI on the spin-up bag)
+    cal = t["calibration"]
+    assert cal["source_kind"] == "calibration topic" and cal["source"] == "/rbt/calibration topic"
+    assert cal["method"] == "integral-ls" and cal["sample_count"] > 1000
+    assert cal["inertia_jc"] == pytest.approx(JC_TRUE, rel=3e-3)  # issue 4's target
+    assert report["calibration"]["source_kind"] == "calibration topic"
+    # issue 7's numbers on this one locked-wheel test (the same bound as test_pipeline's paper_100)
+    e = t["truth"]["fits"][t["best_fit"]]
+    assert e["rms_vs_true_curve"] < 0.01
+    assert abs(e["peak_rel_error"]) < 0.01 and abs(e["slip_at_peak_rel_error"]) < 0.10
+    u = t["truth"]["fits_uncorrected"][t["best_fit"]]
+    assert u["rms_vs_true_curve"] > e["rms_vs_true_curve"]
+    assert t["mu_tire_sliding"] == pytest.approx(0.5, abs=0.005)  # locked wheel: mu_s (Table 1)
+
+
+def test_windows_from_states_pairs_testing_intervals() -> None:
+    n = 1000
+    t_s = np.arange(n) * 1e-3
+    z = np.zeros(n)
+    s = Series(t_s=t_s, t0_ns=5 * S, slip=z, brake_force_n=z, brake_force_corrected_n=z, roller_omega_rad_s=z,
+               idler_omega_rad_s=z, roller_alpha_rad_s2=z, status=np.zeros(n, np.uint32),
+               wheel_present=np.ones(n, bool), wheel_load_n=4675.0, normal_force_n=5350.4, inertia_jc_kg_m2=3.8)
+    ev = [CellStateEvent(5 * S + 100_000_000, STATE_TESTING, "a", "start"),
+          CellStateEvent(5 * S + 300_000_000, 6, "a", "slip cut-off 27.4 %"),
+          CellStateEvent(5 * S + 500_000_000, STATE_TESTING, "", "start"),  # no id: numbered
+          CellStateEvent(5 * S + 800_000_000, 7, "", "sensor timeout")]
+    w = windows_from_states(s, ev, "bag")
+    assert [(x.test_id, x.start, x.stop, x.reason) for x in w] == [
+        ("a", 100, 300, "slip cut-off 27.4 %"), ("bag-2", 500, 800, "sensor timeout")]
