@@ -119,6 +119,23 @@ class _MsgFactory:
         return self.Switch(header=self.header(ns, "wheel_switch"), present=present)
 
 
+#: custom-metadata key of the resolved plant parameters (ROS parameter YAML, see params_yaml)
+PARAMS_YAML_KEY = "rbt.params_yaml"
+
+
+def params_yaml(params: PlantParams) -> str:
+    """The resolved parameters as a ROS parameter YAML document (every field, defaults filled in;
+    ``params_from_dict(ros_parameters_section(yaml.safe_load(text)))`` gives ``params`` back)."""
+    from dataclasses import asdict
+
+    import yaml
+
+    d: dict[str, Any] = {k: asdict(getattr(params, k)) for k in ("tester", "vehicle", "motor", "sensors", "integrator")}
+    t = params.tire
+    d["tire"] = {"model": t.model, "relaxation_length_m": t.relaxation_length_m, t.model: asdict(t.curve)}
+    return str(yaml.safe_dump({"/**": {"ros__parameters": d}}, sort_keys=False))
+
+
 def write_bag(params: PlantParams, scenario: Scenario, out: Path, seed: int = 0, *, namespace: str = "/rbt",
               time_offset_ns: int | None = None, with_truth: bool = True) -> dict[str, int]:
     """Simulate ``scenario`` and write the bag; returns message counts per topic.
@@ -139,7 +156,7 @@ def write_bag(params: PlantParams, scenario: Scenario, out: Path, seed: int = 0,
             "durability": "transient_local"}]
     writer = BagWriter(out, custom_metadata={
         "rbt.source": "rbt_sim_plant simulate", "rbt.scenario": scenario.name, "rbt.seed": str(seed),
-        "rbt.time_offset_ns": str(offset)})
+        "rbt.time_offset_ns": str(offset), PARAMS_YAML_KEY: params_yaml(params)})
     counts: dict[str, int] = {}
     try:
         names: dict[str, str] = {}
