@@ -25,6 +25,8 @@ def _private_domain_id() -> int:
 def pytest_configure(config: pytest.Config) -> None:
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     os.environ.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+    # Before any participant exists in this process: faster discovery on localhost (the file says why).
+    os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(REPO_ROOT / "config" / "fastdds_localhost.xml"))
     if "RBT_TEST_DOMAIN_ID" in os.environ:
         os.environ["ROS_DOMAIN_ID"] = os.environ["RBT_TEST_DOMAIN_ID"]
     else:

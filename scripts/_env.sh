@@ -13,6 +13,8 @@ if [ -z "${ROS_DOMAIN_ID:-}" ]; then
   export ROS_DOMAIN_ID
 fi
 export RMW_IMPLEMENTATION=${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}
+# Faster participant announcements on localhost (see the file for why); yours wins if set.
+export FASTRTPS_DEFAULT_PROFILES_FILE=${FASTRTPS_DEFAULT_PROFILES_FILE:-$RBT_ROOT/config/fastdds_localhost.xml}
 export PYTHONDONTWRITEBYTECODE=${PYTHONDONTWRITEBYTECODE:-}
 
 # Activate the venv (it is also the ROS underlay) and the workspace overlay.
