@@ -83,6 +83,7 @@ class StationRun:
     spinup: dict[str, FloatArray] | None
     truth: dict[str, FloatArray] | None
     true_tire: TireModelParams | None
+    true_curve_source: str
     tests: list[dict[str, Any]] = field(default_factory=list)
     points: dict[str, MuSlipPoints] = field(default_factory=dict)
     fits: dict[str, dict[str, M.FitResult]] = field(default_factory=dict)
@@ -244,6 +245,42 @@ def true_tire_from(params_file: Path) -> TireModelParams:
     return load_params(params_file).tire.curve
 
 
+#: custom-metadata keys that may hold the plant parameters of a bag, in order of preference:
+#: simulate's resolved parameters, then the recorder's --tester-config text (a session on the
+#: simulator records the plant's own parameter file there)
+BAG_PARAMS_KEYS = (("rbt.params_yaml", "simulate's resolved parameters"),
+                   ("tester_configuration", "the recorder's --tester-config text"))
+
+
+def true_tire_for(custom_data: dict[str, str], params_file: Path) -> tuple[TireModelParams, str]:
+    """The tire the bag was simulated with, and where it came from: the bag's own metadata when
+    it holds parameters with a ``tire`` section (BAG_PARAMS_KEYS), else ``params_file``."""
+    import yaml
+    from rbt_sim_plant.core.errors import PlantError
+    from rbt_sim_plant.core.params import params_from_dict, ros_parameters_section
+
+    problems: list[str] = []
+    for key, what in BAG_PARAMS_KEYS:
+        text = custom_data.get(key)
+        if not text:
+            continue
+        try:
+            section = ros_parameters_section(yaml.safe_load(text), f"bag metadata {key}")
+            if "tire" not in section:
+                problems.append(f"{key} has no tire section")
+                continue
+            mine = {k: v for k, v in section.items()
+                    if k in ("tester", "vehicle", "motor", "tire", "sensors", "integrator")}
+            curve = params_from_dict(mine).tire.curve
+        except (PlantError, yaml.YAMLError, ValueError, TypeError) as exc:
+            problems.append(f"{key} unreadable ({type(exc).__name__}: {exc})")
+            continue
+        return curve, f"bag metadata {key} ({what}; tire.{type(curve).__name__})"
+    curve = true_tire_from(params_file)
+    why = "; ".join(problems) if problems else "the bag's metadata holds no plant parameters"
+    return curve, f"params file {params_file} (tire.{type(curve).__name__}); {why}"
+
+
 def _spinup(blocks: list[EstimateBlock], cfg: EstimatorConfig, c: CalibrationRecord, series: Series
             ) -> dict[str, FloatArray] | None:
     smp = inertia_samples(blocks, cfg)
@@ -302,8 +339,9 @@ def process_station(bagd: BagData, st: StationData, cfg: EstimatorConfig, o: Fit
         if own is not None and own.valid:
             spin = _spinup(blocks, cfg, own, series)
     truth = _truth_on(series, st)
-    true_tire = true_tire_from(o.params_file) if truth is not None else None
-    run = StationRun(bag_name, st.namespace, st.side, series, calib, source, kind, cal_bag, spin, truth, true_tire)
+    true_tire, true_src = true_tire_for(bagd.custom_data, o.params_file) if truth is not None else (None, "")
+    run = StationRun(bag_name, st.namespace, st.side, series, calib, source, kind, cal_bag, spin, truth, true_tire,
+                     true_src)
     prefix = bag_name if st.namespace in ("", "/rbt") else f"{bag_name}{st.namespace.replace('/', '_')}"
     windows = windows_from_states(series, st.states, prefix) if st.states else []
     if not windows:
@@ -384,8 +422,7 @@ def truth_block(run: StationRun, w: TestWindow, pts: MuSlipPoints, fits_c: dict[
     consist = fx / N - mu(slip_t, run.true_tire, N)
     k = int(np.nanargmax(true_eff)) if np.any(np.isfinite(true_eff)) else 0
     return {
-        "true_curve_source": f"params file {o.params_file} (tire.{type(run.true_tire).__name__}); "
-                             "the bag's metadata holds no tire parameters",
+        "true_curve_source": run.true_curve_source,
         "params_consistency_rms": _nan_to_none(float(np.sqrt(np.nanmean(consist**2)))),
         "mu": _err_stats(np.where(ok, s.mu[sl], np.nan), true_eff),
         "mu_corrected": _err_stats(np.where(ok, s.mu_corrected[sl], np.nan), true_eff),
@@ -417,6 +454,8 @@ class TestRef:
     normal_force_n: float
     points: MuSlipPoints
     has_truth: bool
+    true_tire: TireModelParams | None = None
+    true_curve_source: str = ""
 
 
 def combine_groups(refs: list[TestRef]) -> list[list[TestRef]]:
@@ -445,10 +484,12 @@ def combined_fit(group: list[TestRef], o: FitOptions, index: int) -> tuple[dict[
     out: dict[str, Any] = {"id": f"combined-{index}", "tests": [g.test_id for g in group], "side": group[0].side,
                            "wheel_load_n": group[0].wheel_load_n, "normal_force_n": N, "n_points": len(slip),
                            **fits_block(fits_c, err_c, slip), "uncorrected": fits_block(fits_u, err_u, slip)}
-    if all(g.has_truth for g in group):
-        tt = true_tire_from(o.params_file)
-        out["truth"] = {"true_curve_source": f"params file {o.params_file}",
+    tt = group[0].true_tire
+    if all(g.has_truth for g in group) and tt is not None and all(g.true_tire == tt for g in group):
+        out["truth"] = {"true_curve_source": "; ".join(dict.fromkeys(g.true_curve_source for g in group)),
                         "fits": {m: curve_errors(f, tt, N) for m, f in fits_c.items()},
                         "fits_uncorrected": {m: curve_errors(f, tt, N) for m, f in fits_u.items()}}
-    arrays = {"slip": slip, "mu_tire": yc, "mu_tire_uncorrected": yu, "fits": fits_c, "fits_uncorrected": fits_u}
+    elif all(g.has_truth for g in group):
+        out["truth_note"] = "no truth comparison: the tests' bags were simulated with different tires"
+    arrays = {"true_tire": tt if "truth" in out else None, "slip": slip, "mu_tire": yc, "mu_tire_uncorrected": yu, "fits": fits_c, "fits_uncorrected": fits_u}
     return out, arrays

@@ -67,7 +67,7 @@ def plot_mu_slip(title: str, slip: np.ndarray, mu_c: np.ndarray, mu_u: np.ndarra
         ax.plot(s, fits_u[best_u].mu(s), ":", color=_COLORS.get(best_u, "k"), lw=1.5,
                 label=f"{best_u} fit on uncorrected points")
     if true_tire is not None:
-        ax.plot(s, mu(s, true_tire, normal_force_n), "k--", lw=1.2, label="true curve (params file)")
+        ax.plot(s, mu(s, true_tire, normal_force_n), "k--", lw=1.2, label="true curve (sim/truth tire)")
     ax.set_xlim(0.0, 1.0)
     ax.set_ylim(bottom=0.0)
     ax.set_xlabel("slip [-]")

@@ -37,7 +37,6 @@ from rbt_estimator.fit.pipeline import (
     combine_groups,
     combined_fit,
     process_bag,
-    true_tire_from,
 )
 from rbt_estimator.fit.verdict import DEFAULT_RULES, RuleSet, verdicts
 
@@ -105,7 +104,7 @@ def process_one(path: str, options: FitOptions, out_dir: str, make_plots: bool =
                 res.identified.append((run.namespace, run.calibration, run.calibration_source))
             for t in run.tests:
                 res.refs.append(TestRef(t["id"], run.side, t["wheel_load_n"], t["normal_force_n"],
-                                        run.points[t["id"]], "truth" in t))
+                                        run.points[t["id"]], "truth" in t, run.true_tire, run.true_curve_source))
             if make_plots:
                 res.plots.update(_plots_for(run, Path(out_dir), cfg.roller_radius_m, cfg.idler_radius_m))
         return res
@@ -211,7 +210,7 @@ def build_report(outcomes: list[BagOutcome], options: FitOptions, out_dir: Path,
         if make_plots:
             from rbt_estimator.fit import plots as P
 
-            tt = true_tire_from(options.params_file) if "truth" in summary else None
+            tt = arrays["true_tire"]
             name = P.plot_mu_slip(f"{summary['id']} ({', '.join(summary['tests'])}): points and every fit",
                                   arrays["slip"], arrays["mu_tire"], arrays["mu_tire_uncorrected"], arrays["fits"],
                                   arrays["fits_uncorrected"], tt, summary["normal_force_n"],

@@ -114,3 +114,42 @@ def test_windows_from_states_pairs_testing_intervals() -> None:
     w = windows_from_states(s, ev, "bag")
     assert [(x.test_id, x.start, x.stop, x.reason) for x in w] == [
         ("a", 100, 300, "slip cut-off 27.4 %"), ("bag-2", 500, 800, "sensor timeout")]
+
+
+def test_truth_curve_from_the_bags_own_parameters(tmp_path: Path) -> None:
+    """A bag simulated with another tire (mu_p 0.85) and fitted with the shipped file (mu_p 0.7) at
+    hand: the truth comparison uses the bag's rbt.params_yaml, and the report says so."""
+    import dataclasses
+
+    from rbt_sim_plant.core.params import load_params
+    from rbt_sim_plant.core.scenario import load_scenario
+    from rbt_sim_plant.offline.simulate_cli import write_bag
+
+    base = load_params(PARAMS)
+    tire = dataclasses.replace(base.tire, curve=dataclasses.replace(base.tire.curve, mu_peak=0.85))
+    write_bag(dataclasses.replace(base, tire=tire), load_scenario("paper_100"), tmp_path / "b85", seed=1)
+    report = _fit(tmp_path / "b85", tmp_path / "r", "--jc", str(JC_TRUE), "--models", "julien")
+    t = report["tests"][0]
+    assert t["truth"]["true_curve_source"].startswith("bag metadata rbt.params_yaml")
+    e = t["truth"]["fits"]["julien"]
+    assert e["true_peak_mu_tire"] == pytest.approx(0.85, abs=1e-3)  # 1e-4 slip grid: peak value to < 1e-5
+    assert abs(e["peak_rel_error"]) < 0.01  # against the bag's own tire (0.7 would be off by 21 %)
+    # the truth's friction force agrees with that curve (the sim's own mu(s)): consistency ~0
+    assert t["truth"]["params_consistency_rms"] < 1e-6
+
+
+def test_truth_curve_source_fallbacks(tmp_path: Path) -> None:
+    from rbt_estimator.fit.pipeline import true_tire_for
+    from rbt_sim_plant.core.tire import JulienParams
+
+    text = PARAMS.read_text()
+    tire, src = true_tire_for({}, PARAMS)
+    assert src.startswith(f"params file {PARAMS}") and "holds no plant parameters" in src
+    assert isinstance(tire, JulienParams) and tire.mu_peak == 0.7
+    # a session recorded on the simulator: the recorder's --tester-config text
+    tire, src = true_tire_for({"tester_configuration": text.replace("mu_peak: 0.7 ", "mu_peak: 0.8")}, PARAMS)
+    assert src.startswith("bag metadata tester_configuration") and tire.mu_peak == 0.8  # type: ignore[union-attr]
+    # a real tester's configuration without a tire section: the params file, with the reason
+    no_tire = "/**:\n  ros__parameters:\n    tester: {roller_radius_m: 0.12}\n"
+    _tire, src = true_tire_for({"tester_configuration": no_tire}, PARAMS)
+    assert src.startswith("params file") and "no tire section" in src
