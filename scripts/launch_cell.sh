@@ -99,7 +99,7 @@ trap on_signal INT TERM
 ROS=(--ros-args -r "__ns:=$NS")
 if [ "$RECORDER" = 1 ]; then
   rec_args=(--out "$OUT/bag" --all --tester-config "$PARAMS" --metadata "namespace=$NS" --metadata "plant=$PLANT")
-  [ -n "$TEST_ID" ] && rec_args+=(--test-id "$TEST_ID")
+  if [ -n "$TEST_ID" ]; then rec_args+=(--test-id "$TEST_ID"); fi
   start recorder rbt_driver recorder "${rec_args[@]}" "${ROS[@]}"
 fi
 PLANT_ARGS=(-p "params_file:=$PARAMS" -p "scenario:=$SCENARIO" -p "seed:=$SEED" -p "duration_s:=0.0"
@@ -114,8 +114,8 @@ start driver rbt_driver driver "${ROS[@]}" --params-file "$PARAMS" --params-file
   -p "results_dir:=$OUT/results"
 
 expect="estimator,driver"
-[ "$PLANT" != none ] && expect="plant,$expect"
-[ "$RECORDER" = 1 ] && expect="$expect,recorder"
+if [ "$PLANT" != none ]; then expect="plant,$expect"; fi
+if [ "$RECORDER" = 1 ]; then expect="$expect,recorder"; fi
 echo "[launch_cell] ROS_DOMAIN_ID=$ROS_DOMAIN_ID, namespace $NS; waiting for the graph ($expect)"
 if ! "$RBT_ROOT/scripts/ros2run.sh" rbt_driver session --wait-ready --ns "$NS" --expect "$expect" \
     --ready-timeout-s "$READY_TIMEOUT" >"$LOGS/wait_ready.log" 2>&1; then
@@ -124,8 +124,8 @@ if ! "$RBT_ROOT/scripts/ros2run.sh" rbt_driver session --wait-ready --ns "$NS" -
   stop_all || true
   exit 1
 fi
+if [ -n "$READY_FILE" ]; then echo "$ROS_DOMAIN_ID" >"$READY_FILE"; fi
 echo "[launch_cell] cell ready ($(tail -n 1 "$LOGS/wait_ready.log"))"
-[ -n "$READY_FILE" ] && echo "$ROS_DOMAIN_ID" >"$READY_FILE"
 
 # run until a signal, or until a node dies on its own
 while :; do

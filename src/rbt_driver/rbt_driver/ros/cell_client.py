@@ -20,7 +20,7 @@ from std_msgs.msg import Bool
 from std_srvs.srv import SetBool, Trigger
 
 from rbt_msgs.msg import CellState, InertiaCalibration, MotorCommand, TestResult
-from rbt_msgs.srv import InjectFault, StartTest
+from rbt_msgs.srv import Calibrate, InjectFault, StartTest
 
 LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -132,6 +132,12 @@ class CellClient:
 
     def reset(self) -> Any:
         return self.trigger("driver/reset")
+
+    def estimator_calibrate(self, duration_s: float) -> Any:
+        """Ask the estimator to fit Jc on the last ``duration_s`` of buffered data."""
+        req = Calibrate.Request()
+        req.duration = float(duration_s)
+        return self.call(Calibrate, "estimator/calibrate", req, timeout_s=30.0)
 
     def press_estop(self, pressed: bool) -> None:
         msg = Bool()

@@ -35,6 +35,7 @@ from rbt_msgs.msg import CellState
 DEFAULT_PLAN = "session_paper.yaml"
 CELL_TOPICS = ("sensors/roller_speed", "sensors/idler_speed", "sensors/load_cell", "sensors/wheel_present",
                "estimate", "calibration", "cell/state", "motor/command", "test/result")
+CALIBRATION_WAIT_S = 5.0  # [s] for the estimator's own fit after the run
 NODE_NAMES = {"plant": "sim_plant", "estimator": "estimator", "driver": "driver", "recorder": "recorder"}
 
 
@@ -139,9 +140,19 @@ class Runner:
                      timeout_s=max(1.0, deadline - time.monotonic()), since=n_state)
         if c.state != CellState.STOPPED:
             raise CellError(f"calibration run failed: {c.describe()}")
-        c.wait(lambda: len(c.calibrations) > n_cal, max(1.0, deadline - time.monotonic()),
-               "the estimator's calibration (a valid one is published on 'calibration')")
-        m = c.calibrations[-1].msg
+        i_run = next(i for i in range(n_state, len(c.states)) if c.states[i].msg.state == CellState.CALIBRATING)
+        run_s = (c.states[-1].recv_ns - c.states[i_run].recv_ns) * 1e-9
+        try:
+            # the estimator fits the run when cell/state leaves CALIBRATING and publishes a valid result
+            c.wait(lambda: len(c.calibrations) > n_cal, CALIBRATION_WAIT_S, "the estimator's calibration")
+            m = c.calibrations[-1].msg
+        except CellError:
+            # it publishes nothing when its fit is refused (e.g. its run window missed the spin-up on
+            # a loaded machine): ask for a fit on the buffered data of the run instead
+            res = c.estimator_calibrate(run_s + 0.5)
+            self.say(f"no calibration published after the run; estimator/calibrate on the last "
+                     f"{run_s + 0.5:.1f} s: {res.message}")
+            m = res.calibration
         self.say(f"calibration: Jc = {m.inertia_jc:.5f} +/- {m.inertia_jc_stddev:.5f} kg m^2 "
                  f"({'valid' if m.valid else 'INVALID'}: {m.message})")
         if not m.valid:

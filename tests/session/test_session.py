@@ -1,0 +1,178 @@
+"""scripts/session.sh end to end: one real-time session on the simulator, its bag checked here.
+
+The session runs once per test run (module fixture, ~20-40 s); every number is recomputed from the
+recorded bag with rbt_bag (open_bag + deserialize), independently of the runner's own bag check:
+
+* the bag holds the CALIBRATING, TESTING and STOPPED transitions (cell/state), and one test/result
+  per planned test;
+* a valid calibration with |Jc - Jc_true| <= 0.3 % (issue 4's target; Jc_true from sim/truth);
+* mu_corrected against sim/truth (friction_force / W) over the braking phases (brake torque > 0,
+  rollers turning, inside TESTING) meets the estimator's live (causal) target: RMS <= 0.006,
+  max <= 0.04;
+* no sensor gaps (first_index contiguous on every sensor stream).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+pytestmark = [pytest.mark.graph, pytest.mark.slow]
+
+REPO = Path(__file__).resolve().parents[2]
+NS = "/rbt"
+# issue 4 (estimator) targets, restated by issue 6's checked-by list
+JC_REL_TOL = 0.003
+MU_RMS_MAX = 0.006
+MU_ABS_MAX = 0.04
+PLANNED_TESTS = ["paper_100", "paper_25", "paper_2p5", "inspection"]
+
+
+@dataclass
+class Session:
+    out: Path
+    rc: int
+    stdout: str
+    states: list[tuple[int, int, str, str]] = field(default_factory=list)  # stamp, state, reason, test_id
+    calibrations: list[Any] = field(default_factory=list)
+    results: list[Any] = field(default_factory=list)
+    estimates: list[Any] = field(default_factory=list)
+    truth: list[Any] = field(default_factory=list)
+    sensors: dict[str, list[tuple[int, int]]] = field(default_factory=dict)  # topic -> (first_index, n)
+
+
+def _ns(stamp: Any) -> int:
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+@pytest.fixture(scope="module")
+def session(tmp_path_factory: pytest.TempPathFactory, workspace_built: Path, shm_guard: None) -> Iterator[Session]:
+    from rbt_bag.reader import open_bag
+
+    out = tmp_path_factory.mktemp("session")
+    env = dict(os.environ)
+    proc = subprocess.run(["bash", str(REPO / "scripts/session.sh"), "--out", str(out), "--seed", "1"],
+                          cwd=REPO, env=env, capture_output=True, text=True, timeout=240, check=False)
+    s = Session(out, proc.returncode, proc.stdout + proc.stderr)
+    bag = out / "bag"
+    assert (bag / "metadata.yaml").is_file(), s.stdout[-4000:]
+    with open_bag(bag) as b:
+        for raw in b.messages():
+            topic = raw.topic.removeprefix(NS + "/")
+            if topic not in ("cell/state", "calibration", "test/result", "estimate", "sim/truth") and \
+                    not topic.startswith("sensors/"):
+                continue
+            m = b.deserialize(raw.data, raw.msgtype)
+            if topic == "cell/state":
+                s.states.append((_ns(m.header.stamp), int(m.state), m.reason, m.test_id))
+            elif topic == "calibration":
+                s.calibrations.append(m)
+            elif topic == "test/result":
+                s.results.append(m)
+            elif topic == "estimate":
+                s.estimates.append(m)
+            elif topic == "sim/truth":
+                s.truth.append(m)
+            elif topic != "sensors/wheel_present":
+                n = len(m.force) if topic == "sensors/load_cell" else len(m.angular_velocity)
+                s.sensors.setdefault(topic, []).append((int(m.first_index), n))
+    yield s
+
+
+def test_session_script_succeeds(session: Session) -> None:
+    assert session.rc == 0, session.stdout[-4000:]
+    summary = json.loads((session.out / "session_summary.json").read_text())
+    assert summary["success"], summary["error"]
+    assert [t["test_id"] for t in summary["tests"]] == PLANNED_TESTS
+    assert (session.out / "session_summary.txt").is_file()
+    for name in ("plant", "estimator", "driver", "recorder"):
+        assert (session.out / "logs" / f"{name}.log").is_file()
+
+
+def test_bag_holds_the_transitions_and_the_results(session: Session) -> None:
+    from rbt_msgs.msg import CellState
+
+    seen = {st for _, st, _, _ in session.states}
+    for wanted in (CellState.CALIBRATING, CellState.TESTING, CellState.STOPPED):
+        assert wanted in seen
+    assert all(reason for _, _, reason, _ in session.states)  # every transition says why
+    assert not seen & {CellState.FAULT, CellState.EMERGENCY_STOP}
+    assert [r.test_id for r in session.results] == PLANNED_TESTS
+    by_id = {r.test_id: r for r in session.results}
+    # tire-modelling: the wheel locks and the driver ends the test at the lock-up limit
+    assert by_id["paper_100"].cutoff_reason.startswith("lock-up time limit")
+    # inspection: the German guideline's slip switch-off 27 +/- 3 % (reason names the crossing)
+    insp = by_id["inspection"].cutoff_reason
+    assert insp.startswith("slip cut-off")
+    assert 24.0 <= float(insp.split()[2]) <= 30.0
+    # the rollers' peak brake efficiency, corrected, is at most mu_p / cos(beta/2) = 0.801
+    # (model-notes item 9); a full brake reaches it within the 4 % of the live target (0.04/0.8)
+    for tid in ("paper_100", "inspection"):
+        assert abs(by_id[tid].peak_efficiency_corrected - 0.801) <= 0.04, by_id[tid]
+        # the uncorrected value is what today's testers show: lower, the inertia unloads the cell
+        assert by_id[tid].peak_efficiency < by_id[tid].peak_efficiency_corrected
+
+
+def test_calibration_is_valid_and_within_0p3_percent(session: Session) -> None:
+    valid = [c for c in session.calibrations if c.valid]
+    assert valid, "no valid calibration in the bag"
+    jc_true = session.truth[-1].inertia_jc
+    assert jc_true == pytest.approx(3.825, rel=1e-12)  # model-notes: J_ring + 2 J_r
+    err = (valid[-1].inertia_jc - jc_true) / jc_true
+    print(f"\nsession Jc {valid[-1].inertia_jc:.5f} kg m^2, error {err * 100:+.3f} %")
+    assert abs(err) <= JC_REL_TOL
+
+
+def test_live_mu_corrected_meets_the_causal_target(session: Session) -> None:
+    from rbt_msgs.msg import CellState
+
+    # TESTING intervals from the recorded transitions
+    testing = []
+    for k, (stamp, st, _, _) in enumerate(session.states):
+        if st == CellState.TESTING:
+            testing.append((stamp, session.states[k + 1][0] if k + 1 < len(session.states) else 2**62))
+    assert len(testing) == len(PLANNED_TESTS)
+    est: dict[int, float] = {}
+    for m in session.estimates:
+        for k, v in enumerate(np.asarray(m.mu_corrected).tolist()):
+            est[int(m.first_index) + k] = v
+    errors = []
+    missing = 0
+    for m in session.truth:
+        t0 = _ns(m.header.stamp)
+        w = m.wheel_load
+        for k in range(len(m.friction_force)):
+            t = t0 + round(k * m.sample_period * 1e9)
+            braking = m.brake_torque[k] > 0.0 and m.roller_angular_velocity[k] > 0.1
+            if not braking or not any(a <= t < b for a, b in testing):
+                continue
+            i = int(m.first_index) + k
+            if i not in est:
+                missing += 1
+                continue
+            errors.append(est[i] - m.friction_force[k] / w)
+    e = np.asarray(errors)
+    assert missing == 0, f"{missing} braking samples without an estimate"
+    # four tests of ~0.4-1.6 s of braking at 1 kHz
+    assert e.shape[0] > 3000
+    assert np.all(np.isfinite(e)), "NaN mu_corrected during braking (no calibration in use?)"
+    rms, worst = float(np.sqrt(np.mean(e**2))), float(np.max(np.abs(e)))
+    print(f"\nsession mu_corrected vs truth over {e.shape[0]} braking samples: RMS {rms:.5f}, max {worst:.5f}")
+    assert rms <= MU_RMS_MAX and worst <= MU_ABS_MAX
+
+
+def test_no_sensor_gaps(session: Session) -> None:
+    assert set(session.sensors) == {"sensors/roller_speed", "sensors/idler_speed", "sensors/load_cell"}
+    for topic, blocks in session.sensors.items():
+        idx = np.array([f for f, _ in blocks])
+        n = np.array([k for _, k in blocks])
+        assert idx[0] >= 0
+        assert np.all(idx[1:] == idx[:-1] + n[:-1]), f"{topic}: index gap or repeat"
