@@ -78,6 +78,11 @@ def main(args: list[str] | None = None) -> int:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:
+        # a block timer that was running when SIGINT/SIGTERM shut the context down fails to publish
+        # (RCLError "publisher's context is invalid"): that is the shutdown, not an error
+        if node is None or node.context.ok():
+            raise
     finally:
         if node is not None:
             st = node.timing_stats()
