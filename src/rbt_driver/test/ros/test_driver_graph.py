@@ -246,6 +246,7 @@ def test_wheel_leaves_mid_test(graph: Graph) -> None:
     first, cmd = _motor_off_after(graph, i)
     final = c.wait_state(CellState.FAULT, timeout_s=5.0, since=i + 1)
     assert "wheel left the rollers during test wheel-leaves" in final.reason
+    graph.probe.wait_for(lambda: any(not m.present for m in graph.presence[n_pres:]), 5.0, "the switch off")
     switch = next(m for m in graph.presence[n_pres:] if not m.present)
     _check_motor_off(graph, "wheel_leaves", first, cmd, {
         "switch_sample_to_motor_command_ms": (_ns(cmd.header.stamp) - _ns(switch.header.stamp)) * 1e-6,
