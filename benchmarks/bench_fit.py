@@ -4,11 +4,15 @@ Rows (medians of >= 3 runs):
 * fit_one_test_s: the four models (corrected and uncorrected points) of paper_100's test, i.e.
   least_squares only, from extracted points;
 * process_one_bag_s: one paper_100 bag end to end (read, estimator offline, detection, fits, no plots);
-* batch_20_bags_workers_1_s / _2_s and their ratio (ideal 2.0 on 2 free cores; the machine is shared).
+* batch_20_bags_workers_1_s / _2_s and their ratio (ideal 2.0 on 2 free cores; the machine is shared),
+  runs interleaved; batch_cpu_overhead_2_workers (CPU time at 2 / at 1 worker: the pool's own cost)
+  and batch_parallelism_2_workers (CPU / wall at 2 workers: what the other users left us).
 """
 
 from __future__ import annotations
 
+import os
+import resource
 import statistics
 import sys
 import tempfile
@@ -34,6 +38,11 @@ def _median(fn: Callable[[], object]) -> float:
         fn()
         times.append(time.perf_counter() - t0)
     return statistics.median(times)
+
+
+def _cpu_s() -> float:
+    a, b = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return a.ru_utime + a.ru_stime + b.ru_utime + b.ru_stime
 
 
 def run() -> list[dict[str, object]]:
@@ -69,12 +78,32 @@ def run() -> list[dict[str, object]]:
         rows.append({"name": "process_one_bag_s", "value": round(t_bag, 3), "unit": "s",
                      "note": "read + estimator (causal + zero-phase) + detection + fits, no plots"})
         out = d / "out"
-        t1 = _median(lambda: run_batch_bags(bags, opts, out, workers=1, make_plots=False))
-        t2 = _median(lambda: run_batch_bags(bags, opts, out, workers=2, make_plots=False))
-        rows.append({"name": "batch_20_bags_workers_1_s", "value": round(t1, 2), "unit": "s", "note": "no plots"})
-        rows.append({"name": "batch_20_bags_workers_2_s", "value": round(t2, 2), "unit": "s", "note": "no plots"})
+        # 1 and 2 workers interleaved (drift in the machine's load hits both alike); CPU time of this
+        # process and its workers separates our overhead (extra CPU at 2 workers) from contention
+        # (the same CPU but less wall-clock parallelism because other users hold the cores)
+        walls: dict[int, list[float]] = {1: [], 2: []}
+        cpus: dict[int, list[float]] = {1: [], 2: []}
+        loads: list[float] = []
+        for _ in range(RUNS):
+            for w in (1, 2):
+                c0, t0 = _cpu_s(), time.perf_counter()
+                run_batch_bags(bags, opts, out, workers=w, make_plots=False)
+                walls[w].append(time.perf_counter() - t0)
+                cpus[w].append(_cpu_s() - c0)
+                loads.append(os.getloadavg()[0])
+        t1, t2 = statistics.median(walls[1]), statistics.median(walls[2])
+        c1, c2 = statistics.median(cpus[1]), statistics.median(cpus[2])
+        load = f"1-min load average {min(loads):.1f}-{max(loads):.1f} on {os.cpu_count()} cores"
+        rows.append({"name": "batch_20_bags_workers_1_s", "value": round(t1, 2), "unit": "s",
+                     "note": f"no plots; runs {[round(x, 2) for x in walls[1]]}"})
+        rows.append({"name": "batch_20_bags_workers_2_s", "value": round(t2, 2), "unit": "s",
+                     "note": f"no plots; runs {[round(x, 2) for x in walls[2]]}"})
         rows.append({"name": "batch_speedup_2_workers", "value": round(t1 / t2, 2), "unit": "x",
-                     "note": "ideal 2.0 on 2 idle cores (machine shared)"})
+                     "note": f"ideal 2.0 on 2 idle cores; {load}"})
+        rows.append({"name": "batch_cpu_overhead_2_workers", "value": round(c2 / c1, 2), "unit": "x",
+                     "note": f"CPU s (self + workers) at 2 / at 1 worker ({c2:.2f} / {c1:.2f}): 1.0 = no overhead"})
+        rows.append({"name": "batch_parallelism_2_workers", "value": round(c2 / t2, 2), "unit": "cores",
+                     "note": "CPU s / wall s at 2 workers: below 2 when other users hold the cores"})
     return rows
 
 

@@ -139,6 +139,8 @@ def run_batch_bags(bags: Sequence[str], options: FitOptions, out_dir: Path, work
                 if progress:
                     progress(1)
         else:
+            if make_plots:  # matplotlib (~0.35 s): imported once here, inherited by the forked workers
+                from rbt_estimator.fit import plots as _plots  # noqa: F401
             with ProcessPoolExecutor(max_workers=workers) as ex:
                 futs = {ex.submit(process_one, p, opts, str(out_dir), make_plots): p for p in paths}
                 for fut in as_completed(futs):
