@@ -28,7 +28,9 @@
       sensor_timeout_s: 0.25
       watchdog_stall_s: 0.03
       presence_timeout_s: 0.5          # the switch reports every 0.1 s and on every change
-      estimate_timeout_s: 0.25
+      # The estimator is the heaviest node (numpy per block): starved by other load on 2 cores it
+      # was seen to fall 250 ms behind. Its slip feeds the cut-off, so it still has a limit.
+      estimate_timeout_s: 0.5
       # The idler drops with a leaving wheel: its slip jump can stop a test an instant before the
       # switch reports; a wheel loss this soon after a cut-off is reported as a FAULT of that test.
       wheel_loss_attribution_s: 0.2
