@@ -38,6 +38,7 @@ from typing import Any
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.duration import Duration
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -297,7 +298,7 @@ def main(args: list[str] | None = None) -> int:
     try:
         node = DriverNode()
         rclpy.spin(node)
-    except ConfigError as exc:
+    except (ConfigError, ParameterException) as exc:
         print(f"driver: invalid parameters: {exc}", flush=True)
         return 2
     except (KeyboardInterrupt, ExternalShutdownException):
