@@ -24,6 +24,10 @@ from rbt_msgs.srv import Calibrate, InjectFault, StartTest
 
 LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: subscriber side of the latched topics: the latest message on joining (transient local), and a
+#: queue deep enough that back-to-back transitions (READY then TESTING) are all seen
+LATCHED_SUB = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
 RESULTS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 STATE_NAMES = {v: k for k, v in vars(CellState).items() if k.isupper() and isinstance(v, int)}
@@ -52,10 +56,10 @@ class CellClient:
         self.motor: list[Stamped] = []
         self.results: list[Stamped] = []
         self.calibrations: list[Stamped] = []
-        self._sub(CellState, "cell/state", self.states, LATCHED)
-        self._sub(MotorCommand, "motor/command", self.motor, LATCHED)
+        self._sub(CellState, "cell/state", self.states, LATCHED_SUB)
+        self._sub(MotorCommand, "motor/command", self.motor, LATCHED_SUB)
         self._sub(TestResult, "test/result", self.results, RESULTS)
-        self._sub(InertiaCalibration, "calibration", self.calibrations, LATCHED)
+        self._sub(InertiaCalibration, "calibration", self.calibrations, LATCHED_SUB)
         self._estop_pub = node.create_publisher(Bool, self.topic("emergency_stop"), LATCHED)
         self._clients: dict[tuple[Any, str], Any] = {}
 

@@ -84,6 +84,9 @@ SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=
                         durability=DurabilityPolicy.VOLATILE)
 LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: e-stop subscription: a press followed quickly by a release must still be seen as a press
+ESTOP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
 RESULT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
 SHARED = {"tester.roller_radius_m": "roller_radius_m", "tester.beta_rad": "beta_rad"}
@@ -110,7 +113,7 @@ class DriverNode(Node):
             (PresenceSwitch, "sensors/wheel_present", lambda m: convert.presence_obs(m, now()), SENSOR_QOS),
             (BrakeEstimate, "estimate", lambda m: convert.estimate_obs(m, now()), SENSOR_QOS),
             (InertiaCalibration, "calibration", lambda m: convert.calibration_obs(m, now()), LATCHED_QOS),
-            (Bool, "emergency_stop", lambda m: EStopCmd(now(), bool(m.data), "topic"), LATCHED_QOS),
+            (Bool, "emergency_stop", lambda m: EStopCmd(now(), bool(m.data), "topic"), ESTOP_QOS),
         ]
         for cls, topic, make, qos in subs:
             self.create_subscription(cls, topic, self._callback(make), qos)
