@@ -43,8 +43,8 @@ def _kill_marked(marker: str) -> None:
             os.kill(int(entry.split(":")[0]), signal.SIGKILL)
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
-def test_launch_ready_and_clean_stop(sig: signal.Signals, tmp_path: Path, workspace_built: Path,
+@pytest.mark.parametrize(("sig", "plant"), [(signal.SIGINT, "sim"), (signal.SIGTERM, "session")])
+def test_launch_ready_and_clean_stop(sig: signal.Signals, plant: str, tmp_path: Path, workspace_built: Path,
                                      shm_guard: None) -> None:
     from rbt_bag.reader import open_bag
 
@@ -53,11 +53,9 @@ def test_launch_ready_and_clean_stop(sig: signal.Signals, tmp_path: Path, worksp
     domain = str(int(os.environ["ROS_DOMAIN_ID"]) % 100 + 101)  # a domain of its own, not the probe's
     marker = uuid.uuid4().hex
     env = dict(os.environ, ROS_DOMAIN_ID=domain, RBT_LAUNCH_TEST=marker)
-    # --plant session: rbt_sim_plant's own sim_plant exits 1 when SIGINT lands while its block timer
-    # publishes (RCLError "publisher's context is invalid"; reported to its owner); session_plant
-    # is the same node with that race handled
+    # the default plant (rbt_sim_plant's sim_plant) and the session's (sim_plant + scripted vehicle)
     proc = subprocess.Popen(["bash", str(REPO / "scripts/launch_cell.sh"), "--out", str(out), "--ready-file",
-                             str(ready), "--plant", "session"], cwd=REPO, env=env, stdout=subprocess.PIPE,
+                             str(ready), "--plant", plant], cwd=REPO, env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True, start_new_session=True)
     try:
         # the script announces readiness (after `session --wait-ready` saw every node and topic)
