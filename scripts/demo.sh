@@ -66,7 +66,8 @@ echo
 echo "== 5. live: a full session on the launched graph (plant, estimator, driver, recorder), fit and report =="
 if [ -x scripts/session.sh ] && has rbt_estimator fit; then
   scripts/session.sh --out "$out/session"
-  run rbt_estimator fit "$out/session" --out "$out/session_report" --workers 2
+  run rbt_estimator fit "$out/session/bag" --out "$out/session_report" --workers 2
+  echo "   session summary: $out/session/session_summary.txt"; cat "$out/session/session_summary.txt" | sed "s/^/   /"
   python "$RBT_ROOT/scripts/report_headline.py" "$out/session_report/report.json"
 else
   missing+=("cell controller session (issue 6)")
