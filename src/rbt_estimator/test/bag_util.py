@@ -8,7 +8,11 @@ from typing import Any
 import numpy as np
 
 
-def write_sensor_bag(r: Any, path: Path, block: int = 10, presence_every: int = 100) -> None:
+def write_sensor_bag(r: Any, path: Path, block: int = 10, presence_every: int = 100,
+                     motor_commands: bool = False) -> None:
+    """motor_commands: also /rbt/motor/command (MotorCommand) at every change of the plant's
+    motor_enabled truth, stamped at the first sample with the new state (tests only: the product
+    gets the commands from the cell controller)."""
     from rbt_bag.qos import qos_profile
     from rbt_bag.types import typestore
     from rbt_bag.writer import BagWriter
@@ -25,11 +29,20 @@ def write_sensor_bag(r: Any, path: Path, block: int = 10, presence_every: int = 
                       ("/rbt/sensors/load_cell", "rbt_msgs/msg/ForceSamples"),
                       ("/rbt/sensors/wheel_present", "rbt_msgs/msg/PresenceSwitch")):
         w.add_topic(name, typ, qos=q)
+    if motor_commands:
+        w.add_topic("/rbt/motor/command", "rbt_msgs/msg/MotorCommand", qos=q)
     dt = r.sample_period_s
 
     def hdr(ns: int, frame: str) -> Any:
         return Header(stamp=Time(sec=ns // 10**9, nanosec=ns % 10**9), frame_id=frame)
 
+    if motor_commands:
+        Cmd = T["rbt_msgs/msg/MotorCommand"]
+        on = np.asarray(r.motor_enabled, dtype=bool)
+        for k in [0, *(np.flatnonzero(on[1:] != on[:-1]) + 1).tolist()]:
+            ns = round(float(r.t_s[k]) * 1e9)
+            c = Cmd(header=hdr(ns, ""), enable=bool(on[k]), reason="test")
+            w.write("/rbt/motor/command", store.serialize_cdr(c, "rbt_msgs/msg/MotorCommand"), ns, ns)
     for a in range(0, len(r.t_s), block):
         b = slice(a, a + block)
         ns = round(float(r.t_s[a]) * 1e9)

@@ -43,6 +43,9 @@ class EstimatorConfig:
     q_load_nm2_s: float = 1.5e3
     q_snap_rad2_s7: float = 1.0e5
     q_idler_jerk_rad2_s5: float = 1.0e4
+    event_drive_sigma_nm: float = 1000.0
+    event_alpha_sigma_rad_s2: float = 500.0
+    event_rate_time_s: float = 1.0
     min_slip_speed_rad_s: float = 0.5
     sensor_timeout_s: float = 0.1
     max_bridged_gap_s: float = 0.05
@@ -104,6 +107,12 @@ FIELD_SPECS: dict[str, FieldSpec] = {
     "q_load_nm2_s": FieldSpec("N^2 m^2/s", "spectral density of d(L*F_l)/dt", 1e-6, 1e14),
     "q_snap_rad2_s7": FieldSpec("rad^2/s^7", "spectral density of the snap (kinematic filter)", 1e-6, 1e16),
     "q_idler_jerk_rad2_s5": FieldSpec("rad^2/s^5", "spectral density of the idler jerk", 1e-6, 1e16),
+    "event_drive_sigma_nm": FieldSpec(
+        "N m", "1 sigma of the drive-torque and load-cell-torque steps at a motor on/off event", 1e-3, 1e7),
+    "event_alpha_sigma_rad_s2": FieldSpec(
+        "rad/s^2", "kinematic filter: 1 sigma of the acceleration step at a motor on/off event", 1e-3, 1e7),
+    "event_rate_time_s": FieldSpec(
+        "s", "motor event: sigma of the step's rate = step sigma / this time", 1e-4, 10.0),
     "min_slip_speed_rad_s": FieldSpec("rad/s", "roller speed below which slip is not computed", 1e-6, 100.0),
     "sensor_timeout_s": FieldSpec("s", "a stream silent this long (in stream time) is dead", 1e-3, 60.0),
     "max_bridged_gap_s": FieldSpec("s", "longer roller gaps restart the filter", 0.0, 10.0),

@@ -46,6 +46,7 @@ from rbt_estimator.core.types import (
     STATUS_WARMUP,
     EstimateBlock,
     ForceBlock,
+    MotorEvent,
     PresenceSample,
     SpeedBlock,
 )
@@ -90,6 +91,9 @@ class _Filter:
     z: npt.NDArray[np.complex128] | None = None  # None: (re)start at the next sample
     since_start: int = 0
     hold: tuple[float, ...] = ()  # last valid measurement vector (held over invalid samples)
+    transient: lti.EventTransient | None = None  # gains after a motor event (roller filter)
+    tv: int = -1  # transient index of the next sample (-1: steady state, modal state z)
+    x_tv: tuple[float, ...] = ()  # state of the last sample while in a transient
 
 
 @dataclass(frozen=True)
@@ -100,6 +104,8 @@ class EstimatorState:
     idler: _Stream = field(default_factory=_Stream)
     force: _Stream = field(default_factory=_Stream)
     presence: tuple[tuple[int, bool], ...] = ()  # wheel-switch events (stamp, present), time ordered
+    motor: tuple[tuple[int, bool], ...] = ()  # pending motor events (stamp, enabled), time ordered
+    motor_on: bool | None = None  # motor state after the last applied event (None: unknown)
     roller_filter: _Filter | None = None
     idler_filter: _Filter | None = None
     design_key: tuple[float, int, int] | None = None
@@ -287,7 +293,15 @@ def _design(config: EstimatorConfig, period_s: float, cpr_roller: int, cpr_idler
     else:
         m = lti.kinematic_model(period_s, angle_var(cpr_roller), tv, config.q_snap_rad2_s7, config.q_load_nm2_s)
     mi = lti.speed_model(period_s, angle_var(cpr_idler), config.q_idler_jerk_rad2_s5)
-    return _Filter(lti.SteadyStateFilter.design(m)), _Filter(lti.SteadyStateFilter.design(mi))
+    filt = lti.SteadyStateFilter.design(m)
+    # a motor event steps the drive torque (drive model) or the acceleration (kinematic model), and
+    # the load-cell torque U (the gearbox reaction loses the motor's share): process-noise impulse
+    # on that state, its rate and U
+    step_sigma = config.event_drive_sigma_nm if config.use_drive_model else config.event_alpha_sigma_rad_s2
+    impulse = [0.0, 0.0, step_sigma**2, (step_sigma / config.event_rate_time_s) ** 2,
+               config.event_drive_sigma_nm**2]
+    tr = lti.EventTransient.design(filt, impulse)
+    return _Filter(filt, transient=tr), _Filter(lti.SteadyStateFilter.design(mi))
 
 
 def _fill_invalid(col: FloatArray, first_val: float) -> FloatArray:
@@ -299,23 +313,52 @@ def _fill_invalid(col: FloatArray, first_val: float) -> FloatArray:
     return np.where(idx >= 0, col[np.maximum(idx, 0)], first_val)
 
 
+def _modal_to_state(filt: lti.SteadyStateFilter, z: npt.NDArray[np.complex128]) -> tuple[float, ...]:
+    """x = Re(V z) in plain Python (fixed summation order)."""
+    V = filt.V.tolist()
+    zz = z.tolist()
+    out = []
+    for row in V:
+        acc = 0.0
+        for v, zj in zip(row, zz, strict=True):
+            acc += (v * zj).real
+        out.append(acc)
+    return tuple(out)
+
+
+def _state_to_modal(filt: lti.SteadyStateFilter, x: Sequence[float]) -> npt.NDArray[np.complex128]:
+    """z = V^-1 x in plain Python (fixed summation order)."""
+    out = []
+    for row in filt.Vinv.tolist():
+        acc = 0j
+        for v, xj in zip(row, x, strict=True):
+            acc += v * xj
+        out.append(acc)
+    return np.array(out, dtype=np.complex128)
+
+
 def _run_filter(f: _Filter, y: Sequence[FloatArray], x0_of: tuple[float, ...],
-                restart: BoolArray) -> tuple[_Filter, FloatArray, IntArray]:
-    """Filter measurement columns y (m arrays of n) with restarts; states and samples-since-start."""
+                restart: BoolArray, event: BoolArray | None = None) -> tuple[_Filter, FloatArray, IntArray, IntArray]:
+    """Filter measurement columns y (m arrays of n) with restarts and motor events (roller filter).
+
+    Returns the filter, states, samples-since-start and the transient index per sample."""
     n = len(y[0])
     nx = f.filt.model.A.shape[0]
     restarts = np.flatnonzero(restart).tolist()
+    events = np.flatnonzero(event).tolist() if event is not None and f.transient is not None else []
     # the common case is one piece: the states are then the filter's own array
     cuts = [0, n] if not restarts or restarts == [0] else [0, *restarts, n]
-    xs: FloatArray | None = None if len(cuts) == 2 else np.empty((n, nx), order="F")
+    simple = len(cuts) == 2 and not events and f.tv < 0
+    xs: FloatArray | None = None if simple else np.empty((n, nx), order="F")
     since = np.empty(n, dtype=np.int64)
+    tvi = np.full(n, -1, dtype=np.int64)
     inner = set(restarts)  # pieces that start with a restart
     cur = f
     for a, b in itertools.pairwise(cuts):
         if b <= a:
             continue
         # hold the last valid measurement over invalid ones (flagged outputs)
-        hold = cur.hold if cur.hold and cur.z is not None and a not in inner else None
+        hold = cur.hold if cur.hold and (cur.z is not None or cur.tv >= 0) and a not in inner else None
         yy = []
         for col_i, col in enumerate(y):
             c = col[a:b]
@@ -327,21 +370,49 @@ def _run_filter(f: _Filter, y: Sequence[FloatArray], x0_of: tuple[float, ...],
             yy.append(_fill_invalid(c, first_val))
         z = cur.z
         since0 = cur.since_start
-        if z is None or a in inner or (a == 0 and restart[0]):
+        tv, x_tv = cur.tv, cur.x_tv
+        started = False
+        if (z is None and tv < 0) or a in inner or (a == 0 and restart[0]):
             x0 = np.array(x0_of, dtype=np.float64)
             x0[0] = yy[0][0] - x0[1] * f.filt.model.A[0, 1]
             x0 = _init_state(f, np.array([c[0] for c in yy]), x0)
             z = f.filt.initial_modal_state(x0)
             since0 = 0
-        x, z = f.filt.run_columns(yy, z)
-        if xs is None:
-            xs = x
-        else:
-            xs[a:b] = x
+            tv, x_tv = -1, ()
+            started = True  # an event at a (re)start sample changes nothing: the filter starts fresh
+        tr = f.transient
+        ev = [e - a for e in events if a <= e < b and not (started and e == a)]
+        pos, m = 0, b - a
+        while pos < m:
+            nxt = next((e for e in ev if e > pos), m)
+            if tr is not None and pos in ev:  # motor event: impulse on the drive states
+                if tv < 0:
+                    assert z is not None
+                    x_tv = _modal_to_state(f.filt, z)
+                tv = 0
+            if tr is not None and tv >= 0:
+                end = min(nxt, pos + tr.samples - tv)
+                x = lti.transient_filter(tr, x_tv, tv, [c[pos:end] for c in yy])
+                tvi[a + pos:a + end] = tv + np.arange(end - pos)
+                tv += end - pos
+                x_tv = tuple(float(v) for v in x[-1])
+                if tv >= tr.samples:  # covariance back at the steady state: constant gain again
+                    z = _state_to_modal(f.filt, x_tv)
+                    tv, x_tv = -1, ()
+            else:
+                assert z is not None
+                end = nxt
+                x, z = f.filt.run_columns(yy if end - pos == m else [c[pos:end] for c in yy], z)
+            if xs is None:
+                xs = x
+            else:
+                xs[a + pos:a + end] = x
+            pos = end
         since[a:b] = since0 + np.arange(b - a)
-        cur = replace(cur, z=z, since_start=since0 + (b - a), hold=tuple(float(c[-1]) for c in yy))
+        cur = replace(cur, z=z if tv < 0 else None, since_start=since0 + (b - a),
+                      hold=tuple(float(c[-1]) for c in yy), tv=tv, x_tv=x_tv)
     assert xs is not None
-    return cur, xs, since
+    return cur, xs, since, tvi
 
 
 def _init_state(f: _Filter, y0: FloatArray, x0: FloatArray) -> FloatArray:
@@ -439,9 +510,10 @@ def _emit(state: EstimatorState, final: bool) -> tuple[EstimatorState, list[Esti
     w0 = float(omega_meas[0]) if math.isfinite(float(omega_meas[0])) else 0.0
     nx = rf.filt.model.A.shape[0]
     x0r = tuple([0.0, w0] + [0.0] * (nx - 2))
-    rf, xr, since = _run_filter(rf, (angle, U), x0r, restart)
+    event, motor_pending, motor_on = _motor_events_at(state, t)
+    rf, xr, since, tvi = _run_filter(rf, (angle, U), x0r, restart, event)
     iw = float(np.nan_to_num(state.idler.omega[0])) if len(state.idler.omega) else 0.0
-    ifl, xi, _ = _run_filter(ifl, (np.where(idler_ok, iv, np.nan),), (0.0, iw, 0.0), restart)
+    ifl, xi, _, _ = _run_filter(ifl, (np.where(idler_ok, iv, np.nan),), (0.0, iw, 0.0), restart)
     flags[since < rf.filt.warmup_samples] |= STATUS_WARMUP
     outs, sample_status = compute_outputs(cfg, state.inertia_jc_kg_m2, xr, xi, rf.filt.model.C, flags, idler_ok)
     wheel = _presence_at(state.presence, t) | (np.abs(np.nan_to_num(xi[:, 1])) > cfg.calib_max_idler_speed_rad_s)
@@ -466,16 +538,37 @@ def _emit(state: EstimatorState, final: bool) -> tuple[EstimatorState, list[Esti
             sample_status=sample_status[sl] & _PUBLIC_MASK, inertia_jc_kg_m2=state.inertia_jc_kg_m2,
             roller_counts_per_rev=state.design_key[1], idler_counts_per_rev=state.design_key[2],
             roller_angle_rad=angle[sl], idler_angle_rad=iv[sl], load_torque_nm=U[sl], wheel_present=wheel[sl],
-            roller_state=xr[sl], idler_state=xi[sl]))
+            roller_state=xr[sl], idler_state=xi[sl], transient_index=tvi[sl]))
     t_last = int(t[-1])
     r2 = replace(r, t_ns=r.t_ns[k:], value=r.value[k:], omega=r.omega[k:], flags=r.flags[k:])
     keep = [e for e in state.presence if e[0] > t_last]
     before = [e for e in state.presence if e[0] <= t_last]
     presence = (*before[-1:], *keep)
     state = replace(state, roller=r2, force=_trim(state.force, t_last), idler=_trim(state.idler, t_last),
-                    presence=presence,
+                    presence=presence, motor=motor_pending, motor_on=motor_on,
                     roller_filter=rf, idler_filter=ifl, segment=seg, emitted_index=int(idx[-1]))
     return state, blocks
+
+
+def _motor_events_at(state: EstimatorState, t: IntArray) -> tuple[BoolArray, tuple[tuple[int, bool], ...], bool | None]:
+    """Samples of t that motor events apply from, the events still pending, the motor state after.
+
+    Rule: an event applies from the first sample with stamp >= the event's stamp (an event that
+    arrives after that sample was emitted applies from the next emitted one). Only changes of the
+    motor state are events (a repeated command is not); the first one seen is taken as a change."""
+    event = np.zeros(len(t), dtype=bool)
+    motor_on = state.motor_on
+    if not state.motor:
+        return event, (), motor_on
+    t_last = int(t[-1])
+    for stamp, enabled in state.motor:
+        if stamp > t_last:
+            break
+        if enabled != motor_on:
+            event[int(np.searchsorted(t, stamp, side="left"))] = True
+        motor_on = enabled
+    pending = tuple(e for e in state.motor if e[0] > t_last)
+    return event, pending, motor_on
 
 
 def _presence_at(events: tuple[tuple[int, bool], ...], t: IntArray) -> BoolArray:
@@ -488,19 +581,23 @@ def _presence_at(events: tuple[tuple[int, bool], ...], t: IntArray) -> BoolArray
     return np.where(j >= 0, vs[np.maximum(j, 0)], False)
 
 
-Block = SpeedBlock | ForceBlock | PresenceSample
+Block = SpeedBlock | ForceBlock | PresenceSample | MotorEvent
 
 
 def step(state: EstimatorState, block: Block) -> tuple[EstimatorState, list[EstimateBlock]]:
     """Feed one block; returns the new state and the estimates that became complete."""
     state = ingest(state, block)
-    if isinstance(block, PresenceSample) or len(block) == 0:
+    if isinstance(block, PresenceSample | MotorEvent) or len(block) == 0:
         return state, []
     return _emit(state, final=False)
 
 
-def ingest(state: EstimatorState, block: SpeedBlock | ForceBlock | PresenceSample) -> EstimatorState:
+def ingest(state: EstimatorState, block: Block) -> EstimatorState:
     """Buffer one block without emitting (the batch path: ingest everything, then `flush`)."""
+    if isinstance(block, MotorEvent):
+        ev = (int(block.stamp_ns), bool(block.enabled))
+        # stable in stamp order: two commands with one stamp keep their arrival order
+        return replace(state, motor=tuple(sorted((*state.motor, ev), key=lambda e: e[0])))
     if isinstance(block, PresenceSample):
         ev = (int(block.stamp_ns), bool(block.present))
         events = tuple(sorted((*state.presence, ev)))
@@ -540,7 +637,7 @@ def flush(state: EstimatorState) -> tuple[EstimatorState, list[EstimateBlock]]:
     return _emit(state, final=True)
 
 
-def run_batch(config: EstimatorConfig, blocks: Iterable[SpeedBlock | ForceBlock | PresenceSample],
+def run_batch(config: EstimatorConfig, blocks: Iterable[Block],
               inertia_jc_kg_m2: float = math.nan, streaming: bool = False) -> list[EstimateBlock]:
     """The causal path over a whole record (what the live node computes).
 
@@ -623,7 +720,7 @@ class Estimator:
     def __init__(self, config: EstimatorConfig, inertia_jc_kg_m2: float = math.nan) -> None:
         self.state = initial_state(config, inertia_jc_kg_m2)
 
-    def step(self, block: SpeedBlock | ForceBlock | PresenceSample) -> list[EstimateBlock]:
+    def step(self, block: Block) -> list[EstimateBlock]:
         self.state, est = step(self.state, block)
         return est
 
@@ -660,8 +757,10 @@ def reestimate(config: EstimatorConfig, blocks: Sequence[EstimateBlock], inertia
         seg = blocks[i:j]
         xr = np.concatenate([b.roller_state for b in seg])
         xi = np.concatenate([b.idler_state for b in seg])
+        tvi = np.concatenate([b.transient_index if len(b.transient_index) == len(b)
+                              else np.full(len(b), -1, dtype=np.int64) for b in seg])
         if zero_phase:
-            xr = rf.filt.smooth(xr)
+            xr = _smooth_roller(rf, xr, tvi)
             xi = fi.filt.smooth(xi) if np.all(np.isfinite(xi)) else xi
         # flags that depend on the outputs are recomputed; the smoother has no warm-up
         clear = STATUS_NOT_CALIBRATED | STATUS_LOW_SPEED | (STATUS_WARMUP if zero_phase else 0)
@@ -683,6 +782,42 @@ def reestimate(config: EstimatorConfig, blocks: Sequence[EstimateBlock], inertia
             k += n
         i = j
     return out
+
+
+def _smooth_roller(f: _Filter, xf: FloatArray, tvi: IntArray) -> FloatArray:
+    """RTS smoother over one filter segment with motor events (tvi: transient index per sample).
+
+    Backward over the pieces between events: the steady-state modal smoother on the steady part
+    of a piece, the tabulated time-varying gains on its transient part (the first samples after
+    its event), and across an event the gain of the impulse (the drive torque after the event
+    tells the smoother nothing about the one before: no smoothing across the step)."""
+    tr = f.transient
+    events = np.flatnonzero(tvi == 0).tolist()
+    if tr is None or (not events and not np.any(tvi >= 0)):
+        return f.filt.smooth(xf)
+    n = len(xf)
+    bounds = [0, *[e for e in events if e > 0], n]
+    xs = np.empty_like(xf, order="F")
+    following: FloatArray | None = None  # smoothed state of the first sample of the next piece
+    for a, b in reversed(list(itertools.pairwise(bounds))):
+        if following is None:
+            x_last = xf[b - 1]
+        else:
+            j = int(tvi[b - 1])
+            gain = tr.cross[j] if j >= 0 else tr.cross_steady
+            x_last = np.array(lti.smoother_step(tr, gain, xf[b - 1].tolist(), following.tolist()))
+        in_tr = tvi[a:b] >= 0
+        s = a + (int(np.argmin(in_tr)) if not in_tr.all() else b - a)  # transient part [a, s)
+        if s < b:
+            xs[s:b] = f.filt.smooth(xf[s:b], x_last)
+            top = s
+        else:
+            xs[b - 1] = x_last
+            top = b - 1
+        for k in range(top - 1, a - 1, -1):
+            xs[k] = lti.smoother_step(tr, tr.S[int(tvi[k])], xf[k].tolist(), xs[k + 1].tolist())
+        following = xs[a]
+    return xs
 
 
 def inertia_samples(blocks: Sequence[EstimateBlock], config: EstimatorConfig) -> InertiaSamples:

@@ -298,16 +298,138 @@ class SteadyStateFilter:
                 z[m.partner] = v.conjugate()
         return x, z
 
-    def smooth(self, xf: FloatArray) -> FloatArray:
-        """Steady-state RTS smoother over one contiguous segment of filtered states (n, nx)."""
+    def smooth(self, xf: FloatArray, xs_last: FloatArray | None = None) -> FloatArray:
+        """Steady-state RTS smoother over one contiguous segment of filtered states (n, nx).
+
+        xs_last: the smoothed state of the last sample (default: its filtered state, the end of the
+        data; given when the segment continues with a later piece smoothed before)."""
         n, nx = xf.shape
         if n == 0:
             return xf.copy()
         # backward pass in modal form, z_k = lam z_(k+1) + W^-1 (I - S A) x_f,k, started at the last
-        # filtered state (x_s,N = x_f,N): a forward run over the time-reversed columns whose first
-        # drive is replaced by z_N, from a zero initial condition
-        z_end = self.sm_vinv @ xf[-1]
+        # smoothed state (x_s,N = x_f,N at the end of the data): a forward run over the time-reversed
+        # columns whose first drive is replaced by z_N, from a zero initial condition
+        z_end = self.sm_vinv @ (xf[-1] if xs_last is None else xs_last)
         cols = [xf[::-1, j] for j in range(nx)]
         modes = self.smoother_modes
         xs, _ = _modal_run(modes, cols, [0j] * len(modes), nx, first=[complex(z_end[m.index]) for m in modes])
         return np.ascontiguousarray(xs[::-1])
+
+
+# ------------------------------------------------------------------------------- known input events
+# A known input event (the motor switched on or off) steps the drive torque: the filter adds a
+# process-noise impulse Q_e on the drive states at the event sample, P_pred = P + Q_e, and then runs
+# the time-varying Kalman recursion until the covariance is back at the steady state (relative
+# change EVENT_CONVERGENCE); from there the constant-gain modal filter continues. The covariance
+# sequence does not depend on the data, so its gains are tabulated once per design. The loops
+# over the transient samples are plain Python floats (fixed operation order: bit-exact for any
+# block split).
+EVENT_CONVERGENCE = 1e-8
+EVENT_MAX_SAMPLES = 20000
+
+Matrix = tuple[tuple[float, ...], ...]
+
+
+def _tup(m: FloatArray) -> Matrix:
+    return tuple(tuple(float(v) for v in row) for row in np.atleast_2d(m))
+
+
+def _solve_spd(P: FloatArray, B: FloatArray) -> FloatArray:
+    """P^-1 B for a symmetric positive definite P of badly mixed scales (Jacobi-scaled solve)."""
+    d = 1.0 / np.sqrt(np.diag(P))
+    Ps = P * np.outer(d, d)
+    return np.asarray(d[:, None] * sla.solve(Ps, d[:, None] * B, assume_a="pos"), dtype=np.float64)
+
+
+@dataclass(frozen=True)
+class EventTransient:
+    """Tabulated time-varying filter and smoother after a known input event.
+
+    Transient sample k (k = 0 is the first sample at/after the event): x_k = F_k x_(k-1) + K_k y_k.
+    Smoother inside a transient: x_s,k = x_f,k + S_k (x_s,k+1 - A x_f,k) (S_k uses P_f,k and
+    P_pred,k+1); across the event (the sample before it, transient index j or steady):
+    x_s = x_f + cross_j (x_s,event - A x_f) with P_pred,event = P_pred,j+1 + Q_e.
+    """
+
+    samples: int  # M: transient length
+    A: Matrix
+    F: tuple[Matrix, ...]  # (I - K_k H) A
+    K: tuple[Matrix, ...]
+    S: tuple[Matrix, ...]
+    cross: tuple[Matrix, ...]  # before an event at transient index j (j < M)
+    cross_steady: Matrix  # before an event in the steady state
+
+    @staticmethod
+    def design(filt: SteadyStateFilter, impulse_var: Sequence[float]) -> EventTransient:
+        m = filt.model
+        A, Q, H, R = m.A, m.Q, m.H, m.R
+        n = A.shape[0]
+        P_ss = sla.solve_discrete_are(A.T, H.T, Q, R)
+        P_ss = 0.5 * (P_ss + P_ss.T)
+        Qe = np.diag(np.asarray(impulse_var, dtype=np.float64))
+        IKH_ss = np.eye(n) - filt.K @ H
+        Pf_ss = IKH_ss @ P_ss @ IKH_ss.T + filt.K @ R @ filt.K.T
+        sc = np.sqrt(np.diag(P_ss))
+        scale = np.outer(sc, sc)
+
+        def cross_of(Pf: FloatArray, Pp_next: FloatArray) -> FloatArray:
+            return _solve_spd(Pp_next + Qe, A @ Pf).T
+
+        Pp = P_ss + Qe
+        Fs: list[Matrix] = []
+        Ks: list[Matrix] = []
+        Ss: list[Matrix] = []
+        cross: list[Matrix] = []
+        for _ in range(EVENT_MAX_SAMPLES):
+            K = _solve_spd(H @ Pp @ H.T + R, H @ Pp).T
+            IKH = np.eye(n) - K @ H
+            Pf = IKH @ Pp @ IKH.T + K @ R @ K.T  # Joseph form (positive definite)
+            Pf = 0.5 * (Pf + Pf.T)
+            Pp_next = A @ Pf @ A.T + Q
+            Pp_next = 0.5 * (Pp_next + Pp_next.T)
+            Fs.append(_tup(IKH @ A))
+            Ks.append(_tup(K))
+            Ss.append(_tup(_solve_spd(Pp_next, A @ Pf).T))
+            cross.append(_tup(cross_of(Pf, Pp_next)))
+            Pp = Pp_next
+            if float(np.max(np.abs(Pp - P_ss) / scale)) < EVENT_CONVERGENCE:
+                break
+        else:
+            raise ConfigError(f"the filter covariance does not settle within {EVENT_MAX_SAMPLES} samples "
+                              "after an input event; check the event noise settings")
+        return EventTransient(len(Fs), _tup(A), tuple(Fs), tuple(Ks), tuple(Ss), tuple(cross),
+                              _tup(cross_of(Pf_ss, P_ss)))
+
+
+def _matvec(M: Matrix, v: Sequence[float]) -> list[float]:
+    out = []
+    for row in M:
+        acc = 0.0
+        for c, x in zip(row, v, strict=True):
+            acc += c * x
+        out.append(acc)
+    return out
+
+
+def transient_filter(tr: EventTransient, x_prev: Sequence[float], k0: int,
+                     cols: Sequence[FloatArray]) -> FloatArray:
+    """States (n, nx) of the transient samples k0 .. k0+n-1 from the state before them."""
+    n = len(cols[0])
+    nx = len(x_prev)
+    out = np.empty((n, nx), order="F")
+    x = list(x_prev)
+    ys = [c.tolist() for c in cols]
+    for i in range(n):
+        k = k0 + i
+        fx = _matvec(tr.F[k], x)
+        ky = _matvec(tr.K[k], [y[i] for y in ys])
+        x = [a + b for a, b in zip(fx, ky, strict=True)]
+        out[i] = x
+    return out
+
+
+def smoother_step(tr: EventTransient, S: Matrix, xf: Sequence[float], xs_next: Sequence[float]) -> list[float]:
+    """x_s = x_f + S (x_s,next - A x_f) (one backward step with a tabulated gain)."""
+    ax = _matvec(tr.A, xf)
+    d = _matvec(S, [a - b for a, b in zip(xs_next, ax, strict=True)])
+    return [a + b for a, b in zip(xf, d, strict=True)]

@@ -95,6 +95,16 @@ class PresenceSample:
 
 
 @dataclass(frozen=True)
+class MotorEvent:
+    """The drive motor was switched on (enabled) or off at stamp_ns (a known input of the model).
+
+    It applies from the first roller sample with stamp >= stamp_ns (see `core.estimator`)."""
+
+    stamp_ns: int
+    enabled: bool
+
+
+@dataclass(frozen=True)
 class EstimateBlock:
     """Estimator output for consecutive samples of the estimator grid (the roller's)."""
 
@@ -122,6 +132,9 @@ class EstimateBlock:
     wheel_present: BoolArray = field(repr=False)
     roller_state: FloatArray = field(repr=False)
     idler_state: FloatArray = field(repr=False)
+    # per sample: index into the motor-event transient of the roller filter (-1: steady state);
+    # 0 marks the sample a motor event applies from (the smoother needs it)
+    transient_index: IntArray = field(repr=False, default_factory=lambda: np.zeros(0, dtype=np.int64))
 
     @property
     def status(self) -> int:

@@ -3,7 +3,10 @@
 Copies every message of IN_BAG into the new bag OUT_BAG and adds `estimate` (BrakeEstimate
 blocks) and `calibration` (InertiaCalibration), computed by the estimator core: the live node's
 causal filter, then (default) the zero-phase RTS smoother over the same model; `--causal` keeps
-the causal outputs, i.e. exactly what the live node would have published.
+the causal outputs, i.e. exactly what the live node would have published. The motor on/off
+commands of IN_BAG's `motor/command` topic (MotorCommand) are known inputs of the filter (the
+drive torque steps there; the smoother does not smooth across them); without that topic the
+output says that no motor events were used.
 
 Jc: from `--calibration FILE` (a record saved by the node or by this tool with
 `--save-calibration`), else identified on the no-wheel data of `--calibration-bag`, else on the
@@ -26,7 +29,7 @@ from rbt_estimator.core.errors import EstimatorError, InputError
 from rbt_estimator.core.estimator import inertia_samples, reestimate, run_batch, split_blocks
 from rbt_estimator.core.inertia import calibrate
 from rbt_estimator.core.store import load_calibration, save_calibration
-from rbt_estimator.core.types import IDLER, ROLLER, CalibrationRecord, EstimateBlock
+from rbt_estimator.core.types import IDLER, ROLLER, CalibrationRecord, EstimateBlock, MotorEvent
 from rbt_estimator.ros import convert
 
 TOPIC_ROLLER = "sensors/roller_speed"
@@ -35,7 +38,9 @@ TOPIC_FORCE = "sensors/load_cell"
 TOPIC_PRESENCE = "sensors/wheel_present"
 TOPIC_ESTIMATE = "estimate"
 TOPIC_CALIBRATION = "calibration"
-_SENSOR_SUFFIXES = {TOPIC_ROLLER: ROLLER, TOPIC_IDLER: IDLER, TOPIC_FORCE: "force", TOPIC_PRESENCE: "presence"}
+TOPIC_MOTOR = "motor/command"
+_SENSOR_SUFFIXES = {TOPIC_ROLLER: ROLLER, TOPIC_IDLER: IDLER, TOPIC_FORCE: "force", TOPIC_PRESENCE: "presence",
+                    TOPIC_MOTOR: "motor"}
 
 
 def default_params_file() -> Path | None:
@@ -71,6 +76,8 @@ def _blocks(bag: Any) -> Iterator[Any]:
                 yield convert.speed_block(msg, kind)
             elif kind == "force":
                 yield convert.force_block(msg)
+            elif kind == "motor":
+                yield convert.motor_event(msg)
             else:
                 yield convert.presence(msg)
         except InputError as exc:
@@ -84,15 +91,18 @@ def _check_topics(bag: Any, path: str) -> None:
         raise InputError(f"{path} has no {', '.join(missing)} topic (it has {sorted(bag.topics())})")
 
 
-def run_bag(path: str, config: EstimatorConfig) -> tuple[list[EstimateBlock], int]:
-    """The causal core over a bag's sensor topics (Jc unknown); also the roller block size."""
+def run_bag(path: str, config: EstimatorConfig) -> tuple[list[EstimateBlock], int, int | None]:
+    """The causal core over a bag's sensor topics and motor commands (Jc unknown); also the roller
+    block size and the number of motor commands (None: the bag has no motor/command topic)."""
     from rbt_bag.reader import open_bag
 
     with open_bag(path) as bag:
         _check_topics(bag, path)
+        has_motor = any(_topic_kind(n) == "motor" for n in bag.topics())
         blocks = list(_blocks(bag))
     sizes = [len(b) for b in blocks if getattr(b, "sensor", None) == ROLLER]
-    return run_batch(config, blocks), (max(set(sizes), key=sizes.count) if sizes else 10)
+    n_motor = sum(isinstance(b, MotorEvent) for b in blocks) if has_motor else None
+    return run_batch(config, blocks), (max(set(sizes), key=sizes.count) if sizes else 10), n_motor
 
 
 def identify(blocks: list[EstimateBlock], config: EstimatorConfig, source: str) -> CalibrationRecord:
@@ -183,9 +193,12 @@ def main(argv: list[str] | None = None) -> int:
     try:
         params = args.params or default_params_file()
         config = load_config(params) if params else EstimatorConfig()
-        blocks, block_size = run_bag(args.in_bag, config)
+        blocks, block_size, n_motor = run_bag(args.in_bag, config)
         if not blocks:
             raise InputError(f"{args.in_bag}: no roller samples to estimate from")
+        if n_motor is None:
+            print(f"estimate: {args.in_bag} has no {TOPIC_MOTOR} topic: no motor events used (a motor switch "
+                  "inside the data is smoothed over)", file=sys.stderr)
         if args.calibration:
             record = load_calibration(args.calibration)
         elif args.calibration_bag:
@@ -211,8 +224,9 @@ def main(argv: list[str] | None = None) -> int:
     mode = "causal" if args.causal else "zero-phase"
     jc_txt = f"Jc = {record.inertia_jc_kg_m2:.5f} +- {record.inertia_jc_stddev_kg_m2:.5f} kg m^2" if record.valid \
         else "Jc not identified"
+    motor_txt = "no motor events (no motor/command topic)" if n_motor is None else f"{n_motor} motor commands"
     print(f"estimate: {sum(len(b) for b in out_blocks)} samples in {n} estimate messages ({mode}); {jc_txt}; "
-          f"wrote {args.out}")
+          f"{motor_txt}; wrote {args.out}")
     return 0
 
 

@@ -17,6 +17,7 @@ from rbt_estimator.core.types import (
     CalibrationRecord,
     EstimateBlock,
     ForceBlock,
+    MotorEvent,
     PresenceSample,
     SpeedBlock,
 )
@@ -45,6 +46,11 @@ def force_block(msg: Any) -> ForceBlock:
 
 def presence(msg: Any) -> PresenceSample:
     return PresenceSample(stamp_ns(msg.header.stamp), bool(msg.present))
+
+
+def motor_event(msg: Any) -> MotorEvent:
+    """MotorCommand -> MotorEvent (the header stamp is the time the command takes effect)."""
+    return MotorEvent(stamp_ns(msg.header.stamp), bool(msg.enable))
 
 
 def _time(cls: Any, ns: int) -> Any:

@@ -2,16 +2,20 @@
 
 Topics (relative to the node namespace, default /rbt):
   subscribes  sensors/roller_speed, sensors/idler_speed (SpeedSamples), sensors/load_cell
-              (ForceSamples), sensors/wheel_present (PresenceSwitch), cell/state (CellState)
+              (ForceSamples), sensors/wheel_present (PresenceSwitch), cell/state (CellState),
+              motor/command (MotorCommand: motor on/off events, a known input of the filter)
   publishes   estimate (BrakeEstimate, reliable keep_last 100),
               calibration (InertiaCalibration, reliable transient_local depth 1)
 Service     estimator/calibrate (rbt_msgs/srv/Calibrate): identify Jc on the buffered no-wheel data
             (the last `duration` seconds, 0 = the whole buffer); a driver-signalled calibration run
             (cell/state CALIBRATING) is identified when the state leaves CALIBRATING.
-Parameters  the shared tester keys (tester.*, vehicle.*, motor.inertia_kg_m2, sensors.load_cell.*)
-            and estimator.<field> for every EstimatorConfig field (units and ranges in the
-            descriptors); calibration_file (JSON record, loaded at start, written after each valid
-            calibration); calibration_buffer_s.
+Parameters  the shared tester keys (tester.*, vehicle.*; read-only: motor.inertia_kg_m2,
+            tester.gear_ratio, sensors.load_cell.noise_sigma_n/range_min_n/range_max_n, from which
+            the drive inertia and the load-cell noise and range follow as in the offline tool) and
+            estimator.<field> for every EstimatorConfig field (units and ranges in the descriptors;
+            estimator.drive_inertia_kg_m2, load_cell_sigma_n, load_cell_range_n are unset unless
+            given, and then override the shared keys); calibration_file (JSON record, loaded at
+            start, written after each valid calibration); calibration_buffer_s.
 All arithmetic is in the core (`rbt_estimator.core`); callbacks convert, step, publish.
 """
 
@@ -44,7 +48,19 @@ from rbt_estimator.ros import convert
 CALIBRATING = 4  # rbt_msgs/msg/CellState.CALIBRATING
 LOG_THROTTLE_S = 5.0
 
-# shared keys of the tester parameter file -> (default, unit, low, high, description)
+# read-only shared keys the derived fields come from (as in config_from_mapping):
+# name -> (default = the paper's Table 1, unit, low, high, description)
+DERIVED_SOURCES: dict[str, tuple[float, str, float, float, str]] = {
+    "motor.inertia_kg_m2": (0.01, "kg m^2", 0.0, 1.0e3, "motor rotor + pinion inertia Jm (drive inertia Jm*G^2)"),
+    "tester.gear_ratio": (24.67, "-", 1e-3, 1.0e4, "gear ratio G motor : roller (drive inertia Jm*G^2)"),
+    "sensors.load_cell.noise_sigma_n": (5.0, "N", 0.0, 1.0e4, "load-cell noise, 1 sigma (filter R; 0 keeps 5 N)"),
+    "sensors.load_cell.range_min_n": (-2500.0, "N", -1.0e7, 0.0, "load-cell range, lower end (saturation)"),
+    "sensors.load_cell.range_max_n": (2500.0, "N", 0.0, 1.0e7, "load-cell range, upper end (saturation)"),
+}
+# estimator fields derived from DERIVED_SOURCES unless estimator.<field> is given
+DERIVED_FIELDS = ("drive_inertia_kg_m2", "load_cell_sigma_n", "load_cell_range_n")
+
+# shared keys of the tester parameter file -> config field
 SHARED = {
     "tester.roller_radius_m": "roller_radius_m",
     "tester.idler_radius_m": "idler_radius_m",
@@ -77,6 +93,7 @@ class EstimatorNode(Node):
             CellState,
             ForceSamples,
             InertiaCalibration,
+            MotorCommand,
             PresenceSwitch,
             SpeedSamples,
         )
@@ -108,6 +125,7 @@ class EstimatorNode(Node):
         self.create_subscription(ForceSamples, "sensors/load_cell", self._on_force, sensor_qos)
         self.create_subscription(PresenceSwitch, "sensors/wheel_present", self._on_presence, sensor_qos)
         self.create_subscription(CellState, "cell/state", self._on_state, latched)
+        self.create_subscription(MotorCommand, "motor/command", self._on_motor, latched)
         self.create_service(Calibrate, "estimator/calibrate", self._on_calibrate)
         self.create_timer(0.5, self._watchdog)
         self._load_calibration()
@@ -122,9 +140,26 @@ class EstimatorNode(Node):
             v = self.declare_parameter(key, float(getattr(default, name)), self._descriptor(spec)).value
             sect, leaf = key.split(".")
             tree.setdefault(sect, {})[leaf] = v
+        for key, (dv, unit, low, high, text) in DERIVED_SOURCES.items():
+            v = self.declare_parameter(key, dv, ParameterDescriptor(
+                description=f"[{unit}] {text}", read_only=True,
+                floating_point_range=[FloatingPointRange(from_value=low, to_value=high)])).value
+            node = tree
+            *path, leaf = key.split(".")
+            for part in path:
+                node = node.setdefault(part, {})
+            node[leaf] = float(v)
         est: dict[str, Any] = {}
         for f in fields(EstimatorConfig):
             if f.name in shared_fields:
+                continue
+            if f.name in DERIVED_FIELDS:  # optional: unset = from the shared keys above
+                spec = FIELD_SPECS[f.name]
+                opt = self.declare_parameter(f"estimator.{f.name}", None, ParameterDescriptor(
+                    dynamic_typing=True, description=f"[{spec.unit}] {spec.description}; unset: from the shared "
+                    f"keys ({', '.join(DERIVED_SOURCES)}); allowed [{spec.low:g}, {spec.high:g}]")).value
+                if opt is not None:
+                    est[f.name] = float(opt)
                 continue
             dv = getattr(default, f.name)
             if isinstance(dv, bool):
@@ -170,6 +205,9 @@ class EstimatorNode(Node):
 
     def _on_presence(self, msg: Any) -> None:
         self._feed(convert.presence(msg))
+
+    def _on_motor(self, msg: Any) -> None:
+        self._feed(convert.motor_event(msg))
 
     def _remember(self, est: EstimateBlock) -> None:
         self._history.append(est)

@@ -8,6 +8,9 @@ roller turns; mu_true = friction_force / W.
 
 from __future__ import annotations
 
+from typing import Any
+
+import numpy as np
 import pytest
 import sim_util
 
@@ -50,3 +53,57 @@ def test_estimated_jc_feeds_the_correction() -> None:
     jc, _sigma, _ = sim_util.jc_of_spinup(7)
     _causal, offline = sim_util.estimate_case("paper_25", jc=jc)
     assert offline.rms_corrected <= 0.004 and offline.max_corrected <= 0.03, offline
+
+
+def _motor_off_run(case: str, t_off_s: float, seed: int = 0) -> Any:
+    """`case` with the motor switched off under the brake at t_off_s (the end of a session test)."""
+    import dataclasses
+
+    from rbt_sim_plant.core.params import params_from_dict
+    from rbt_sim_plant.core.scenario import MotorEvent as PlantMotorEvent
+    from rbt_sim_plant.core.scenario import load_scenario
+    from rbt_sim_plant.core.simulator import simulate
+
+    scn = dataclasses.replace(load_scenario(case), motor_events=(PlantMotorEvent(t_off_s, False),))
+    return simulate(params_from_dict(sim_util.param_tree()), scn, seed)
+
+
+def _events_from_truth(r: Any) -> list:  # tests only: the product gets motor/command
+    from rbt_estimator.core.types import MotorEvent
+
+    on = np.asarray(r.motor_enabled, dtype=bool)
+    ks = [0, *(np.flatnonzero(on[1:] != on[:-1]) + 1).tolist()]
+    return [MotorEvent(round(float(r.t_s[k]) * 1e9), bool(on[k])) for k in ks]
+
+
+@pytest.mark.parametrize(("case", "seed"), [("paper_25", 0), ("paper_25", 1), ("paper_2p5", 0), ("paper_100", 0)])
+def test_motor_switch_off_is_not_smoothed_backwards(case: str, seed: int) -> None:
+    """The session bug: the drive torque (and the load-cell torque) step when the motor switches off;
+    the RTS smoother without the event smears the step into the ~100 ms before it. With the motor
+    events the zero-phase mu_corrected of the 200 ms before the switch meets the offline target.
+
+    Measured (seed 0, zero-phase, 200 ms before the switch, RMS / max |error|): paper_25 0.0025 /
+    0.0063 with events, 0.043 / 0.17 without; paper_2p5 0.0025 / 0.0058 vs 0.040 / 0.16; paper_100
+    (switch at 3.0 s, locked wheel) 0.0022 / 0.0079 vs 0.033 / 0.13. The causal path is unchanged
+    before the switch (max 0.009 - 0.012)."""
+    from rbt_estimator.core.estimator import run_batch, smooth
+
+    t_off = 3.0 if case == "paper_100" else 3.6  # braking still on (paper_100 ramps 2.0 - 2.5 s)
+    r = _motor_off_run(case, t_off, seed)
+    k = int(np.flatnonzero(~r.motor_enabled)[0])
+    assert abs(r.t_s[k] - t_off) < 2e-3 and r.brake_torque_nm[k - 200:k].min() > 0.0
+    cfg = sim_util.estimator_config()
+    mu_true = r.friction_force_n / r.wheel_load_n
+    blocks = sim_util.blocks_of(r)
+    pre = slice(k - 200, k)
+    err = {}
+    for name, events in (("with", _events_from_truth(r)), ("without", [])):
+        causal = run_batch(cfg, [*events, *blocks], r.inertia_jc_kg_m2)
+        mc = np.concatenate([b.mu_corrected for b in smooth(cfg, causal)])
+        err[name] = (mc - mu_true)[pre]
+        err[name + "_causal"] = (np.concatenate([b.mu_corrected for b in causal]) - mu_true)[pre]
+    e = err["with"]
+    assert np.sqrt(np.mean(e**2)) <= 0.004 and np.max(np.abs(e)) <= 0.03, (np.sqrt(np.mean(e**2)), np.abs(e).max())
+    assert np.max(np.abs(err["without"])) > 0.1  # the bug, reproduced (0.13 - 0.17)
+    # before the switch the causal filter cannot know about it: events change no bit there
+    np.testing.assert_array_equal(err["with_causal"], err["without_causal"])

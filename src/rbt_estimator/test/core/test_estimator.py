@@ -277,3 +277,103 @@ def test_presence_switch_is_time_resolved(short_run: dict) -> None:
         wheel = _cat(est, "wheel_present")
         idler_fast = np.abs(_cat(est, "idler_omega_rad_s")) > CFG.calib_max_idler_speed_rad_s
         assert np.all(wheel[200:]) and not np.any(wheel[:200] & ~idler_fast[:200])
+
+
+# --------------------------------------------------------------------------------- motor events
+def _with_event(blocks: list, stamp_ns: int, enabled: bool = False) -> list:
+    """Insert a MotorEvent before the first block that holds a sample at or after its stamp
+    (the order in which a live node receives them: a command is published before the samples)."""
+    ev = rt.MotorEvent(stamp_ns, enabled)
+    for i, b in enumerate(blocks):
+        if isinstance(b, rt.MotorEvent):
+            continue
+        if b.stamp_ns + round((len(b) - 1) * b.sample_period_s * 1e9) >= stamp_ns:
+            return [*blocks[:i], ev, *blocks[i:]]
+    return [*blocks, ev]
+
+
+EVENT_NS = 1_000_000_000 + 450_000_000 + 300_000  # between samples 450 and 451 of short_run (t0 = 1 s)
+
+
+def test_event_applies_from_the_first_sample_at_or_after_its_stamp(short_run: dict) -> None:
+    blocks = make_blocks(short_run, block=10)
+    for streaming in (False, True):
+        est = run_batch(CFG, _with_event(blocks, EVENT_NS), sp.JC, streaming=streaming)
+        tvi = _cat(est, "transient_index")
+        assert np.flatnonzero(tvi == 0).tolist() == [451]
+        assert tvi[450] == -1 and tvi[452] == 1
+    # a repeated command is not a state change; an event on a sample stamp applies from that sample
+    on = [rt.MotorEvent(EVENT_NS, True), rt.MotorEvent(EVENT_NS + 10**6, True),
+          rt.MotorEvent(1_000_000_000 + 500_000_000, False)]
+    est = run_batch(CFG, [*on, *blocks], sp.JC)
+    assert np.flatnonzero(_cat(est, "transient_index") == 0).tolist() == [451, 500]
+
+
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(block=st.integers(1, 97), cuts=st.lists(st.integers(0, 200), max_size=3),
+       order=st.permutations([0, 1, 2]), second=st.integers(1, 140))
+def test_batch_equals_streaming_bit_for_bit_with_motor_events(short_run: dict, block: int, cuts: list[int],
+                                                             order: list[int], second: int) -> None:
+    """Two events (off, then on again `second` ms later: inside the first one's transient or after
+    it), any block split and stream order: causal and smoothed outputs identical to the bit."""
+    o = short_run
+    ev2 = EVENT_NS + second * 1_000_000
+    ref_blocks = [rt.MotorEvent(EVENT_NS, False), rt.MotorEvent(ev2, True), *make_blocks(o, block=len(o["t"]))]
+    ref = run_batch(CFG, ref_blocks, sp.JC)
+    blocks = make_blocks(o, block=block)
+    rounds = [blocks[i:i + 3] for i in range(0, len(blocks), 3)]
+    blocks = _split([r[j] for r in rounds for j in order if j < len(r)], cuts)
+    got = run_batch(CFG, _with_event(_with_event(blocks, EVENT_NS), ev2, True), sp.JC, streaming=True)
+    assert np.count_nonzero(_cat(ref, "transient_index") == 0) == 2
+    for a, b in ((got, ref), (smooth(CFG, got), smooth(CFG, ref))):
+        for name in ("roller_alpha_rad_s2", "mu_corrected", "roller_omega_rad_s", "transient_index", "sample_status"):
+            np.testing.assert_array_equal(_cat(a, name), _cat(b, name))
+
+
+def test_event_transient_matches_a_textbook_time_varying_kalman_filter_and_rts() -> None:
+    """The tabulated transient == the covariance-form Kalman filter with P_pred = P_ss + Q_e at the
+    event, and the piecewise smoother == a textbook RTS loop over the whole record with that
+    impulse. Tolerances: 1e-7 relative as the modal tests above (ill-conditioned eigenvectors),
+    plus the steady gain used once the covariance has settled to EVENT_CONVERGENCE = 1e-8."""
+    import scipy.linalg as sla
+    from rbt_estimator.core.estimator import _design, _run_filter, _smooth_roller
+
+    rf, _ = _design(CFG, 1e-3, 4096, 4096)
+    f, tr = rf.filt, rf.transient
+    assert tr is not None
+    m = f.model
+    A, Q, H, R = m.A, m.Q, m.H, m.R
+    rng = np.random.default_rng(4)
+    n, e = 1500, 300
+    y = [np.cumsum(rng.normal(0.01, 0.001, n)), np.concatenate((rng.normal(400, 3, e), rng.normal(260, 3, n - e)))]
+    event = np.zeros(n, dtype=bool)
+    event[e] = True
+    restart = np.zeros(n, dtype=bool)
+    restart[0] = True
+    _, xf, _, tvi = _run_filter(rf, y, (0.0, 10.0, 0.0, 0.0, 0.0), restart, event)
+    assert tvi[e] == 0 and tvi[e + tr.samples - 1] == tr.samples - 1 and tvi[e + tr.samples] == -1
+    sig = CFG.event_drive_sigma_nm
+    Qe = np.diag([0, 0, sig**2, (sig / CFG.event_rate_time_s) ** 2, sig**2])
+    P = sla.solve_discrete_are(A.T, H.T, Q, R)
+    K_ss = P @ H.T @ np.linalg.inv(H @ P @ H.T + R)
+    Pf = (np.eye(5) - K_ss @ H) @ P
+    x = xf[0].copy()
+    ref_f, pf_l, pp_l = [x.copy()], [Pf], [P]
+    for k in range(1, n):
+        Pp = A @ Pf @ A.T + Q + (Qe if k == e else 0.0)
+        K = Pp @ H.T @ np.linalg.inv(H @ Pp @ H.T + R)
+        xp = A @ x
+        x = xp + K @ (np.array([y[0][k], y[1][k]]) - H @ xp)
+        Pf = (np.eye(5) - K @ H) @ Pp
+        ref_f.append(x.copy())
+        pf_l.append(Pf)
+        pp_l.append(Pp)
+    scale = np.abs(np.array(ref_f)).max(axis=0)
+    np.testing.assert_allclose(xf, np.array(ref_f), rtol=0, atol=1e-7 * scale.max())
+    xs = _smooth_roller(rf, xf, tvi)
+    ref_s = np.array(ref_f)
+    for k in range(n - 2, -1, -1):
+        S = pf_l[k] @ A.T @ np.linalg.inv(pp_l[k + 1])
+        ref_s[k] = ref_f[k] + S @ (ref_s[k + 1] - A @ ref_f[k])
+    for j in range(5):
+        np.testing.assert_allclose(xs[:, j], ref_s[:, j], rtol=0, atol=1e-6 * scale[j] + 1e-9)

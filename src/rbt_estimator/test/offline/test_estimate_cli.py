@@ -85,3 +85,40 @@ def test_calibration_bag_option_and_errors(session, tmp_path: Path) -> None:
     assert _read(tmp_path / "o", "/calibration")[0].valid
     assert main([str(tmp_path / "missing"), "--out", str(tmp_path / "x")]) == 1
     assert main([str(bag), "--out", str(tmp_path / "o")]) == 1  # output exists: never overwritten
+
+
+def test_motor_commands_of_the_bag_are_used(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """paper_25 with the motor switched off at 3.6 s under the brake (the end of a session test):
+    with the bag's motor/command the zero-phase mu_corrected in the 200 ms before the switch meets
+    the offline target; the same bag without the topic says that no motor events were used."""
+    import dataclasses
+
+    from rbt_sim_plant.core.params import params_from_dict
+    from rbt_sim_plant.core.scenario import MotorEvent as PlantMotorEvent
+    from rbt_sim_plant.core.scenario import load_scenario
+    from rbt_sim_plant.core.simulator import simulate
+
+    scn = dataclasses.replace(load_scenario("paper_25"), motor_events=(PlantMotorEvent(3.6, False),))
+    r = simulate(params_from_dict(sim_util.param_tree()), scn, 0)
+    k = int(np.flatnonzero(~r.motor_enabled)[0])
+    mu_true = r.friction_force_n / r.wheel_load_n
+    from rbt_estimator.core.store import save_calibration
+    from rbt_estimator.core.types import CalibrationRecord
+
+    cal = tmp_path / "true_jc.json"  # the true Jc: this bag has no no-wheel data to identify it on
+    save_calibration(CalibrationRecord(float(r.inertia_jc_kg_m2), 0.0, 1, 0.0, "truth", True, "sim truth", 0,
+                                       "test", sim_util.estimator_config().digest()), cal)
+    errs = {}
+    for with_cmd in (True, False):
+        bag, out = tmp_path / f"in{with_cmd}", tmp_path / f"out{with_cmd}"
+        write_sensor_bag(r, bag, motor_commands=with_cmd)
+        assert main([str(bag), "--out", str(out), "--calibration", str(cal)]) == 0
+        printed = capsys.readouterr()
+        assert ("no motor events" in printed.err + printed.out) is not with_cmd
+        if with_cmd:
+            assert "2 motor commands" in printed.out  # the initial state (on) and the switch off
+        mu_c = np.concatenate([e.mu_corrected for e in _read(out, "/estimate")])
+        errs[with_cmd] = np.abs(mu_c - mu_true)[k - 200:k]
+    # offline max target 0.03 (measured 0.006 with the commands, 0.17 without: the smeared step)
+    assert errs[True].max() <= 0.03, errs[True].max()
+    assert errs[False].max() > 0.1, errs[False].max()
