@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -9,10 +10,12 @@ import numpy as np
 
 
 def write_sensor_bag(r: Any, path: Path, block: int = 10, presence_every: int = 100,
-                     motor_commands: bool = False) -> None:
+                     motor_commands: bool = False, *,
+                     cell_states: Sequence[tuple[int, int, str, str]] = ()) -> None:
     """motor_commands: also /rbt/motor/command (MotorCommand) at every change of the plant's
     motor_enabled truth, stamped at the first sample with the new state (tests only: the product
-    gets the commands from the cell controller)."""
+    gets the commands from the cell controller). cell_states: (stamp ns, state, test_id, reason)
+    written to /rbt/cell/state (CellState) as the cell controller publishes them."""
     from rbt_bag.qos import qos_profile
     from rbt_bag.types import typestore
     from rbt_bag.writer import BagWriter
@@ -31,6 +34,9 @@ def write_sensor_bag(r: Any, path: Path, block: int = 10, presence_every: int = 
         w.add_topic(name, typ, qos=q)
     if motor_commands:
         w.add_topic("/rbt/motor/command", "rbt_msgs/msg/MotorCommand", qos=q)
+    if cell_states:
+        w.add_topic("/rbt/cell/state", "rbt_msgs/msg/CellState",
+                    qos=[qos_profile("reliable", "transient_local", "keep_last", 1)])
     dt = r.sample_period_s
 
     def hdr(ns: int, frame: str) -> Any:
@@ -43,6 +49,10 @@ def write_sensor_bag(r: Any, path: Path, block: int = 10, presence_every: int = 
             ns = round(float(r.t_s[k]) * 1e9)
             c = Cmd(header=hdr(ns, ""), enable=bool(on[k]), reason="test")
             w.write("/rbt/motor/command", store.serialize_cdr(c, "rbt_msgs/msg/MotorCommand"), ns, ns)
+    for ns, state, tid, reason in cell_states:
+        c = T["rbt_msgs/msg/CellState"](header=hdr(ns, ""), state=state, wheel_present=True, motor_on=True,
+                                         test_id=tid, reason=reason)
+        w.write("/rbt/cell/state", store.serialize_cdr(c, "rbt_msgs/msg/CellState"), ns, ns)
     for a in range(0, len(r.t_s), block):
         b = slice(a, a + block)
         ns = round(float(r.t_s[a]) * 1e9)

@@ -14,8 +14,9 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from rbt_estimator.core.types import CalibrationRecord, ForceBlock, PresenceSample, SpeedBlock
+from rbt_estimator.core.types import CalibrationRecord, ForceBlock, MotorEvent, PresenceSample, SpeedBlock
 from rbt_estimator.fit.errors import BagContentError
+from rbt_estimator.ros import convert
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -24,6 +25,7 @@ ROLLER = "sensors/roller_speed"
 IDLER = "sensors/idler_speed"
 LOAD_CELL = "sensors/load_cell"
 WHEEL_PRESENT = "sensors/wheel_present"
+MOTOR = "motor/command"
 TRUTH = "sim/truth"
 ESTIMATE = "estimate"
 CALIBRATION = "calibration"
@@ -53,7 +55,11 @@ class StationData:
     """Everything one station's topics hold, in time order."""
 
     namespace: str
-    blocks: list[SpeedBlock | ForceBlock | PresenceSample] = field(default_factory=list)
+    #: estimator input in bag order, motor on/off commands (``motor/command``) as MotorEvent
+    #: exactly as the ``estimate`` CLI passes them (known inputs of the filter)
+    blocks: list[SpeedBlock | ForceBlock | PresenceSample | MotorEvent] = field(default_factory=list)
+    #: number of motor/command messages; None when the station has no such topic
+    motor_commands: int | None = None
     states: list[CellStateEvent] = field(default_factory=list)
     truth: dict[str, FloatArray] = field(default_factory=dict)
     truth_scalars: dict[str, float] = field(default_factory=dict)
@@ -99,11 +105,13 @@ def read_bag(path: str | Path) -> BagData:
         stations = {ns: StationData(ns) for ns in prefixes}
         route: dict[str, tuple[str, str]] = {}
         for ns in prefixes:
-            for rel in (ROLLER, IDLER, LOAD_CELL, WHEEL_PRESENT, TRUTH, ESTIMATE, CALIBRATION, CELL_STATE,
+            for rel in (ROLLER, IDLER, LOAD_CELL, WHEEL_PRESENT, MOTOR, TRUTH, ESTIMATE, CALIBRATION, CELL_STATE,
                         TEST_RESULT):
                 name = f"{ns}/{rel}"
                 if name in topics:
                     route[name] = (ns, rel)
+            if f"{ns}/{MOTOR}" in topics:
+                stations[ns].motor_commands = 0
         truth_parts: dict[str, dict[str, list[Any]]] = {ns: {} for ns in prefixes}
         truth_grid: dict[str, list[tuple[int, int, float]]] = {ns: [] for ns in prefixes}
         est_parts: dict[str, dict[str, list[Any]]] = {ns: {} for ns in prefixes}
@@ -122,6 +130,9 @@ def read_bag(path: str | Path) -> BagData:
                                             np.asarray(msg.force, float)))
             elif rel == WHEEL_PRESENT:
                 st.blocks.append(PresenceSample(_stamp_ns(msg.header), bool(msg.present)))
+            elif rel == MOTOR:
+                st.blocks.append(convert.motor_event(msg))
+                st.motor_commands = (st.motor_commands or 0) + 1
             elif rel == TRUTH:
                 d = truth_parts[ns]
                 for k in ("roller_angular_velocity", "roller_angular_acceleration", "wheel_angular_velocity",

@@ -89,6 +89,8 @@ class StationRun:
     fits: dict[str, dict[str, M.FitResult]] = field(default_factory=dict)
     fits_uncorrected: dict[str, dict[str, M.FitResult]] = field(default_factory=dict)
     windows: list[TestWindow] = field(default_factory=list)
+    #: motor/command messages used as filter events (None: the bag has no motor/command topic)
+    motor_commands: int | None = None
 
 
 def _nan_to_none(v: float) -> float | None:
@@ -348,6 +350,7 @@ def process_station(bagd: BagData, st: StationData, cfg: EstimatorConfig, o: Fit
         windows = detect_windows(series, prefix, cfg.load_cell_sigma_n * cfg.lever_arm_m / cfg.roller_radius_m,
                                  o.detection)
     run.windows = windows
+    run.motor_commands = None if o.use_bag_estimate else st.motor_commands
     for w in windows:
         run.tests.append(_test(run, w, o, cfg))
     return run
@@ -399,6 +402,9 @@ def _test(run: StationRun, w: TestWindow, o: FitOptions, cfg: EstimatorConfig) -
         "mu_tire_peak": _nan_to_none(float(np.nanmax(ref_mu_tire))) if len(pts) else None,
         "mu_tire_sliding": mu_sliding, "mu_tire_sliding_source": sliding_source,
         "corrected": corrected_ok,
+        # motor on/off commands of the bag used as known filter inputs (null: none in the bag, so a
+        # motor switch inside the data is smoothed over; also null with --use-bag-estimate)
+        "motor_commands": run.motor_commands,
         "calibration": calibration_dict(run.calibration, run.calibration_source, run.calibration_kind,
                                         run.calibration_bag),
         **fits_block(fits_c, err_c, pts.slip),

@@ -6,8 +6,10 @@
 Writes DIR/report.json (interfaces.md keys), DIR/points.csv, PNG plots, DIR/report.html (self-contained)
 and a PAC2002 ``.tir`` file per Magic Formula fit. The estimator core runs offline on the sensor
 topics (zero-phase by default, ``--causal`` for the live node's outputs) unless
-``--use-bag-estimate`` takes the bag's own ``estimate`` topic. Tests come from ``cell/state``,
-else by brake-onset detection. ``--params`` (default: the shipped paper_table1.yaml) gives the
+``--use-bag-estimate`` takes the bag's own ``estimate`` topic; the bag's ``motor/command``
+messages are the filter's motor events, as in ``estimate`` (a test's ``motor_commands``).
+Tests come from ``cell/state``, else by brake-onset detection.
+``--params`` (default: the shipped paper_table1.yaml) gives the
 tester geometry, W and N, and - when the bag holds ``sim/truth`` - the true tire curve.
 A bag that cannot be processed is reported and skipped. Exit codes: 0 all bags processed,
 3 some bags skipped, 1 no bag processed, 2 usage / bad option files.
