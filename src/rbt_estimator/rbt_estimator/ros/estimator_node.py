@@ -5,7 +5,9 @@ Topics (relative to the node namespace, default /rbt):
               (ForceSamples), sensors/wheel_present (PresenceSwitch), cell/state (CellState),
               motor/command (MotorCommand: motor on/off events, a known input of the filter)
   publishes   estimate (BrakeEstimate, reliable keep_last 100),
-              calibration (InertiaCalibration, reliable transient_local depth 1)
+              calibration (InertiaCalibration, reliable transient_local depth 1): every
+              calibration result, valid or not (an invalid one says why in `message`; the
+              estimates keep the last valid Jc)
 Service     estimator/calibrate (rbt_msgs/srv/Calibrate): identify Jc on the buffered no-wheel data
             (the last `duration` seconds, 0 = the whole buffer); a driver-signalled calibration run
             (cell/state CALIBRATING) is identified when the state leaves CALIBRATING.
@@ -25,7 +27,7 @@ import array
 import math
 import time
 from collections import deque
-from dataclasses import fields
+from dataclasses import fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -114,6 +116,7 @@ class EstimatorNode(Node):
         self._run: list[EstimateBlock] | None = None  # a driver-signalled calibration run
         self._last_roller_wall = time.monotonic()
         self._errors = 0
+        self._jc_in_use = math.nan  # Jc of the last valid calibration (the estimates use it)
 
         sensor_qos = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=100)
         latched = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=1,
@@ -245,6 +248,7 @@ class EstimatorNode(Node):
             rec = calibrate(inertia_samples(blocks, self.config), self.config, stamp, source)
         if rec.valid:
             self.estimator.set_inertia(rec.inertia_jc_kg_m2)
+            self._jc_in_use = rec.inertia_jc_kg_m2
             self._pub_cal.publish(convert.calibration_msg(rec, self._classes))
             self.get_logger().info(rec.message)
             if self._cal_file:
@@ -253,6 +257,12 @@ class EstimatorNode(Node):
                 except OSError as exc:
                     self.get_logger().error(f"cannot write {self._cal_file}: {exc}")
         else:
+            # every listener learns of the refusal and why (the controller need not time out); the
+            # estimates keep the last valid Jc (BrakeEstimate.inertia_jc), the file is not touched
+            keep = (f"estimates keep Jc = {self._jc_in_use:.5f} kg m^2 (the last valid calibration)"
+                    if math.isfinite(self._jc_in_use) else "no valid calibration: corrected values stay NaN")
+            rec = replace(rec, message=f"{rec.message}; {keep}")
+            self._pub_cal.publish(convert.calibration_msg(rec, self._classes))
             self.get_logger().warn(f"calibration refused: {rec.message}")
         return rec
 
@@ -270,6 +280,7 @@ class EstimatorNode(Node):
                                    f"'{self.config.digest()}': using it anyway, recalibrate")
         if rec.valid and math.isfinite(rec.inertia_jc_kg_m2):
             self.estimator.set_inertia(rec.inertia_jc_kg_m2)
+            self._jc_in_use = rec.inertia_jc_kg_m2
             self._pub_cal.publish(convert.calibration_msg(rec, self._classes))
             self.get_logger().info(f"loaded {self._cal_file}: {rec.message}")
 

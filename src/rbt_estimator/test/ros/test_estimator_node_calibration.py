@@ -1,0 +1,119 @@
+"""The estimator node in-process (no graph): calibration results on the `calibration` topic and
+the CALIBRATING run window. Messages are fed to the node's callbacks directly and its publishers
+are replaced by recorders, so the order of events is exact (no discovery, no sleeps)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+import sim_util
+
+pytestmark = pytest.mark.skipif(not sim_util.sim_available(), reason="simulator not available")
+
+JC_TRUE = 3.825  # model-notes: J_ring + 2 J_r
+S = 1_000_000_000
+
+
+class Recorder:
+    def __init__(self) -> None:
+        self.msgs: list[Any] = []
+
+    def publish(self, msg: Any) -> None:
+        self.msgs.append(msg)
+
+
+@pytest.fixture
+def node(tmp_path: Path) -> Iterator[Any]:
+    rclpy = pytest.importorskip("rclpy")
+    pytest.importorskip("rbt_msgs.msg")
+    from rclpy.parameter import Parameter
+
+    from rbt_estimator.ros.estimator_node import EstimatorNode
+
+    ctx = rclpy.Context()
+    rclpy.init(args=[], context=ctx)
+    try:
+        n = EstimatorNode(context=ctx, parameter_overrides=[
+            Parameter("calibration_file", value=str(tmp_path / "cal.json"))])
+        n._pub_cal = Recorder()
+        n._pub_est = Recorder()
+        try:
+            yield n
+        finally:
+            n.destroy_node()
+    finally:
+        rclpy.shutdown(context=ctx)
+
+
+def _stamp(m: Any, ns: int) -> None:
+    m.header.stamp.sec, m.header.stamp.nanosec = ns // S, ns % S
+
+
+def feed(node: Any, r: Any, t0_s: float, t1_s: float, block: int = 10) -> None:
+    """The sensor blocks with first sample in [t0_s, t1_s) through the node's callbacks."""
+    from rbt_msgs.msg import ForceSamples, SpeedSamples
+
+    from rbt_estimator.core.types import IDLER, ROLLER
+
+    dt = r.sample_period_s
+    for a in range(round(t0_s / dt), min(round(t1_s / dt), len(r.t_s)), block):
+        b = slice(a, a + block)
+        ns = round(float(r.t_s[a]) * 1e9)
+        for sensor, om, cnt in ((ROLLER, r.roller_omega_meas_rad_s, r.roller_count),
+                                (IDLER, r.idler_omega_meas_rad_s, r.idler_count)):
+            m = SpeedSamples()
+            _stamp(m, ns)
+            m.first_index, m.sample_period = a, dt
+            m.angular_velocity = [float(v) for v in om[b]]
+            m.count = [int(v) for v in cnt[b]]
+            m.counts_per_revolution = 4096
+            node._on_speed(m, sensor)
+        f = ForceSamples()
+        _stamp(f, ns)
+        f.first_index, f.sample_period = a, dt
+        f.force = [float(v) for v in r.load_cell_force_meas_n[b]]
+        f.range_min, f.range_max = -2500.0, 2500.0
+        node._on_force(f)
+
+
+def calibrate(node: Any, duration_s: float) -> Any:
+    from rbt_msgs.srv import Calibrate
+
+    return node._on_calibrate(Calibrate.Request(duration=duration_s), Calibrate.Response())
+
+
+def test_refused_calibrations_are_published_and_the_last_valid_jc_stays(node: Any, tmp_path: Path) -> None:
+    r = sim_util.run_sim("paper_spinup_no_wheel", 1)
+    cal, est = node._pub_cal.msgs, node._pub_est.msgs
+    # no data yet: refused, and the refusal is on the topic (the controller need not time out)
+    resp = calibrate(node, 0.0)
+    assert not resp.success
+    assert len(cal) == 1 and not cal[0].valid and math.isnan(cal[0].inertia_jc)
+    assert cal[0].message.startswith("too_few_samples") and "no valid calibration" in cal[0].message
+    assert cal[0].message == resp.message
+    feed(node, r, 0.0, 2.5)
+    resp = calibrate(node, 0.0)
+    assert resp.success, resp.message
+    jc = resp.calibration.inertia_jc
+    assert abs(jc - JC_TRUE) <= 0.003 * JC_TRUE  # issue 4's 0.3 % on the spin-up (as the graph test)
+    assert len(cal) == 2 and cal[1].valid and cal[1].inertia_jc == jc
+    saved = (tmp_path / "cal.json").read_text()
+    # 20 ms of steady data: too few samples -> refused and published with the reason; the
+    # estimates, the record file and the node keep the valid Jc
+    resp = calibrate(node, 0.02)
+    assert not resp.success
+    assert len(cal) == 3 and not cal[2].valid
+    assert cal[2].message.startswith("too_few_samples")
+    assert f"estimates keep Jc = {jc:.5f} kg m^2" in cal[2].message
+    assert (tmp_path / "cal.json").read_text() == saved
+    n_before = len(est)
+    feed(node, r, 2.5, 3.0)
+    assert len(est) > n_before
+    assert all(e.inertia_jc == jc and not (e.status & 1) for e in est[n_before:])
+    assert json.loads(saved)["inertia_jc_kg_m2"] == jc
