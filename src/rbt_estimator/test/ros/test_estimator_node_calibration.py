@@ -4,7 +4,6 @@ are replaced by recorders, so the order of events is exact (no discovery, no sle
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 from collections.abc import Iterator
@@ -32,9 +31,8 @@ class Recorder:
 def node(tmp_path: Path) -> Iterator[Any]:
     rclpy = pytest.importorskip("rclpy")
     pytest.importorskip("rbt_msgs.msg")
-    from rclpy.parameter import Parameter
-
     from rbt_estimator.ros.estimator_node import EstimatorNode
+    from rclpy.parameter import Parameter
 
     ctx = rclpy.Context()
     rclpy.init(args=[], context=ctx)
@@ -57,9 +55,9 @@ def _stamp(m: Any, ns: int) -> None:
 
 def feed(node: Any, r: Any, t0_s: float, t1_s: float, block: int = 10) -> None:
     """The sensor blocks with first sample in [t0_s, t1_s) through the node's callbacks."""
-    from rbt_msgs.msg import ForceSamples, SpeedSamples
-
     from rbt_estimator.core.types import IDLER, ROLLER
+
+    from rbt_msgs.msg import ForceSamples, SpeedSamples
 
     dt = r.sample_period_s
     for a in range(round(t0_s / dt), min(round(t1_s / dt), len(r.t_s)), block):
