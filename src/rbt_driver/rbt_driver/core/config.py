@@ -55,6 +55,10 @@ FIELD_SPECS: dict[str, FieldSpec] = {
                                   "(the driver itself was not scheduled)", 0.005, 1.0),
     "presence_timeout_s": FieldSpec("s", "the wheel-present switch silent this long is a FAULT", 0.005, 60.0),
     "estimate_timeout_s": FieldSpec("s", "estimates silent this long during a test is a FAULT", 0.005, 60.0),
+    "watchdog_periods": FieldSpec("periods", "a stream's silence limit is at least this many of its own "
+                                  "periods (median spacing of its sensor stamps)", 1.0, 1000.0),
+    "stream_startup_timeout_s": FieldSpec("s", "a sensor or estimate stream not received this long after the "
+                                          "driver started is a FAULT; also the longest silence limit", 0.1, 600.0),
     "wheel_loss_attribution_s": FieldSpec(
         "s", "the wheel leaving this soon after a test's cut-off is reported as leaving during the test",
         0.0, 5.0),
@@ -95,6 +99,8 @@ class DriverConfig:
     watchdog_stall_s: float = 0.03
     presence_timeout_s: float = 0.5
     estimate_timeout_s: float = 0.25
+    watchdog_periods: float = 5.0
+    stream_startup_timeout_s: float = 5.0
     wheel_loss_attribution_s: float = 0.2
     steady_window_s: float = 0.3
     steady_accel_tol_rad_s2: float = 1.0
@@ -133,6 +139,10 @@ class DriverConfig:
             raise ConfigError(f"slip_cutoff = {self.slip_cutoff!r} is outside the rule set's range "
                               f"[{self.slip_cutoff_min:g}, {self.slip_cutoff_max:g}] (German guideline "
                               f"27 +/- 3 %; widen slip_cutoff_min/max for another rule set)")
+        longest = max(self.sensor_timeout_s, self.presence_timeout_s, self.estimate_timeout_s)
+        if self.stream_startup_timeout_s < longest:
+            raise ConfigError(f"stream_startup_timeout_s = {self.stream_startup_timeout_s!r} must be at least the "
+                              f"longest stream timeout ({longest:g} s): it also caps every silence limit")
         if self.lockup_slip <= self.slip_cutoff:
             raise ConfigError(f"lockup_slip = {self.lockup_slip!r} must exceed slip_cutoff = {self.slip_cutoff!r}")
 

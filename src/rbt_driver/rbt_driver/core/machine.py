@@ -63,20 +63,69 @@ from rbt_driver.core.types import (
 _S = 1_000_000_000
 
 
+#: stamp spacings kept per stream for its period (the median rejects on-change reports and gaps)
+PERIOD_HISTORY = 5
+
+
+@dataclass(frozen=True)
+class StreamLive:
+    """One stream's watchdog record: last receive time, last sensor stamp, recent stamp spacings."""
+
+    last_ns: int
+    stamp_ns: int | None = None
+    spacings_ns: tuple[int, ...] = ()
+
+    @property
+    def period_ns(self) -> int | None:
+        """Median spacing of the stream's sensor stamps (None until two stamped messages)."""
+        if not self.spacings_ns:
+            return None
+        return sorted(self.spacings_ns)[len(self.spacings_ns) // 2]
+
+    def seen(self, t_ns: int, stamp_ns: int | None) -> StreamLive:
+        sp = self.spacings_ns
+        if stamp_ns is not None and self.stamp_ns is not None and stamp_ns > self.stamp_ns:
+            sp = (*sp[-(PERIOD_HISTORY - 1):], stamp_ns - self.stamp_ns)
+        return StreamLive(t_ns, stamp_ns if stamp_ns is not None else self.stamp_ns, sp)
+
+
 @dataclass(frozen=True)
 class Liveness:
-    """Receive time of the last message of each stream (None: never seen)."""
+    """Watchdog records of the streams seen since the driver started (absent: never seen)."""
 
-    last_ns: tuple[tuple[Stream, int], ...] = ()
+    streams: tuple[tuple[Stream, StreamLive], ...] = ()
 
-    def get(self, stream: Stream) -> int | None:
-        for s, t in self.last_ns:
+    def record(self, stream: Stream) -> StreamLive | None:
+        for s, r in self.streams:
             if s is stream:
-                return t
+                return r
         return None
 
-    def seen(self, stream: Stream, t_ns: int) -> Liveness:
-        return Liveness((*((s, t) for s, t in self.last_ns if s is not stream), (stream, t_ns)))
+    def get(self, stream: Stream) -> int | None:
+        """Receive time of the stream's last message (None: never seen)."""
+        r = self.record(stream)
+        return None if r is None else r.last_ns
+
+    def seen(self, stream: Stream, t_ns: int, stamp_ns: int | None = None) -> Liveness:
+        old = self.record(stream)
+        new = StreamLive(t_ns, stamp_ns) if old is None else old.seen(t_ns, stamp_ns)
+        return Liveness((*((s, r) for s, r in self.streams if s is not stream), (stream, new)))
+
+
+def silence_limit_ns(cfg: DriverConfig, stream: Stream, live: Liveness) -> int:
+    """The stream's silence limit: max(its configured timeout, watchdog_periods x its period).
+
+    The period is the median spacing of its sensor stamps (unknown until two messages: the
+    configured timeout alone). Capped at ``stream_startup_timeout_s``, the longest silence tolerated.
+    """
+    floor = {Stream.PRESENCE: cfg.presence_timeout_s, Stream.ESTIMATE: cfg.estimate_timeout_s}.get(
+        stream, cfg.sensor_timeout_s)
+    limit = round(floor * _S)
+    r = live.record(stream)
+    period = None if r is None else r.period_ns
+    if period is not None:
+        limit = max(limit, round(cfg.watchdog_periods * period))
+    return min(limit, round(cfg.stream_startup_timeout_s * _S))
 
 
 @dataclass(frozen=True)
@@ -105,6 +154,7 @@ class DriverState:
     wheel_present: bool | None = None  # None until the switch reported
     motor_on: bool = False
     entered_ns: int = 0  # when the current state was entered
+    started_ns: int = 0  # when the driver started (the "stream never appeared" limit counts from here)
     live: Liveness = field(default_factory=Liveness)
     roller_omega_rad_s: float = math.nan  # last roller block mean
     steady: SteadyWindow = field(default_factory=SteadyWindow)
@@ -121,7 +171,7 @@ class DriverState:
 
 
 def initial_state(t_ns: int = 0) -> DriverState:
-    return DriverState(entered_ns=t_ns)
+    return DriverState(entered_ns=t_ns, started_ns=t_ns)
 
 
 def startup_actions(s: DriverState) -> list[Action]:
@@ -153,26 +203,42 @@ def _idle_cell(s: DriverState) -> Cell:
     return Cell.IDLE if s.wheel_present else Cell.WAITING_FOR_WHEEL
 
 
+WATCHED_STREAMS = (*SENSOR_STREAMS, Stream.ESTIMATE)
+
+
+def _ms(ns: int) -> str:
+    return f"{ns / _S * 1e3:.0f} ms"
+
+
 def _dead_streams(cfg: DriverConfig, s: DriverState, t_ns: int) -> list[str]:
-    """Streams that were seen and then went silent (never-seen streams are 'missing', not dead)."""
+    """Streams that went silent, or never appeared within ``stream_startup_timeout_s`` of the start.
+
+    A stream's watchdog arms with its first message; its limit is ``silence_limit_ns``. The estimate
+    stream is judged for silence during a test only (counted from the test's start at the earliest).
+    """
     dead = []
-    for st in SENSOR_STREAMS:
+    never_ns = round(cfg.stream_startup_timeout_s * _S)
+    for st in WATCHED_STREAMS:
         last = s.live.get(st)
-        limit = cfg.presence_timeout_s if st is Stream.PRESENCE else cfg.sensor_timeout_s
-        if last is not None and t_ns - last > round(limit * _S):
-            dead.append(f"{st.value} silent for {(t_ns - last) / _S * 1e3:.0f} ms > {limit * 1e3:.0f} ms")
-    if s.cell is Cell.TESTING and s.test is not None:
-        last_e = s.test.last_estimate_ns if s.test.last_estimate_ns is not None else s.test.start_ns
-        if t_ns - last_e > round(cfg.estimate_timeout_s * _S):
-            dead.append(f"estimate silent for {(t_ns - last_e) / _S * 1e3:.0f} ms > "
-                        f"{cfg.estimate_timeout_s * 1e3:.0f} ms")
+        if last is None:
+            if t_ns - s.started_ns > never_ns:
+                dead.append(f"{st.value} never received within {cfg.stream_startup_timeout_s:g} s of the "
+                            "driver's start")
+            continue
+        if st is Stream.ESTIMATE:
+            if s.cell is not Cell.TESTING or s.test is None:
+                continue
+            last = max(last, s.test.start_ns)
+        limit = silence_limit_ns(cfg, st, s.live)
+        if t_ns - last > limit:
+            dead.append(f"{st.value} silent for {_ms(t_ns - last)} > {_ms(limit)}")
     return dead
 
 
 def _not_alive(cfg: DriverConfig, s: DriverState, t_ns: int) -> list[str]:
-    """Sensor streams that are missing or dead (commands that start the motor are refused)."""
-    bad = [f"{st.value} never received" for st in SENSOR_STREAMS if s.live.get(st) is None]
-    return bad + _dead_streams(cfg, s, t_ns)
+    """Streams that are missing or dead (commands that start the motor are refused)."""
+    bad = [f"{st.value} never received" for st in WATCHED_STREAMS if s.live.get(st) is None]
+    return bad + [d for d in _dead_streams(cfg, s, t_ns) if "never received" not in d]
 
 
 def _end_test(s: DriverState, t_ns: int, cell: Cell, reason: str, out: list[Action]) -> DriverState:
@@ -478,11 +544,13 @@ def step(cfg: DriverConfig, s: DriverState, ev: Event) -> tuple[DriverState, lis
         raise TypeError(f"unknown driver event {type(ev).__name__}")
     t = ev.t_ns
     if isinstance(ev, SpeedObs):
-        s = replace(s, live=s.live.seen(ev.stream, t))
+        s = replace(s, live=s.live.seen(ev.stream, t, ev.stamp_ns))
     elif isinstance(ev, ForceObs):
-        s = replace(s, live=s.live.seen(Stream.LOAD_CELL, t))
+        s = replace(s, live=s.live.seen(Stream.LOAD_CELL, t, ev.stamp_ns))
     elif isinstance(ev, PresenceObs):
-        s = replace(s, live=s.live.seen(Stream.PRESENCE, t))
+        s = replace(s, live=s.live.seen(Stream.PRESENCE, t, ev.stamp_ns))
+    elif isinstance(ev, EstimateObs):
+        s = replace(s, live=s.live.seen(Stream.ESTIMATE, t, ev.stamp_ns))
     if isinstance(ev, Tick):
         # Silence is judged on watchdog ticks only. A tick that comes much later than the previous
         # one means this process was not scheduled: its queued sensor messages have not been

@@ -1,7 +1,9 @@
 """States, events and actions of the cell controller (plain dataclasses, no ROS types).
 
 Times are integer nanoseconds on the driver's clock (``t_ns``: when the node received the message
-or the timer fired); sample times inside an estimate block are ``stamp_ns + i * period``.
+or the timer fired); sample times inside an estimate block are ``stamp_ns + i * period``. The
+optional ``stamp_ns`` of a sensor observation is the sensor's own time stamp (header): the watchdog
+learns each stream's period from the spacing of these stamps (receive times jitter with the load).
 """
 
 from __future__ import annotations
@@ -59,6 +61,7 @@ class SpeedObs:
     t_ns: int
     stream: Stream  # ROLLER or IDLER
     omega_mean_rad_s: float
+    stamp_ns: int | None = None  # sensor time of the block's first sample
 
 
 @dataclass(frozen=True)
@@ -66,12 +69,14 @@ class ForceObs:
     """One load-cell block (the driver needs its liveness only)."""
 
     t_ns: int
+    stamp_ns: int | None = None  # sensor time of the block's first sample
 
 
 @dataclass(frozen=True)
 class PresenceObs:
     t_ns: int
     present: bool
+    stamp_ns: int | None = None  # when the switch was read
 
 
 @dataclass(frozen=True)

@@ -39,16 +39,15 @@ def _f64(seq: Any) -> np.ndarray:
 
 def speed_obs(msg: Any, stream: Stream, t_ns: int) -> SpeedObs:
     w = _f64(msg.angular_velocity)
-    return SpeedObs(t_ns, stream, float(w.mean()) if w.shape[0] else math.nan)
+    return SpeedObs(t_ns, stream, float(w.mean()) if w.shape[0] else math.nan, stamp_ns(msg.header.stamp))
 
 
 def force_obs(msg: Any, t_ns: int) -> ForceObs:
-    del msg
-    return ForceObs(t_ns)
+    return ForceObs(t_ns, stamp_ns(msg.header.stamp))
 
 
 def presence_obs(msg: Any, t_ns: int) -> PresenceObs:
-    return PresenceObs(t_ns, bool(msg.present))
+    return PresenceObs(t_ns, bool(msg.present), stamp_ns(msg.header.stamp))
 
 
 def estimate_obs(msg: Any, t_ns: int) -> EstimateObs:

@@ -1,8 +1,10 @@
 """A scripted, deterministic event source for the driver core tests (no physics beyond what is stated).
 
 Every 10 ms block period the feeder emits roller, idler and load-cell observations (and the switch
-every 100 ms, like the simulator) at the feeder's clock; the roller speed comes from a function
-of time given by the test. Estimates are built by the tests from known slip / force arrays.
+every 100 ms, like the simulator; an estimate block while no test runs, like the estimator) at the
+feeder's clock, stamped with that clock (the sensor stamps the watchdog learns the periods from);
+the roller speed comes from a function of time given by the test. Estimates during a test are
+built by the tests from known slip / force arrays.
 """
 
 from __future__ import annotations
@@ -88,14 +90,18 @@ class Cell_:
         t = self.t_ns
         out: list[Action] = []
         if Stream.ROLLER not in self.dead:
-            out += self.send(SpeedObs(t, Stream.ROLLER, self.omega(t * 1e-9)))
+            out += self.send(SpeedObs(t, Stream.ROLLER, self.omega(t * 1e-9), t))
         if Stream.IDLER not in self.dead:
-            out += self.send(SpeedObs(t, Stream.IDLER, 0.0))
+            out += self.send(SpeedObs(t, Stream.IDLER, 0.0, t))
         if Stream.LOAD_CELL not in self.dead:
-            out += self.send(ForceObs(t))
+            out += self.send(ForceObs(t, t))
         if Stream.PRESENCE not in self.dead and t >= self.next_switch_ns:
-            out += self.send(PresenceObs(t, self.present))
+            out += self.send(PresenceObs(t, self.present, t))
             self.next_switch_ns = t + 100 * MS
+        if Stream.ESTIMATE not in self.dead and self.state.cell is not Cell.TESTING:
+            # the estimator publishes a block for every sensor block; during a test the tests feed
+            # the estimates they need themselves (the machine ignores estimates outside TESTING)
+            out += self.send(estimate(t, np.zeros(BLOCK), 0.0, omega=self.omega(t * 1e-9)))
         out += self.send(Tick(t))  # the node's watchdog (200 Hz) ticks at least once per block
         return out
 
@@ -113,7 +119,7 @@ class Cell_:
         self.present = present
         self.t_ns += MS
         self.next_switch_ns = self.t_ns + 100 * MS
-        return self.send(PresenceObs(self.t_ns, present))
+        return self.send(PresenceObs(self.t_ns, present, self.t_ns))
 
     def calibrated(self, jc: float = 3.825) -> None:
         self.t_ns += MS
