@@ -832,6 +832,33 @@ def inertia_samples(blocks: Sequence[EstimateBlock], config: EstimatorConfig) ->
                           ~wheel & ~sat & ~bad, wheel, sat)
 
 
+def blocks_in_interval(blocks: Sequence[EstimateBlock], start_ns: int, end_ns: int) -> list[EstimateBlock]:
+    """The samples of `blocks` with stamps in [start_ns, end_ns] (blocks cut at the ends), in order.
+
+    Selects the data of a calibration run by its stamps (e.g. the CALIBRATING interval of the
+    cell state plus a margin), whatever the blocks' arrival times were."""
+    if end_ns < start_ns:
+        raise InputError(f"interval end {end_ns} ns is before its start {start_ns} ns")
+    out: list[EstimateBlock] = []
+    for b in blocks:
+        n = len(b)
+        if n == 0:
+            continue
+        t = _times(b.stamp_ns, n, b.sample_period_s)
+        a = int(np.searchsorted(t, start_ns, side="left"))
+        c = int(np.searchsorted(t, end_ns, side="right"))
+        if c <= a:
+            continue
+        if a == 0 and c == n:
+            out.append(b)
+            continue
+        sl = slice(a, c)
+        arrays = {f.name: getattr(b, f.name)[sl] for f in fields(EstimateBlock)
+                  if isinstance(getattr(b, f.name), np.ndarray) and len(getattr(b, f.name)) == n}
+        out.append(replace(b, stamp_ns=int(t[a]), first_index=b.first_index + a, **arrays))
+    return out
+
+
 def split_blocks(blocks: Sequence[EstimateBlock], size: int) -> list[EstimateBlock]:
     """Re-cut estimate blocks into pieces of `size` samples aligned on first_index % size == 0
     (the offline tool publishes blocks shaped like the live node's)."""

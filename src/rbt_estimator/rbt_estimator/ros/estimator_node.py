@@ -10,7 +10,8 @@ Topics (relative to the node namespace, default /rbt):
               estimates keep the last valid Jc)
 Service     estimator/calibrate (rbt_msgs/srv/Calibrate): identify Jc on the buffered no-wheel data
             (the last `duration` seconds, 0 = the whole buffer); a driver-signalled calibration run
-            (cell/state CALIBRATING) is identified when the state leaves CALIBRATING.
+            (cell/state CALIBRATING) is identified on the data stamped in the CALIBRATING interval
+            (state stamps +- RUN_MARGIN_S) once the estimates cover it after the state left it.
 Parameters  the shared tester keys (tester.*, vehicle.*; read-only: motor.inertia_kg_m2,
             tester.gear_ratio, sensors.load_cell.noise_sigma_n/range_min_n/range_max_n, from which
             the drive inertia and the load-cell noise and range follow as in the offline tool) and
@@ -41,13 +42,21 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from rbt_estimator.core.config import FIELD_SPECS, EstimatorConfig, config_from_mapping
 from rbt_estimator.core.errors import EstimatorError
-from rbt_estimator.core.estimator import Estimator, inertia_samples
+from rbt_estimator.core.estimator import Estimator, blocks_in_interval, inertia_samples
 from rbt_estimator.core.inertia import calibrate
 from rbt_estimator.core.store import load_calibration, save_calibration
 from rbt_estimator.core.types import IDLER, ROLLER, CalibrationRecord, EstimateBlock
 from rbt_estimator.ros import convert
 
 CALIBRATING = 4  # rbt_msgs/msg/CellState.CALIBRATING
+# A driver-signalled calibration run is the data stamped in [CALIBRATING stamp - margin, stamp of
+# the transition out of CALIBRATING + margin]: the motor switch-on the fit aligns its windows to
+# comes with the state (the fit needs >= 5 rest samples before it: 0.1 s = 100 at 1 kHz) and the
+# spin-down just after the run still obeys Jc*alpha = L*F_l. The run is identified as soon as the
+# estimates have reached its end + margin (sensor data may lag the state message under load), at
+# the latest RUN_WAIT_S (wall clock) after the transition, with the data there is.
+RUN_MARGIN_S = 0.1
+RUN_WAIT_S = 2.0
 LOG_THROTTLE_S = 5.0
 
 # read-only shared keys the derived fields come from (as in config_from_mapping):
@@ -113,7 +122,9 @@ class EstimatorNode(Node):
                 floating_point_range=[FloatingPointRange(from_value=1.0, to_value=600.0)])).value)
         self.estimator = Estimator(self.config)
         self._history: deque[EstimateBlock] = deque()
-        self._run: list[EstimateBlock] | None = None  # a driver-signalled calibration run
+        self._run_start_ns: int | None = None  # stamp of the open CALIBRATING interval
+        # a closed CALIBRATING interval waiting for its data: (start ns, end ns, wall deadline)
+        self._run_pending: tuple[int, int, float] | None = None
         self._last_roller_wall = time.monotonic()
         self._errors = 0
         self._jc_in_use = math.nan  # Jc of the last valid calibration (the estimates use it)
@@ -214,19 +225,53 @@ class EstimatorNode(Node):
 
     def _remember(self, est: EstimateBlock) -> None:
         self._history.append(est)
-        if self._run is not None:
-            self._run.append(est)
         limit_ns = est.stamp_ns - round(self._buffer_s * 1e9)
+        margin_ns = round(RUN_MARGIN_S * 1e9)
+        for start in (self._run_start_ns, self._run_pending[0] if self._run_pending else None):
+            if start is not None:  # keep a run's data, however long it is
+                limit_ns = min(limit_ns, start - margin_ns)
         while self._history and self._history[0].stamp_ns < limit_ns:
             self._history.popleft()
+        self._finish_run()
+
+    def _latest_ns(self) -> int | None:
+        """Stamp of the newest estimated sample."""
+        if not self._history:
+            return None
+        b = self._history[-1]
+        return b.stamp_ns + round((len(b) - 1) * b.sample_period_s * 1e9)
 
     def _on_state(self, msg: Any) -> None:
-        if msg.state == CALIBRATING and self._run is None:
-            self._run = []
+        # the interval by the state messages' stamps (the controller's clock = the sensors'); an
+        # unstamped message counts from the newest estimated sample
+        stamp = convert.stamp_ns(msg.header.stamp) or self._latest_ns() or 0
+        if msg.state == CALIBRATING and self._run_start_ns is None:
+            self._finish_run(force=True)  # a previous run still waiting for data: identify it now
+            self._run_start_ns = stamp
             self.get_logger().info("calibration run started (cell/state CALIBRATING)")
-        elif msg.state != CALIBRATING and self._run is not None:
-            run, self._run = self._run, None
-            self._calibrate(run, "live: driver calibration run")
+        elif msg.state != CALIBRATING and self._run_start_ns is not None:
+            start, self._run_start_ns = self._run_start_ns, None
+            self._run_pending = (start, max(start, stamp), time.monotonic() + RUN_WAIT_S)
+            self._finish_run()
+
+    def _finish_run(self, force: bool = False) -> None:
+        """Identify Jc on a closed CALIBRATING interval once the estimates cover it (or when forced /
+        after RUN_WAIT_S)."""
+        if self._run_pending is None:
+            return
+        start, end, deadline = self._run_pending
+        margin_ns = round(RUN_MARGIN_S * 1e9)
+        latest = self._latest_ns()
+        if not (force or (latest is not None and latest >= end + margin_ns) or time.monotonic() >= deadline):
+            return
+        self._run_pending = None
+        blocks = blocks_in_interval(list(self._history), start - margin_ns, end + margin_ns)
+        source = "live: driver calibration run"
+        if not blocks:
+            self._calibrate([], source, f"too_few_samples: no sensor data stamped in the CALIBRATING interval "
+                                        f"[{start / 1e9:.3f}, {end / 1e9:.3f}] s (+- {RUN_MARGIN_S} s)")
+        else:
+            self._calibrate(blocks, source)
 
     def _on_calibrate(self, request: Any, response: Any) -> Any:
         blocks = list(self._history)
@@ -239,11 +284,11 @@ class EstimatorNode(Node):
         response.calibration = convert.calibration_msg(rec, self._classes)
         return response
 
-    def _calibrate(self, blocks: list[EstimateBlock], source: str) -> CalibrationRecord:
+    def _calibrate(self, blocks: list[EstimateBlock], source: str,
+                   empty_reason: str = "too_few_samples: no sensor data buffered") -> CalibrationRecord:
         stamp = self.get_clock().now().nanoseconds
         if not blocks:
-            rec = CalibrationRecord.invalid("too_few_samples: no sensor data buffered", stamp, source,
-                                            self.config.digest())
+            rec = CalibrationRecord.invalid(empty_reason, stamp, source, self.config.digest())
         else:
             rec = calibrate(inertia_samples(blocks, self.config), self.config, stamp, source)
         if rec.valid:
@@ -285,6 +330,7 @@ class EstimatorNode(Node):
             self.get_logger().info(f"loaded {self._cal_file}: {rec.message}")
 
     def _watchdog(self) -> None:
+        self._finish_run()  # a run whose data never arrived: identify after RUN_WAIT_S
         silent = time.monotonic() - self._last_roller_wall
         if silent > max(1.0, self.config.sensor_timeout_s):
             self.get_logger().warn(f"no roller encoder data for {silent:.1f} s: no estimates",

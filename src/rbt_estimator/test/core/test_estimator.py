@@ -377,3 +377,26 @@ def test_event_transient_matches_a_textbook_time_varying_kalman_filter_and_rts()
         ref_s[k] = ref_f[k] + S @ (ref_s[k + 1] - A @ ref_f[k])
     for j in range(5):
         np.testing.assert_allclose(xs[:, j], ref_s[:, j], rtol=0, atol=1e-6 * scale[j] + 1e-9)
+
+
+def test_blocks_in_interval_selects_by_stamp(short_run: dict) -> None:
+    """A calibration run's data by its stamps: exactly the samples in [start, end], blocks cut at
+    the ends, every per-sample array cut alike, order kept."""
+    from rbt_estimator.core.errors import InputError
+    from rbt_estimator.core.estimator import blocks_in_interval, split_blocks
+
+    est = split_blocks(run_batch(CFG, make_blocks(short_run, block=10)), 10)  # the live node's 10-sample blocks
+    t_all = np.concatenate([b.stamp_ns + np.round(np.arange(len(b)) * b.sample_period_s * 1e9).astype(np.int64)
+                            for b in est])
+    start, end = int(t_all[123]), int(t_all[456]) + 1  # mid-block at both ends (block = 10 samples)
+    sel = blocks_in_interval(est, start, end)
+    t_sel = np.concatenate([b.stamp_ns + np.round(np.arange(len(b)) * b.sample_period_s * 1e9).astype(np.int64)
+                            for b in sel])
+    np.testing.assert_array_equal(t_sel, t_all[123:457])
+    np.testing.assert_array_equal(_cat(sel, "roller_angle_rad"), _cat(est, "roller_angle_rad")[123:457])
+    np.testing.assert_array_equal(_cat(sel, "load_torque_nm"), _cat(est, "load_torque_nm")[123:457])
+    assert sel[0].first_index == est[0].first_index + 123 and len(sel[0]) == 7
+    assert all(len(b.roller_state) == len(b) for b in sel)
+    assert blocks_in_interval(est, int(t_all[-1]) + 1, int(t_all[-1]) + 10**9) == []
+    with pytest.raises(InputError, match="before its start"):
+        blocks_in_interval(est, end, start)

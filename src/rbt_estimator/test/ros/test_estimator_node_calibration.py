@@ -4,6 +4,7 @@ are replaced by recorders, so the order of events is exact (no discovery, no sle
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from collections.abc import Iterator
@@ -115,3 +116,87 @@ def test_refused_calibrations_are_published_and_the_last_valid_jc_stays(node: An
     assert len(est) > n_before
     assert all(e.inertia_jc == jc and not (e.status & 1) for e in est[n_before:])
     assert json.loads(saved)["inertia_jc_kg_m2"] == jc
+
+
+def _state(node: Any, state: int, t_s: float, reason: str = "") -> None:
+    from rbt_msgs.msg import CellState
+
+    m = CellState()
+    _stamp(m, round(t_s * S))
+    m.state, m.reason = state, reason
+    node._on_state(m)
+
+
+def _motor(node: Any, enable: bool, t_s: float) -> None:
+    from rbt_msgs.msg import MotorCommand
+
+    m = MotorCommand()
+    _stamp(m, round(t_s * S))
+    m.enable = enable
+    node._on_motor(m)
+
+
+@pytest.fixture(scope="module")
+def calibration_run() -> Any:
+    """No wheel, at rest until the motor goes on at 1.0 s (the driver's CALIBRATING), off at 2.0 s."""
+    from rbt_sim_plant.core.params import params_from_dict
+    from rbt_sim_plant.core.scenario import MotorEvent, load_scenario
+    from rbt_sim_plant.core.simulator import simulate
+
+    scn = dataclasses.replace(load_scenario("paper_spinup_no_wheel"), duration_s=2.6, motor_enabled_at_start=False,
+                              motor_events=(MotorEvent(1.0, True), MotorEvent(2.0, False)))
+    return simulate(params_from_dict(sim_util.param_tree()), scn, 1)
+
+
+def test_calibration_run_is_chosen_by_the_state_stamps(node: Any, calibration_run: Any) -> None:
+    """Under load the state messages and the sensor data arrive out of step: CALIBRATING (stamped
+    1.0 s) is handled only after the data up to 1.6 s, the transition out (2.0 s) before the data
+    from 1.9 s. The run is still the data stamped 1.0-2.0 s (+ margin), identified once the
+    estimates reach its end; the old arrival-time window began at 1.6 s, after the spin-up."""
+    from rbt_estimator.core.estimator import blocks_in_interval, inertia_samples
+    from rbt_estimator.core.inertia import calibrate as core_calibrate
+    from rbt_estimator.ros.estimator_node import CALIBRATING, RUN_MARGIN_S
+
+    r = calibration_run
+    cal = node._pub_cal.msgs
+    _motor(node, False, 0.0)
+    feed(node, r, 0.0, 1.6)  # the controller switched the motor on at 1.0 s ...
+    _motor(node, True, 1.0)
+    _state(node, CALIBRATING, 1.0, "no-wheel calibration run: motor on")  # ... its state arrives late
+    feed(node, r, 1.6, 1.9)
+    _state(node, 6, 2.0, "calibration run complete")  # before the sensor data of 1.9-2.0 s
+    _motor(node, False, 2.0)
+    assert cal == []  # the data of the interval is not all there yet: no identification
+    feed(node, r, 1.9, 2.0 + RUN_MARGIN_S - 0.01)
+    assert cal == []  # the estimates have not reached end + margin
+    feed(node, r, 2.0 + RUN_MARGIN_S - 0.01, 2.5)
+    assert len(cal) == 1, [c.message for c in cal]
+    c = cal[0]
+    assert c.valid, c.message
+    assert abs(c.inertia_jc - JC_TRUE) <= 0.003 * JC_TRUE  # issue 4's 0.3 %
+    assert c.data_source == "live: driver calibration run"
+    # the fit's windows (0.15 s from the switch-on) lie inside the interval + margin: 1.1 s of data
+    # = 7 windows of 150 samples at most; at least 6 (a 1 ms jitter of the onset costs one)
+    assert 6 * 150 <= c.sample_count <= 7 * 150, c.sample_count
+    assert node._pub_est.msgs[-1].inertia_jc == c.inertia_jc  # in use from then on
+    # what the arrival-time window (from the late CALIBRATING message on) held: no spin-up
+    late = core_calibrate(inertia_samples(blocks_in_interval(list(node._history), round(1.6 * S), round(2.0 * S)),
+                                          node.config), node.config, 0, "late window")
+    assert not late.valid or abs(late.inertia_jc_kg_m2 - JC_TRUE) > 0.003 * JC_TRUE, late
+
+
+def test_calibration_run_without_data_is_refused_after_the_wait(node: Any, calibration_run: Any,
+                                                                 monkeypatch: pytest.MonkeyPatch) -> None:
+    """A run whose interval never gets sensor data is refused (published, with the reason) once
+    RUN_WAIT_S has passed (the watchdog), not left pending."""
+    from rbt_estimator.ros import estimator_node
+    from rbt_estimator.ros.estimator_node import CALIBRATING
+
+    feed(node, calibration_run, 0.0, 0.5)
+    monkeypatch.setattr(estimator_node, "RUN_WAIT_S", 0.0)
+    _state(node, CALIBRATING, 10.0)
+    _state(node, 6, 11.0)
+    node._watchdog()
+    cal = node._pub_cal.msgs
+    assert len(cal) == 1 and not cal[0].valid
+    assert "no sensor data stamped in the CALIBRATING interval [10.000, 11.000] s" in cal[0].message
