@@ -46,11 +46,15 @@ for f in "$PARAMS" "$DRIVER_PARAMS"; do
 done
 [ -n "$OUT" ] || OUT="$RBT_ROOT/cell-$(date +%Y%m%d-%H%M%S)"
 mkdir -p "$OUT/logs" "$OUT/results"
+OUT=$(cd "$OUT" && pwd)
 LOGS="$OUT/logs"
 if [ "$RECORDER" = 1 ] && [ -e "$OUT/bag" ]; then
   echo "launch_cell: $OUT/bag exists (the recorder never overwrites a bag)" >&2; exit 2
 fi
 
+# every node inherits the output folder in its environment: a test can find (and kill) whatever
+# this cell left behind, even after launch_cell.sh itself was SIGKILLed (nodes have own sessions)
+export RBT_CELL_OUT="$OUT"
 names=() pids=()
 start() {  # start NAME PKG EXE ARGS...: own session (process group), log per node
   local name=$1; shift

@@ -44,6 +44,8 @@ finish_cell() {
   return "$rc"
 }
 trap 'echo "[session.sh] interrupted"; finish_cell || true; exit 130' INT TERM
+# every other exit path too (an error under set -e, a failed step): never leave the cell running
+trap 'finish_cell >/dev/null 2>&1 || true' EXIT
 
 # wait for the cell (launch_cell.sh itself waits for the graph and then writes the ready file)
 while [ ! -e "$READY" ]; do

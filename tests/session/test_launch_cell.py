@@ -8,6 +8,7 @@ import contextlib
 import os
 import signal
 import subprocess
+import sys
 import uuid
 from pathlib import Path
 
@@ -43,6 +44,12 @@ def _kill_marked(marker: str) -> None:
             os.kill(int(entry.split(":")[0]), signal.SIGKILL)
 
 
+#: pytest started from a background job inherits SIGINT ignored, and bash cannot trap a signal that
+#: was ignored at its start: exec bash with the default disposition, as from a terminal
+_WITH_DEFAULT_SIGINT = [sys.executable, "-c", "import os, signal, sys; signal.signal(signal.SIGINT, signal.SIG_DFL); "
+                        "os.execvp('bash', ['bash', *sys.argv[1:]])"]
+
+
 @pytest.mark.parametrize(("sig", "plant"), [(signal.SIGINT, "sim"), (signal.SIGTERM, "session")])
 def test_launch_ready_and_clean_stop(sig: signal.Signals, plant: str, tmp_path: Path, workspace_built: Path,
                                      shm_guard: None) -> None:
@@ -54,8 +61,8 @@ def test_launch_ready_and_clean_stop(sig: signal.Signals, plant: str, tmp_path: 
     marker = uuid.uuid4().hex
     env = dict(os.environ, ROS_DOMAIN_ID=domain, RBT_LAUNCH_TEST=marker)
     # the default plant (rbt_sim_plant's sim_plant) and the session's (sim_plant + scripted vehicle)
-    proc = subprocess.Popen(["bash", str(REPO / "scripts/launch_cell.sh"), "--out", str(out), "--ready-file",
-                             str(ready), "--plant", plant], cwd=REPO, env=env, stdout=subprocess.PIPE,
+    proc = subprocess.Popen([*_WITH_DEFAULT_SIGINT, str(REPO / "scripts/launch_cell.sh"), "--out", str(out),
+                             "--ready-file", str(ready), "--plant", plant], cwd=REPO, env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True, start_new_session=True)
     try:
         # the script announces readiness (after `session --wait-ready` saw every node and topic)

@@ -14,8 +14,10 @@ recorded bag with rbt_bag (open_bag + deserialize), independently of the runner'
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
+import signal
 import subprocess
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -49,6 +51,47 @@ class Session:
     sensors: dict[str, list[tuple[int, int]]] = field(default_factory=dict)  # topic -> (first_index, n)
 
 
+def _cell_leftovers(marker: str) -> list[int]:
+    """PIDs (from /proc) whose command line or environment holds the test's unique output folder
+    (launch_cell.sh exports it as RBT_CELL_OUT to every node)."""
+    me = os.getpid()
+    found = []
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit() or int(d.name) == me:
+            continue
+        try:
+            text = (d / "cmdline").read_bytes() + b"\0" + (d / "environ").read_bytes()
+        except OSError:  # gone, or not ours
+            continue
+        if marker.encode() in text:
+            found.append(int(d.name))
+    return found
+
+
+def _kill_leftovers(out: Path) -> list[int]:
+    """Final guard: SIGKILL every process of this session's cell that is still alive (by PID)."""
+    pids = _cell_leftovers(str(out))
+    for pid in pids:
+        with contextlib.suppress(OSError):  # it exited meanwhile
+            os.kill(pid, signal.SIGKILL)
+    return pids
+
+
+def explain(s: Session) -> str:
+    """What CI output needs to show why a session check failed: the summary, the recorded
+    transitions, the driver's log tail."""
+    parts = []
+    txt = s.out / "session_summary.txt"
+    parts.append(txt.read_text() if txt.is_file() else "(no session_summary.txt)")
+    parts.append("recorded cell/state transitions:")
+    t0 = s.states[0][0] if s.states else 0
+    parts += [f"  {(t - t0) * 1e-9:8.3f} s  state {st}  {reason}" for t, st, reason, _ in s.states]
+    log = s.out / "logs" / "driver.log"
+    if log.is_file():
+        parts += ["driver.log (tail):", *log.read_text(errors="replace").splitlines()[-30:]]
+    return "\n".join(parts)
+
+
 def _ns(stamp: Any) -> int:
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
@@ -59,8 +102,14 @@ def session(tmp_path_factory: pytest.TempPathFactory, workspace_built: Path, shm
 
     out = tmp_path_factory.mktemp("session")
     env = dict(os.environ)
-    proc = subprocess.run(["bash", str(REPO / "scripts/session.sh"), "--out", str(out), "--seed", "1"],
-                          cwd=REPO, env=env, capture_output=True, text=True, timeout=240, check=False)
+    try:
+        proc = subprocess.run(["bash", str(REPO / "scripts/session.sh"), "--out", str(out), "--seed", "1"],
+                              cwd=REPO, env=env, capture_output=True, text=True, timeout=240, check=False)
+    finally:
+        # session.sh stops the cell on every exit path; a timeout kills only its shell
+        left = _kill_leftovers(out)
+    if left:  # killed above; say so (session.sh should have stopped them)
+        print(f"\n[test_session] killed leftover processes of the cell: {left}")
     s = Session(out, proc.returncode, proc.stdout + proc.stderr)
     bag = out / "bag"
     assert (bag / "metadata.yaml").is_file(), s.stdout[-4000:]
@@ -88,9 +137,9 @@ def session(tmp_path_factory: pytest.TempPathFactory, workspace_built: Path, shm
 
 
 def test_session_script_succeeds(session: Session) -> None:
-    assert session.rc == 0, session.stdout[-4000:]
+    assert session.rc == 0, session.stdout[-4000:] + "\n" + explain(session)
     summary = json.loads((session.out / "session_summary.json").read_text())
-    assert summary["success"], summary["error"]
+    assert summary["success"], summary["error"] + "\n" + explain(session)
     assert [t["test_id"] for t in summary["tests"]] == PLANNED_TESTS
     assert (session.out / "session_summary.txt").is_file()
     for name in ("plant", "estimator", "driver", "recorder"):
@@ -102,9 +151,9 @@ def test_bag_holds_the_transitions_and_the_results(session: Session) -> None:
 
     seen = {st for _, st, _, _ in session.states}
     for wanted in (CellState.CALIBRATING, CellState.TESTING, CellState.STOPPED):
-        assert wanted in seen
+        assert wanted in seen, explain(session)
     assert all(reason for _, _, reason, _ in session.states)  # every transition says why
-    assert not seen & {CellState.FAULT, CellState.EMERGENCY_STOP}
+    assert not seen & {CellState.FAULT, CellState.EMERGENCY_STOP}, explain(session)
     assert [r.test_id for r in session.results] == PLANNED_TESTS
     by_id = {r.test_id: r for r in session.results}
     # tire-modelling: the wheel locks and the driver ends the test at the lock-up limit

@@ -20,16 +20,26 @@
       load_threshold_n: 500.0          # brake force above which the tester is "under load"
       min_speed_confirm_s: 0.05
       max_test_duration_s: 10.0
-      # A stream this silent is dead (FAULT, motor off): 25 blocks of 10 ms. The simulator is a
-      # Python process; on a shared 2-core machine it was seen to pause 100-120 ms (then it catches
-      # up without losing samples), so 0.1 s gave false FAULTs. Judged by a 200 Hz watchdog; a
-      # watchdog tick more than watchdog_stall_s after the previous one means the driver process
-      # itself was not scheduled, and only re-arms (its queued blocks are delivered first).
+      # Sensor watchdog (200 Hz ticks). A stream arms with its first message; its silence limit is
+      # max(its timeout below, watchdog_periods x its own period), the period being the median
+      # spacing of its sensor stamps. 100 Hz blocks (10 ms): 5 periods = 50 ms, so the 0.25 s floor
+      # applies: a DAQ stall of 250 ms (25 blocks) at 1 kHz is a fault, and a dead load cell is
+      # detected 250-255 ms after its last block as before. The simulator is a Python process; on a
+      # shared 2-core machine it was seen to pause 100-120 ms (then it catches up without losing
+      # samples), so 0.1 s gave false FAULTs. A watchdog tick more than watchdog_stall_s after the
+      # previous one means the driver itself was not scheduled, and only re-arms.
       sensor_timeout_s: 0.25
       watchdog_stall_s: 0.03
-      presence_timeout_s: 0.5          # the switch reports every 0.1 s and on every change
+      watchdog_periods: 5.0
+      # The 10 Hz switch: 5 x 100 ms = 0.5 s (a switch that misses 5 reports, 0.6 s, is a fault).
+      presence_timeout_s: 0.25
+      # A stream (sensor or estimate) not received at all this long after the driver started is a
+      # FAULT ("never received"); also the cap of every silence limit. The cell's graph is up in
+      # ~1-5 s on a loaded 2-core machine; the plant starts before the driver.
+      stream_startup_timeout_s: 10.0
       # The estimator is the heaviest node (numpy per block): starved by other load on 2 cores it
-      # was seen to fall 250 ms behind. Its slip feeds the cut-off, so it still has a limit.
+      # was seen to fall 250 ms behind. Its slip feeds the cut-off, so it still has a limit
+      # (during tests; 10 ms blocks: 5 periods = 50 ms, the floor applies).
       estimate_timeout_s: 0.5
       # The idler drops with a leaving wheel: its slip jump can stop a test an instant before the
       # switch reports; a wheel loss this soon after a cut-off is reported as a FAULT of that test.

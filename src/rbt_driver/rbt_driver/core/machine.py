@@ -15,8 +15,10 @@ Rules (see the package README for the table):
   the lock-up time limit (tire-modelling mode), the roller speed under load below the minimum,
   the maximum test duration, or a stop request.
 * FAULT (motor off, result if a test was running): the wheel leaving the rollers during a test, a
-  sensor stream silent for ``sensor_timeout_s`` (the switch: ``presence_timeout_s``; estimates
-  during a test: ``estimate_timeout_s``), a wheel during calibration, no steady speed in time.
+  stream silent longer than max(its timeout, ``watchdog_periods`` x its own period) once it has
+  appeared (``sensor_timeout_s``; the switch ``presence_timeout_s``; estimates during a test
+  ``estimate_timeout_s``), a stream never received within ``stream_startup_timeout_s`` of the
+  driver's start, a wheel during calibration, no steady speed in time.
 * EMERGENCY_STOP from the e-stop topic or service, from any state. FAULT and EMERGENCY_STOP need a
   reset (refused while the cause persists: silent sensors, e-stop button still pressed).
 * Retainer warning when the tire's peak friction mu_p (mu_tire, averaged) reaches sin(beta)

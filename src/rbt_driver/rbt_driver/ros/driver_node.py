@@ -116,7 +116,7 @@ class DriverNode(Node):
             (Bool, "emergency_stop", lambda m: EStopCmd(now(), bool(m.data), "topic"), ESTOP_QOS),
         ]
         for cls, topic, make, qos in subs:
-            self.create_subscription(cls, topic, self._callback(make), qos)
+            self.create_subscription(cls, topic, self._callback(make, topic), qos)
         self.create_service(Trigger, "~/calibrate", self._srv_calibrate)
         self.create_service(StartTest, "~/start_test", self._srv_start)
         self.create_service(Trigger, "~/stop", self._srv_stop)
@@ -124,6 +124,8 @@ class DriverNode(Node):
         self.create_service(Trigger, "~/reset", self._srv_reset)
         self._fit_client = self.create_client(Calibrate, "estimator/calibrate")
         self._max_latency_s = 0.0
+        # diagnostics: longest receive gap per stream (printed at shutdown; explains a sensor timeout)
+        self._gaps: dict[str, tuple[int, int]] = {}  # topic -> (last receive ns, longest gap ns)
         self._execute(startup_actions(self.driver.state), self._now())
         self.create_timer(1.0 / self._watchdog_hz, self._on_tick)
         c = self.config
@@ -167,9 +169,12 @@ class DriverNode(Node):
     def _now(self) -> int:
         return int(self.get_clock().now().nanoseconds)
 
-    def _callback(self, make: Callable[[Any], Event]) -> Callable[[Any], None]:
+    def _callback(self, make: Callable[[Any], Event], topic: str) -> Callable[[Any], None]:
         def cb(msg: Any) -> None:
-            self._feed(make(msg))
+            ev = make(msg)
+            last, worst = self._gaps.get(topic, (ev.t_ns, 0))
+            self._gaps[topic] = (ev.t_ns, max(worst, ev.t_ns - last))
+            self._feed(ev)
 
         return cb
 
@@ -200,6 +205,8 @@ class DriverNode(Node):
             if isinstance(a, StateAction):
                 self._pub_state.publish(convert.fill_state(CellState(), a, t_event_ns))
                 self.get_logger().info(f"state {a.state.name}: {a.reason}")
+                if a.state.name == "FAULT" and "sensor timeout" in a.reason:
+                    self.get_logger().warning(f"longest receive gaps so far: {self.gap_report()}")
             elif isinstance(a, ResultAction):
                 self._publish_result(a)
             elif isinstance(a, WarnAction):
@@ -271,6 +278,10 @@ class DriverNode(Node):
         del req
         return self._reply(self._feed(ResetCmd(self._now())), res)
 
+    def gap_report(self) -> str:
+        """Longest receive gap of every subscribed stream so far."""
+        return ", ".join(f"{t} {g * 1e-6:.0f} ms" for t, (_, g) in sorted(self._gaps.items()))
+
     @property
     def max_step_latency_s(self) -> float:
         """Longest step+publish time of an event that switched the motor [s]."""
@@ -315,6 +326,7 @@ def main(args: list[str] | None = None) -> int:
             except Exception as exc:  # the context may already be gone: report, still exit cleanly
                 print(f"[driver] could not latch motor off at shutdown: {exc}", flush=True)
             print(f"[driver] longest motor-switching step {node.max_step_latency_s * 1e3:.2f} ms", flush=True)
+            print(f"[driver] longest receive gaps: {node.gap_report()}", flush=True)
             node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
