@@ -216,7 +216,9 @@ def test_mixed_qos_subscribes_best_effort_and_warns(workspace_built: Path, shm_g
             wait_for(lambda: f"subscribed {topic} [rbt_msgs/msg/ForceSamples] best_effort/volatile" in rec.log(),
                      30, "best-effort re-subscription")
             log = rec.log()
-            assert "be: publisher is best_effort, recorder subscribed reliable; re-subscribing" in log, log
+            # The warning names the publisher's node when the graph already knows it; right after
+            # discovery DDS may report it as _NODE_NAME_UNKNOWN_, so only the reason is asserted.
+            assert "publisher is best_effort, recorder subscribed reliable; re-subscribing" in log, log
             assert "publishers mix reliable and best_effort" in log, log
             assert "(2 publisher(s))" in log.split("best_effort/volatile")[-1].splitlines()[0], log
             # only the best-effort publisher is left: what it sends must still be recorded
