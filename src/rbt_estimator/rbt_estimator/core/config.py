@@ -14,6 +14,9 @@ from rbt_estimator.core.errors import ConfigError
 
 # Table 1 of the paper with the model-notes readings (r_id = 0.25 r_w; Jm = 0.01 kg m^2, G = 24.67).
 _PAPER_DRIVE_INERTIA_KG_M2 = 0.01 * 24.67**2
+# Torque-speed slope of the paper's motor (Eq. 1: T = Tm - Cm w_m, Cm = 0.1137 N m s/rad) at the
+# roller: Cm*G^2 (drivetrain viscous damping 0 in Table 1).
+_PAPER_DRIVE_DAMPING_NM_S_RAD = 0.1137 * 24.67**2
 
 
 @dataclass(frozen=True)
@@ -36,10 +39,11 @@ class EstimatorConfig:
     wheel_load_n: float = 4675.0
     beta_rad: float = math.radians(58.2)
     drive_inertia_kg_m2: float = _PAPER_DRIVE_INERTIA_KG_M2
+    drive_damping_nm_s_rad: float = _PAPER_DRIVE_DAMPING_NM_S_RAD
     load_cell_sigma_n: float = 5.0
     load_cell_range_n: float = 2500.0
     speed_sigma_rad_s: float = 0.05
-    q_drive_nm2_s3: float = 1.0e6
+    q_drive_nm2_s3: float = 1.0e5
     q_load_nm2_s: float = 1.5e3
     q_snap_rad2_s7: float = 1.0e5
     q_idler_jerk_rad2_s5: float = 1.0e4
@@ -100,6 +104,9 @@ FIELD_SPECS: dict[str, FieldSpec] = {
     "beta_rad": FieldSpec("rad", "angle between the roller contacts beta (N = W/cos(beta/2))", 0.0, 3.0),
     "drive_inertia_kg_m2": FieldSpec(
         "kg m^2", "motor+pinion inertia reflected to the roller (Jm*G^2); 0 = kinematic filter", 0.0, 1.0e4),
+    "drive_damping_nm_s_rad": FieldSpec(
+        "N m s/rad", "drive torque-speed slope at the roller (motor Cm*G^2 + drivetrain viscous; "
+        "drive model T_drive = T0 - slope*omega; 0 = T_drive a free random walk)", 0.0, 1.0e6),
     "load_cell_sigma_n": FieldSpec("N", "load-cell noise, 1 sigma", 1e-6, 1.0e4),
     "load_cell_range_n": FieldSpec("N", "load-cell range: |F| at or above is saturated", 1.0, 1.0e7),
     "speed_sigma_rad_s": FieldSpec("rad/s", "noise of speed-only sensors (no counts), 1 sigma", 1e-9, 100.0),

@@ -289,7 +289,7 @@ def _design(config: EstimatorConfig, period_s: float, cpr_roller: int, cpr_idler
     tv = (config.load_cell_sigma_n * config.lever_arm_m) ** 2
     if config.use_drive_model:
         m = lti.drive_model(period_s, angle_var(cpr_roller), tv, config.drive_inertia_kg_m2,
-                            config.q_drive_nm2_s3, config.q_load_nm2_s)
+                            config.q_drive_nm2_s3, config.q_load_nm2_s, config.drive_damping_nm_s_rad)
     else:
         m = lti.kinematic_model(period_s, angle_var(cpr_roller), tv, config.q_snap_rad2_s7, config.q_load_nm2_s)
     mi = lti.speed_model(period_s, angle_var(cpr_idler), config.q_idler_jerk_rad2_s5)
@@ -424,7 +424,8 @@ def _init_state(f: _Filter, y0: FloatArray, x0: FloatArray) -> FloatArray:
         if col != 0:
             out[col] = y0[row]
     if H.shape[0] == 2 and f.filt.model.C[1, 2] != 0.0 and f.filt.model.C[1, 4] != 0.0:
-        out[2] = y0[1]  # drive model: T_drive = U (zero acceleration)
+        # drive model: T0 - b omega = U (zero acceleration), b = -C[1,1] / C[1,2] the torque-speed slope
+        out[2] = y0[1] - f.filt.model.C[1, 1] / f.filt.model.C[1, 2] * out[1]
     return out
 
 

@@ -12,10 +12,14 @@ are flagged as warm-up instead of running a time-varying gain.
 Models (state x, continuous white noise on the last derivative of each chain):
 
 * ``drive`` (model-based, default when the drive inertia is known):
-  x = [theta, omega, T_drive, dT_drive/dt, U] with U = L*F_l the load-cell torque and
+  x = [theta, omega, T0, dT0/dt, U] with U = L*F_l the load-cell torque and
   (J_drive) * alpha = T_drive - U, J_drive = motor + pinion inertia reflected to the roller
-  (Jm*G^2; the frame inertia minus Jc). The drive torque T_drive is unknown and modelled as an
-  integrated random walk; fast changes of the brake force reach alpha through the load cell,
+  (Jm*G^2; the frame inertia minus Jc). The drive torque is T_drive = T0 - b*omega with b the
+  drive's torque-speed slope (the paper motor's Cm*G^2, Eq. 1) and T0 unknown, modelled as an
+  integrated random walk (state 2 is T0; b = 0: T_drive itself). With b the filter knows that the
+  drive torque's rate follows the acceleration (dT/dt = -b*alpha): at a lock-up, where alpha
+  changes within ~30 ms, an integrated random walk on T_drive kept the old rate for ~50 ms
+  (causal mu error 0.022). Fast changes of the brake force reach alpha through the load cell,
   slow ones through the encoder. Measurements: angle (from counts) and U.
 * ``kinematic``: x = [theta, omega, alpha, jerk, U]; alpha has no physical coupling to U.
 * ``speed`` (idler): x = [theta, omega, alpha]; measurement angle.
@@ -69,10 +73,11 @@ def _discretise(Ac: FloatArray, Gq: FloatArray, dt: float) -> tuple[FloatArray, 
 
 def drive_model(  # noqa: PLR0917 - physics parameters
     dt_s: float, angle_var: float, torque_var: float, drive_inertia_kg_m2: float,
-                q_drive: float, q_load: float) -> LinearModel:
+                q_drive: float, q_load: float, drive_damping_nm_s_rad: float = 0.0) -> LinearModel:
     """Model-based roller model (see module docstring). q_* are spectral densities."""
     Ac = np.zeros((5, 5))
     Ac[0, 1] = 1.0
+    Ac[1, 1] = -drive_damping_nm_s_rad / drive_inertia_kg_m2
     Ac[1, 2] = 1.0 / drive_inertia_kg_m2
     Ac[1, 4] = -1.0 / drive_inertia_kg_m2
     Ac[2, 3] = 1.0
@@ -83,6 +88,7 @@ def drive_model(  # noqa: PLR0917 - physics parameters
     H[1, 4] = 1.0
     C = np.zeros((3, 5))
     C[0, 1] = 1.0
+    C[1, 1] = -drive_damping_nm_s_rad / drive_inertia_kg_m2
     C[1, 2] = 1.0 / drive_inertia_kg_m2
     C[1, 4] = -1.0 / drive_inertia_kg_m2
     C[2, 4] = 1.0

@@ -33,7 +33,8 @@ def test_jc_from_the_no_wheel_spinup(seed: int) -> None:
 @pytest.mark.parametrize("case", CASES)
 def test_mu_accuracy_offline_and_causal(case: str, seed: int) -> None:
     # every seed of the sensor noise, not one lucky draw: the causal worst case over these 18 runs is
-    # 0.0057 RMS (paper_100 seed 3; the live session is checked against 0.006 in CI)
+    # 0.0045 RMS / 0.027 max (paper_100 seeds 2, 3) with the drive torque-speed slope in the model
+    # (0.0057 / 0.032 without it); the live session is checked against 0.006 in CI
     causal, offline = sim_util.estimate_case(case, seed=seed)
     assert offline.rms_corrected <= 0.004 and offline.max_corrected <= 0.03, offline
     assert causal.rms_corrected <= 0.006 and causal.max_corrected <= 0.04, causal
