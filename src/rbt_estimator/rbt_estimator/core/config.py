@@ -156,7 +156,9 @@ def config_from_mapping(params: Mapping[str, Any], **overrides: Any) -> Estimato
     """Build the config from a parameter tree (`/**: ros__parameters:` unwrapped or not).
 
     Reads the `tester.*` and `vehicle.*` keys shared with the simulator, the drive inertia from
-    `motor.inertia_kg_m2` * `tester.gear_ratio`^2 when both exist, the load-cell noise and range from
+    `motor.inertia_kg_m2` * `tester.gear_ratio`^2 when both exist, the drive's torque-speed slope from
+    `motor.paper.viscous_nm_s_rad` * `tester.gear_ratio`^2 for the paper's motor (0 for another
+    `motor.model`), the load-cell noise and range from
     `sensors.load_cell.*`, and any `estimator.<field>` key.
     """
     tree: Mapping[str, Any] = params
@@ -177,6 +179,16 @@ def config_from_mapping(params: Mapping[str, Any], **overrides: Any) -> Estimato
     ratio = _get(tree, "tester.gear_ratio")
     if jm is not None and ratio is not None:
         values["drive_inertia_kg_m2"] = float(jm) * float(ratio) ** 2
+    model = _get(tree, "motor.model")
+    cm = _get(tree, "motor.paper.viscous_nm_s_rad")
+    if model is not None and str(model) != "paper":
+        # Another motor (e.g. the Kloss induction motor): its torque-speed slope depends on the
+        # operating point and is not derived here; the drive torque is then modelled as an unknown
+        # slowly varying torque (b = 0) unless estimator.drive_damping_nm_s_rad gives the slope.
+        values["drive_damping_nm_s_rad"] = 0.0
+    elif cm is not None and ratio is not None:
+        # the paper's motor T = Tm - Cm w_m (Eq. 1) seen at the roller: slope Cm G^2
+        values["drive_damping_nm_s_rad"] = float(cm) * float(ratio) ** 2
     sigma = _get(tree, "sensors.load_cell.noise_sigma_n")
     if sigma is not None and float(sigma) > 0.0:
         values["load_cell_sigma_n"] = float(sigma)

@@ -64,12 +64,14 @@ LOG_THROTTLE_S = 5.0
 DERIVED_SOURCES: dict[str, tuple[float, str, float, float, str]] = {
     "motor.inertia_kg_m2": (0.01, "kg m^2", 0.0, 1.0e3, "motor rotor + pinion inertia Jm (drive inertia Jm*G^2)"),
     "tester.gear_ratio": (24.67, "-", 1e-3, 1.0e4, "gear ratio G motor : roller (drive inertia Jm*G^2)"),
+    "motor.paper.viscous_nm_s_rad": (0.1137, "N m s/rad", 0.0, 1.0e4,
+                                     "paper motor slope Cm (drive torque-speed slope Cm*G^2)"),
     "sensors.load_cell.noise_sigma_n": (5.0, "N", 0.0, 1.0e4, "load-cell noise, 1 sigma (filter R; 0 keeps 5 N)"),
     "sensors.load_cell.range_min_n": (-2500.0, "N", -1.0e7, 0.0, "load-cell range, lower end (saturation)"),
     "sensors.load_cell.range_max_n": (2500.0, "N", 0.0, 1.0e7, "load-cell range, upper end (saturation)"),
 }
 # estimator fields derived from DERIVED_SOURCES unless estimator.<field> is given
-DERIVED_FIELDS = ("drive_inertia_kg_m2", "load_cell_sigma_n", "load_cell_range_n")
+DERIVED_FIELDS = ("drive_inertia_kg_m2", "drive_damping_nm_s_rad", "load_cell_sigma_n", "load_cell_range_n")
 
 # shared keys of the tester parameter file -> config field
 SHARED = {
@@ -163,6 +165,9 @@ class EstimatorNode(Node):
             for part in path:
                 node = node.setdefault(part, {})
             node[leaf] = float(v)
+        tree.setdefault("motor", {})["model"] = str(self.declare_parameter("motor.model", "paper", ParameterDescriptor(
+            description="motor model of the tester (paper | kloss): the drive slope is derived only for 'paper'",
+            read_only=True)).value)
         est: dict[str, Any] = {}
         for f in fields(EstimatorConfig):
             if f.name in shared_fields:

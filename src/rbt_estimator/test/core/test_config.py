@@ -42,6 +42,19 @@ def test_reads_shared_yaml_keys() -> None:
     assert c.lever_arm_m == 0.5
     assert c.wheel_load_n == 4675.0
     assert c.drive_inertia_kg_m2 == pytest.approx(0.01 * 24.67**2, rel=1e-12)
+    # the paper's motor (Eq. 1, Table 1 Cm = 0.1137 N m s/rad) seen at the roller: Cm G^2 = 69.2
+    assert c.drive_damping_nm_s_rad == pytest.approx(0.1137 * 24.67**2, rel=1e-12)
+
+
+def test_drive_slope_only_for_the_paper_motor() -> None:
+    tree = {"tester": {"gear_ratio": 10.0}, "motor": {"model": "paper", "paper": {"viscous_nm_s_rad": 0.2}}}
+    assert config_from_mapping(tree).drive_damping_nm_s_rad == pytest.approx(0.2 * 10.0**2)
+    # a Kloss motor's slope depends on the operating point: not derived, the old model (b = 0)
+    tree["motor"]["model"] = "kloss"
+    assert config_from_mapping(tree).drive_damping_nm_s_rad == 0.0
+    # an explicit estimator value wins
+    tree["estimator"] = {"drive_damping_nm_s_rad": 5.0}
+    assert config_from_mapping(tree).drive_damping_nm_s_rad == 5.0
 
 
 def test_mapping_overrides_and_estimator_section() -> None:
