@@ -106,6 +106,22 @@ if [ "$RECORDER" = 1 ]; then
   if [ -n "$TEST_ID" ]; then rec_args+=(--test-id "$TEST_ID"); fi
   start recorder rbt_driver recorder "${rec_args[@]}" "${ROS[@]}"
 fi
+start estimator rbt_estimator estimator "${ROS[@]}" --params-file "$PARAMS"
+start driver rbt_driver driver "${ROS[@]}" --params-file "$PARAMS" --params-file "$DRIVER_PARAMS" \
+  -p "results_dir:=$OUT/results"
+
+# The plant starts last, once the consumers exist: while several Python nodes import and start at
+# once on a 2-core machine, a real-time plant started among them was starved for 250 ms and more
+# (sensor timeouts in the driver, missing blocks in the bag at start-up).
+consumers="estimator,driver"
+if [ "$RECORDER" = 1 ]; then consumers="$consumers,recorder"; fi
+if ! "$RBT_ROOT/scripts/ros2run.sh" rbt_driver session --wait-ready --nodes-only --ns "$NS" --expect "$consumers" \
+    --ready-timeout-s "$READY_TIMEOUT" >"$LOGS/wait_consumers.log" 2>&1; then
+  echo "[launch_cell] the nodes did not start (see $LOGS/wait_consumers.log)" >&2
+  cat "$LOGS/wait_consumers.log" >&2
+  stop_all || true
+  exit 1
+fi
 PLANT_ARGS=(-p "params_file:=$PARAMS" -p "scenario:=$SCENARIO" -p "seed:=$SEED" -p "duration_s:=0.0"
             -p "motor_enabled_at_start:=false" -p "use_scenario_brake:=false" -p "real_time_factor:=1.0")
 case "$PLANT" in
@@ -113,9 +129,6 @@ case "$PLANT" in
   session) start plant rbt_driver session_plant "${ROS[@]}" -r __node:=sim_plant "${PLANT_ARGS[@]}" ;;
   none) ;;
 esac
-start estimator rbt_estimator estimator "${ROS[@]}" --params-file "$PARAMS"
-start driver rbt_driver driver "${ROS[@]}" --params-file "$PARAMS" --params-file "$DRIVER_PARAMS" \
-  -p "results_dir:=$OUT/results"
 
 expect="estimator,driver"
 if [ "$PLANT" != none ]; then expect="plant,$expect"; fi

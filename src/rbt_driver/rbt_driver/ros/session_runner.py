@@ -67,13 +67,18 @@ class Runner:
         print(line, flush=True)
 
     # ------------------------------------------------------------------ readiness
-    def wait_ready(self, expect: list[str], timeout_s: float) -> None:
+    def wait_ready(self, expect: list[str], timeout_s: float, nodes_only: bool = False) -> None:
         c = self.cell
         names = [NODE_NAMES[e] for e in expect]
 
         def nodes_up() -> bool:
             have = {n for n, ns in self.node.get_node_names_and_namespaces() if ns == self.ns}
             return all(n in have for n in names)
+
+        if nodes_only:
+            c.wait(nodes_up, timeout_s, "nodes " + ", ".join(names))
+            self.say(f"nodes up: {', '.join(names)} in {self.ns}")
+            return
 
         def recorder_subscribed() -> bool:
             if "recorder" not in expect:
@@ -339,6 +344,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--expect", default="plant,estimator,driver,recorder",
                    help="comma-separated nodes to wait for: plant, estimator, driver, recorder")
     p.add_argument("--ready-timeout-s", type=float, default=60.0, help="[s] longest wait for the graph")
+    p.add_argument("--nodes-only", action="store_true",
+                   help="with --wait-ready: only wait until the --expect nodes exist (no data checks)")
     p.add_argument("--out", type=Path, help="folder for session_summary.json / .txt")
     p.add_argument("--plan", type=Path, default=None, help="session plan YAML (default: the shipped one)")
     p.add_argument("--check-bag", type=Path, default=None, metavar="BAG",
@@ -372,7 +379,7 @@ def main(argv: list[str] | None = None) -> int:
     calibration: dict[str, Any] | None = None
     error = ""
     try:
-        runner.wait_ready(expect, args.ready_timeout_s)
+        runner.wait_ready(expect, args.ready_timeout_s, nodes_only=args.wait_ready and args.nodes_only)
         if plan is None:
             return 0
         runner.clear_startup_fault()
