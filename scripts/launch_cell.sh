@@ -56,9 +56,16 @@ fi
 # this cell left behind, even after launch_cell.sh itself was SIGKILLed (nodes have own sessions)
 export RBT_CELL_OUT="$OUT"
 names=() pids=()
+# CPU priority (nice): the plant stands in for hardware (a DAQ is not starved by the PC's other
+# work) and the driver holds the interlocks, so both run before the estimator and the recorder.
+# On 2 cores a plant started at normal priority was seen to stall up to 720 ms while the other
+# nodes started. Negative nice needs root or CAP_SYS_NICE; without it the nodes run at normal priority.
+declare -A NICE=([plant]=-10 [driver]=-5)
 start() {  # start NAME PKG EXE ARGS...: own session (process group), log per node
   local name=$1; shift
-  setsid "$RBT_ROOT/scripts/ros2run.sh" "$@" >"$LOGS/$name.log" 2>&1 </dev/null &
+  local prio=()
+  if [ -n "${NICE[$name]:-}" ] && nice -n "${NICE[$name]}" true 2>/dev/null; then prio=(nice -n "${NICE[$name]}"); fi
+  setsid "${prio[@]}" "$RBT_ROOT/scripts/ros2run.sh" "$@" >"$LOGS/$name.log" 2>&1 </dev/null &
   names+=("$name"); pids+=("$!")
   echo "[launch_cell] started $name (pid $!), log $LOGS/$name.log"
 }
