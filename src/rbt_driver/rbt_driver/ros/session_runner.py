@@ -71,9 +71,17 @@ class Runner:
         c = self.cell
         names = [NODE_NAMES[e] for e in expect]
 
+        seen: set[tuple[str, str]] = set()
+
         def nodes_up() -> bool:
-            have = {n for n, ns in self.node.get_node_names_and_namespaces() if ns == self.ns}
+            graph = set(self.node.get_node_names_and_namespaces())
+            seen.clear()
+            seen.update(graph)
+            have = {n for n, ns in graph if ns == self.ns}
             return all(n in have for n in names)
+
+        def graph_report() -> str:
+            return "nodes in the graph: " + (", ".join(f"{ns.rstrip('/')}/{n}" for n, ns in sorted(seen)) or "none")
 
         if nodes_only:
             c.wait(nodes_up, timeout_s, "nodes " + ", ".join(names))
@@ -97,7 +105,10 @@ class Runner:
                            ("the wheel switch", self._switch_reported),
                            ("sensor and estimate publishers", flowing),
                            ("the recorder on every cell topic", recorder_subscribed)):
-            c.wait(pred, max(0.1, deadline - time.monotonic()), what)
+            try:
+                c.wait(pred, max(0.1, deadline - time.monotonic()), what)
+            except CellError as exc:  # say what the graph held, for the diagnosis
+                raise CellError(f"{exc}; {graph_report()}") from exc
         self.say(f"graph ready: {', '.join(names)} in {self.ns}; cell {c.describe()}")
 
     def _switch_reported(self) -> bool:
