@@ -14,7 +14,7 @@ status=0
 echo "[test] ruff"
 ruff check src tests benchmarks scripts conftest.py || status=1
 echo "[test] mypy"
-mypy src/rbt_bag/rbt_bag src/rbt_sim_plant/rbt_sim_plant src/rbt_estimator/rbt_estimator \
+mypy src/rbt_common/rbt_common src/rbt_bag/rbt_bag src/rbt_sim_plant/rbt_sim_plant src/rbt_estimator/rbt_estimator \
   src/rbt_driver/rbt_driver src/rbt_tools/rbt_tools || status=1
 
 echo "[test] pytest (ROS_DOMAIN_ID=$ROS_DOMAIN_ID, discovery $ROS_AUTOMATIC_DISCOVERY_RANGE)"

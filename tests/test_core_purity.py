@@ -1,4 +1,5 @@
-"""House style: every ROS-free module (each package's core/, and rbt_bag) imports without rclpy or message types."""
+"""House style: every ROS-free module (each package's core/, rbt_bag, rbt_common, the fitter) imports without
+rclpy or message types."""
 
 from __future__ import annotations
 
@@ -15,7 +16,8 @@ def _pure_modules() -> list[str]:
     modules = []
     for pkg_dir in sorted(p for p in SRC.glob("rbt_*") if (p / p.name).is_dir()):
         root = pkg_dir / pkg_dir.name
-        files = root.rglob("*.py") if pkg_dir.name == "rbt_bag" else (root / "core").rglob("*.py")
+        whole = pkg_dir.name in ("rbt_bag", "rbt_common")
+        files = root.rglob("*.py") if whole else [*(root / "core").rglob("*.py"), *(root / "fit").rglob("*.py")]
         for path in sorted(files):
             parts = list(path.relative_to(pkg_dir).with_suffix("").parts)
             if parts[-1] == "__init__":
@@ -26,7 +28,9 @@ def _pure_modules() -> list[str]:
 
 def test_there_are_pure_modules() -> None:
     # guards the glob: the cores exist, so finding none means the discovery is broken
-    assert any(m.startswith("rbt_bag") for m in _pure_modules())
+    mods = _pure_modules()
+    assert any(m.startswith("rbt_bag") for m in mods)
+    assert "rbt_common.tire" in mods and "rbt_common.cell" in mods
     assert any(".core" in m for m in _pure_modules())
 
 

@@ -8,6 +8,8 @@
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>rbt_common</exec_depend>
+  <exec_depend>rbt_tools</exec_depend>
   <exec_depend>rbt_msgs</exec_depend>
   <exec_depend>rbt_bag</exec_depend>
   <exec_depend>std_msgs</exec_depend>

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+from rbt_common.errors import TirFormatError
 from rbt_estimator.core.errors import EstimatorError
+
+__all__ = ["BagContentError", "FitError", "RuleSetError", "TirFormatError"]
 
 
 class FitError(EstimatorError):
@@ -15,7 +18,3 @@ class BagContentError(EstimatorError):
 
 class RuleSetError(EstimatorError, ValueError):
     """A verdict rule set is invalid; the message names the field, the value and the allowed range."""
-
-
-class TirFormatError(EstimatorError, ValueError):
-    """A .tir property file cannot be read."""

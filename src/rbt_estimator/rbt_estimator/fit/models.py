@@ -1,6 +1,6 @@
 """Tire models fitted to mu-slip points, with the simulator's curve functions.
 
-Every model evaluates ``rbt_sim_plant.core.tire.mu(slip, params, N)`` with a parameter dataclass
+Every model evaluates ``rbt_common.tire.mu(slip, params, N)`` with a parameter dataclass
 of that module (house style: one implementation of each curve, shared by simulator and fitter).
 The fit is on the tire-surface friction coefficient ``mu_tire = Fx / N`` (model-notes item 9).
 
@@ -36,7 +36,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
-from rbt_sim_plant.core.tire import (
+from rbt_common.tire import (
     BrushParams,
     BurckhardtParams,
     JulienParams,

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-from rbt_sim_plant.core.tire import TireModelParams, mu
+from rbt_common.tire import TireModelParams, mu
 
 from rbt_estimator.core.config import EstimatorConfig, load_config
 from rbt_estimator.core.estimator import inertia_samples, reestimate, run_batch

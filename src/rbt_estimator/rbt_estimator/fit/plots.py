@@ -12,7 +12,7 @@ import matplotlib as mpl
 mpl.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
-from rbt_sim_plant.core.tire import TireModelParams, mu
+from rbt_common.tire import TireModelParams, mu
 
 from rbt_estimator.fit import models as M
 from rbt_estimator.fit.pipeline import StationRun

@@ -225,7 +225,7 @@ def build_report(outcomes: list[BagOutcome], options: FitOptions, out_dir: Path,
         for t in tests:
             mf = t["fits"].get("magic_formula")
             if mf is not None:
-                from rbt_sim_plant.core.tire import MagicFormulaParams
+                from rbt_common.tire import MagicFormulaParams
 
                 p = {k: v for k, v in mf["params"].items() if k in MagicFormulaParams.__dataclass_fields__}
                 t["tir_file"] = _write_tir_params(out_dir, t["id"], MagicFormulaParams(**p), [t["id"]])
@@ -286,14 +286,14 @@ def _top_calibration(calibs: list[dict[str, Any]], tests: list[dict[str, Any]]) 
 
 
 def _write_tir(out_dir: Path, ident: str, f: M.FitResult, tests: list[str]) -> str:
-    from rbt_sim_plant.core.tire import MagicFormulaParams
+    from rbt_common.tire import MagicFormulaParams
 
     assert isinstance(f.params, MagicFormulaParams)
     return _write_tir_params(out_dir, ident, f.params, tests)
 
 
 def _write_tir_params(out_dir: Path, ident: str, p: Any, tests: list[str]) -> str:
-    from rbt_estimator.fit.tir import write_tir
+    from rbt_common.tir import write_tir
 
     path = write_tir(out_dir / f"{_safe(ident)}_magic_formula.tir", p, title=f"rbt fit {ident}",
                      source=f"tests {', '.join(tests)}")

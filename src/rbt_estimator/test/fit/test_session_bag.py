@@ -140,7 +140,7 @@ def test_truth_curve_from_the_bags_own_parameters(tmp_path: Path) -> None:
 
 def test_truth_curve_source_fallbacks(tmp_path: Path) -> None:
     from rbt_estimator.fit.pipeline import true_tire_for
-    from rbt_sim_plant.core.tire import JulienParams
+    from rbt_common.tire import JulienParams
 
     text = PARAMS.read_text()
     tire, src = true_tire_for({}, PARAMS)

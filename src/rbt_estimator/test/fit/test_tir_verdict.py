@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from rbt_estimator.fit import verdict as V  # noqa: N812
 from rbt_estimator.fit.errors import RuleSetError, TirFormatError
-from rbt_estimator.fit.tir import parse_tir, read_tir, write_tir
-from rbt_sim_plant.core.tire import MagicFormulaParams, mu
+from rbt_common.tir import parse_tir, read_tir, write_tir
+from rbt_common.tire import MagicFormulaParams, mu
 
 N = 5350.4
 

@@ -2,22 +2,13 @@
 
 from __future__ import annotations
 
+from rbt_common.errors import ConfigError, ParameterError
+
+__all__ = ["ConfigError", "ParameterError", "PlantError", "ScenarioError", "SimulationError"]
+
 
 class PlantError(Exception):
     """Base class of every error raised by rbt_sim_plant.core."""
-
-
-class ParameterError(PlantError, ValueError):
-    """A parameter is missing, of the wrong type or outside its allowed range.
-
-    The message always names the field (dotted path), the offending value and what is allowed.
-    """
-
-    def __init__(self, field: str, value: object, allowed: str) -> None:
-        self.field = field
-        self.value = value
-        self.allowed = allowed
-        super().__init__(f"{field} = {value!r}: {allowed}")
 
 
 class ScenarioError(PlantError, ValueError):

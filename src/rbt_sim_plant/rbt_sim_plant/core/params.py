@@ -26,9 +26,9 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+from rbt_common.tire import JulienParams, TireModelParams, tire_params_from_dict
 
 from rbt_sim_plant.core.errors import ParameterError
-from rbt_sim_plant.core.tire import JulienParams, TireModelParams, tire_params_from_dict
 
 #: libyaml's safe loader when PyYAML was built with it (same safe constructors, ~10x faster)
 _YAML_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
@@ -359,8 +359,7 @@ class PlantParams:
     def peak_mu(self) -> float:
         """Peak tire-surface friction coefficient of the configured tire curve (numerically)."""
         import numpy as np  # local: keeps module import light
-
-        from rbt_sim_plant.core.tire import mu
+        from rbt_common.tire import mu
 
         s = np.linspace(0.0, 1.0, 20001)
         return float(np.max(mu(s, self.tire.curve, self.normal_force_n)))

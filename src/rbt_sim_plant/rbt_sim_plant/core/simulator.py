@@ -50,12 +50,12 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
+from rbt_common.tire import TireModelParams, force_n
 
 from rbt_sim_plant.core.errors import SimulationError
 from rbt_sim_plant.core.params import PlantParams
 from rbt_sim_plant.core.scenario import Scenario
 from rbt_sim_plant.core.sensors import Encoder, LoadCell
-from rbt_sim_plant.core.tire import TireModelParams, force_n
 
 __all__ = ["PlantSimulator", "SampleBlock", "SimResult", "concat_blocks", "simulate"]
 

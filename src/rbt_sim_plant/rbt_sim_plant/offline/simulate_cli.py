@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from rbt_sim_plant.core.errors import PlantError, SimulationError
+from rbt_sim_plant.core.errors import ConfigError, PlantError, SimulationError
 from rbt_sim_plant.core.params import PlantParams, load_params
 from rbt_sim_plant.core.scenario import Scenario, load_scenario
 from rbt_sim_plant.core.simulator import PlantSimulator, SampleBlock
@@ -224,7 +224,7 @@ def main(argv: list[str] | None = None) -> int:
             return 2
         counts = write_bag(params, scenario, args.out, args.seed, namespace=args.namespace,
                            time_offset_ns=args.time_offset_ns, with_truth=not args.no_truth)
-    except PlantError as exc:
+    except (PlantError, ConfigError) as exc:
         print(f"simulate: {exc}", file=sys.stderr)
         return 2
     except Exception as exc:

@@ -7,9 +7,9 @@ from pathlib import Path
 
 import pytest
 import yaml
+from rbt_common.tire import JulienParams, MagicFormulaParams
 from rbt_sim_plant.core.errors import ParameterError
 from rbt_sim_plant.core.params import PlantParams, load_params, params_from_dict
-from rbt_sim_plant.core.tire import JulienParams, MagicFormulaParams
 
 CONFIG = Path(__file__).resolve().parents[2] / "config" / "paper_table1.yaml"
 

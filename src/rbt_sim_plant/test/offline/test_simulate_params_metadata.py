@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 import yaml
+from rbt_common.tire import BrushParams, BurckhardtParams, JulienParams, MagicFormulaParams
 from rbt_sim_plant.core.params import load_params, params_from_dict, ros_parameters_section
-from rbt_sim_plant.core.tire import BrushParams, BurckhardtParams, JulienParams, MagicFormulaParams
 from rbt_sim_plant.offline.simulate_cli import PARAMS_YAML_KEY, default_params_file, main, params_yaml
 
 rbt_bag = pytest.importorskip("rbt_bag.reader")

@@ -15,9 +15,8 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-from rbt_sim_plant.core.tire import MagicFormulaParams
-
-from rbt_estimator.fit.errors import TirFormatError
+from rbt_common.errors import TirFormatError
+from rbt_common.tire import MagicFormulaParams
 
 LONGITUDINAL_KEYS = ("PCX1", "PDX1", "PDX2", "PDX3", "PEX1", "PEX2", "PEX3", "PEX4", "PKX1", "PKX2", "PKX3",
                      "PHX1", "PHX2", "PVX1", "PVX2")

@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from rbt_sim_plant.core import tire
-from rbt_sim_plant.core.errors import ParameterError
+from rbt_common.errors import ParameterError
+
+from rbt_common import tire
 
 W_N = 4675.0
 BETA_RAD = math.radians(58.2)

@@ -39,7 +39,7 @@ from typing import Any, TypeAlias
 import numpy as np
 import numpy.typing as npt
 
-from rbt_sim_plant.core.errors import ParameterError
+from rbt_common.errors import ParameterError
 
 FloatArray: TypeAlias = npt.NDArray[np.float64]
 ArrayLike: TypeAlias = npt.ArrayLike

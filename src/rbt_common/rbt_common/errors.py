@@ -1,0 +1,21 @@
+"""Typed exceptions shared by every configuration of rbt (ROS-free)."""
+
+from __future__ import annotations
+
+
+class ConfigError(ValueError):
+    """A configuration is invalid: the message names the key, the value and what is allowed."""
+
+
+class ParameterError(ConfigError):
+    """One parameter is missing, of the wrong type or outside its allowed range."""
+
+    def __init__(self, field: str, value: object, allowed: str) -> None:
+        self.field = field
+        self.value = value
+        self.allowed = allowed
+        super().__init__(f"{field} = {value!r}: {allowed}")
+
+
+class TirFormatError(ConfigError):
+    """A TNO .tir property file cannot be read."""

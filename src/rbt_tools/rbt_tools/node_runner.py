@@ -1,0 +1,82 @@
+"""One ``main()`` shape for every rbt node (house style: init, spin, clean stop, shut down).
+
+``run_node(name, build)`` initialises rclpy, builds the node, spins it and returns the exit code:
+
+- 0 on SIGINT/SIGTERM (rclpy raises ``KeyboardInterrupt`` or ``ExternalShutdownException``), and
+  when an exception escapes ``spin`` *after* the context was shut down by the signal (a timer or
+  subscription callback that was inside ``publish()`` when the signal came: a clean stop, not a
+  failure; while the context is still ok the exception is re-raised);
+- 2 when building the node raised one of ``config_errors`` or rclpy's ``ParameterException``
+  (bad parameters: the message is printed, nothing is spun).
+
+``own_signals=True`` installs SIGINT/SIGTERM handlers that raise ``KeyboardInterrupt`` instead of
+rclpy's, so the context is still up in ``on_exit`` (the driver latches "motor off" there).
+``on_exit(node)`` runs once after spinning stopped, before the node is destroyed; what it raises
+is printed, never hides the exit. Public rclpy API only.
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+from collections.abc import Callable, Sequence
+from types import FrameType
+from typing import TypeVar
+
+import rclpy
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+
+N = TypeVar("N", bound=Node)
+
+__all__ = ["run_node"]
+
+
+def _interrupt(signum: int, frame: FrameType | None) -> None:
+    raise KeyboardInterrupt
+
+
+def run_node(name: str, build: Callable[[], N], *, args: Sequence[str] | None = None,
+             spin: Callable[[N], None] | None = None, on_exit: Callable[[N], None] | None = None,
+             own_signals: bool = False,
+             config_errors: tuple[type[BaseException], ...] = ()) -> int:
+    """Run one node until a signal or the end of ``spin``; return the process exit code."""
+    init_args = list(args) if args is not None else None
+    if own_signals:
+        rclpy.init(args=init_args, signal_handler_options=SignalHandlerOptions.NO)
+        signal.signal(signal.SIGINT, _interrupt)
+        signal.signal(signal.SIGTERM, _interrupt)
+    else:
+        rclpy.init(args=init_args)
+    node: N | None = None
+    code = 0
+    caught: tuple[type[BaseException], ...] = (*config_errors, ParameterException)
+    try:
+        node = build()
+        (spin or rclpy.spin)(node)
+    except caught as exc:
+        if node is not None:  # raised while spinning: not a start-up parameter error
+            raise
+        print(f"{name}: invalid parameters: {exc}", file=sys.stderr, flush=True)
+        code = 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except Exception:
+        if rclpy.ok():
+            raise
+        # the signal shut the context down while a callback was publishing: a clean stop
+    finally:
+        if own_signals:
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+            signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        if node is not None:
+            if on_exit is not None:
+                try:
+                    on_exit(node)
+                except Exception as exc:  # the context may be gone: report, still exit cleanly
+                    print(f"[{name}] at exit: {exc}", file=sys.stderr, flush=True)
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
