@@ -1,6 +1,8 @@
 """Install script of rbt_common (ament_python)."""
 
 
+from glob import glob
+
 from setuptools import find_packages, setup
 
 package_name = "rbt_common"
@@ -13,6 +15,7 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
+        ("share/" + package_name + "/config/cells", glob("config/cells/*.yaml")),
 
     ],
     install_requires=["setuptools"],
