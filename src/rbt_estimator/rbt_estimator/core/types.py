@@ -104,6 +104,9 @@ class MotorEvent:
     enabled: bool
 
 
+Block = SpeedBlock | ForceBlock | PresenceSample | MotorEvent  # an input of the estimator
+
+
 @dataclass(frozen=True)
 class EstimateBlock:
     """Estimator output for consecutive samples of the estimator grid (the roller's)."""

@@ -1,0 +1,65 @@
+"""Merging of contiguous input blocks (the batch path ingests each stream's runs at once)."""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Iterable
+
+import numpy as np
+
+from rbt_estimator.core.align import NS_PER_S
+from rbt_estimator.core.types import Block, ForceBlock, SpeedBlock
+
+
+def merge_contiguous(blocks: Iterable[Block]) -> list[Block]:
+    """Per stream, merge runs of blocks that continue each other exactly (index and stamp).
+
+    Output order: wheel-switch samples, then each stream (in order of first appearance) run by
+    run. The contiguity test is vectorised over the blocks of a stream (a bag holds ~100 blocks
+    per second per stream)."""
+    other: list[Block] = []
+    streams: dict[str, list[SpeedBlock | ForceBlock]] = {}
+    meta: dict[str, list[tuple[int, int, int, float, int]]] = {}
+    for b in blocks:
+        if isinstance(b, SpeedBlock):
+            nb, name, cpr_b = len(b.omega_rad_s), b.sensor, b.counts_per_rev
+        elif isinstance(b, ForceBlock):
+            nb, name, cpr_b = len(b.force_n), "force", 0
+        else:
+            other.append(b)
+            continue
+        if nb:
+            if name not in streams:
+                streams[name], meta[name] = [], []
+            streams[name].append(b)
+            meta[name].append((nb, b.first_index, b.stamp_ns, b.sample_period_s, cpr_b))
+    out: list[Block] = list(other)
+    for name, lst in streams.items():
+        speed = name != "force"
+        m = meta[name]
+        n = np.array([t[0] for t in m], dtype=np.int64)
+        first = np.array([t[1] for t in m], dtype=np.int64)
+        stamp = np.array([t[2] for t in m], dtype=np.int64)
+        period = np.array([t[3] for t in m], dtype=np.float64)
+        cpr = np.array([t[4] for t in m], dtype=np.int64)
+        # same rule as a block-by-block check: same key, index and stamp continue the previous block
+        # (the expected stamp is rounded half to even like Python's round)
+        expect = stamp[:-1] + np.rint((n[:-1] * period[:-1]) * NS_PER_S).astype(np.int64)
+        cont = ((period[1:] == period[:-1]) & (cpr[1:] == cpr[:-1]) & (first[1:] == first[:-1] + n[:-1])
+                & (stamp[1:] == expect))
+        starts = [0, *(np.flatnonzero(~cont) + 1).tolist(), len(lst)]
+        for s0, s1 in itertools.pairwise(starts):
+            g0 = lst[s0]
+            if s1 - s0 == 1:
+                out.append(g0)
+            elif speed:
+                sb = [x for x in lst[s0:s1] if isinstance(x, SpeedBlock)]
+                assert isinstance(g0, SpeedBlock)
+                out.append(SpeedBlock(g0.sensor, g0.stamp_ns, g0.first_index, g0.sample_period_s,
+                                      np.concatenate([x.omega_rad_s for x in sb]),
+                                      np.concatenate([x.count for x in sb]).astype(np.int64), g0.counts_per_rev))
+            else:
+                fb = [x for x in lst[s0:s1] if isinstance(x, ForceBlock)]
+                out.append(ForceBlock(g0.stamp_ns, g0.first_index, g0.sample_period_s,
+                                      np.concatenate([x.force_n for x in fb]), fb[0].range_min_n, fb[0].range_max_n))
+    return out
