@@ -12,7 +12,7 @@ from typing import Any
 from rbt_estimator.core.errors import CalibrationFileError
 from rbt_estimator.core.types import CalibrationRecord
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: load-cell noise and the drive characteristic
 
 
 def _encode(v: Any) -> Any:

@@ -164,6 +164,26 @@ class CalibrationRecord:
     tester_configuration: str
     load_cell_offset_n: float = 0.0
     viscous_coefficient_nm_s_rad: float = 0.0
+    # identified from the same no-wheel run (core/drive.py); NaN = not identified
+    load_cell_sigma_n: float = math.nan  # load-cell noise, 1 sigma
+    drive_free_accel_rad_s2: float = math.nan  # a0 of alpha_free(omega) = a0 - a1*omega (drive alone)
+    drive_free_accel_slope_1_s: float = math.nan  # a1
+    drive_free_accel_slope_stddev_1_s: float = math.nan
+    drive_no_load_speed_rad_s: float = math.nan  # omega where alpha_free = 0
+    # identified from braking data (a no-wheel run cannot identify it: docs/estimator.md)
+    drive_inertia_kg_m2: float = math.nan
+    drive_inertia_stddev_kg_m2: float = math.nan
+    drive_inertia_source: str = ""
+
+    @property
+    def drive_torque_slope_nm_s_rad(self) -> float:
+        """b = (J_d + Jc)*a1 [N m s/rad] at the roller (NaN until J_d is identified)."""
+        return (self.drive_inertia_kg_m2 + self.inertia_jc_kg_m2) * self.drive_free_accel_slope_1_s
+
+    @property
+    def drive_stall_torque_nm(self) -> float:
+        """T0 = (J_d + Jc)*a0 [N m] at the roller (NaN until J_d is identified)."""
+        return (self.drive_inertia_kg_m2 + self.inertia_jc_kg_m2) * self.drive_free_accel_rad_s2
 
     @staticmethod
     def invalid(reason: str, stamp_ns: int, data_source: str, tester_configuration: str,

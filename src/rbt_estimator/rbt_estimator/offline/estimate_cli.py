@@ -12,7 +12,13 @@ Jc: from `--calibration FILE` (a record saved by the node or by this tool with
 `--save-calibration`), else identified on the no-wheel data of `--calibration-bag`, else on the
 no-wheel data of IN_BAG. When Jc cannot be identified the reason is printed, the calibration
 message says it (valid = false) and the corrected values are NaN (flag NOT_CALIBRATED).
-Exit codes: 0 done, 1 bad input (unreadable bag, missing sensor topics), 2 usage.
+The cell configuration (geometry, sensors, wheel load: rbt_common.cell) comes from `--cell FILE`,
+else from the one IN_BAG records (custom metadata ``rbt.cell_yaml``, written by the simulator and
+the recorder); without either the tool refuses: it never assumes the paper's tester. Nothing of
+the plant (inertias, motor, noise) is read: the calibration run identifies Jc, the load-cell zero
+and noise and the drive's free-acceleration line, and the braking data of IN_BAG (or of
+`--drive-bag`) the drive inertia (docs/estimator.md). The output bag keeps IN_BAG's custom metadata.
+Exit codes: 0 done, 1 bad input (unreadable bag, missing sensor topics, no cell configuration), 2 usage.
 """
 
 from __future__ import annotations
@@ -21,13 +27,15 @@ import argparse
 import math
 import sys
 from collections.abc import Iterator
-from pathlib import Path
 from typing import Any
 
-from rbt_estimator.core.config import EstimatorConfig, load_config
+import yaml
+from rbt_common.errors import ConfigError
+
+from rbt_estimator.core.calibration import calibrate_run, identify_drive, with_calibration
+from rbt_estimator.core.config import EstimatorConfig, config_from_mapping, load_config
 from rbt_estimator.core.errors import EstimatorError, InputError
-from rbt_estimator.core.estimator import inertia_samples, reestimate, run_batch, split_blocks
-from rbt_estimator.core.inertia import calibrate
+from rbt_estimator.core.estimator import reestimate, run_batch, split_blocks
 from rbt_estimator.core.store import load_calibration, save_calibration
 from rbt_estimator.core.types import IDLER, ROLLER, CalibrationRecord, EstimateBlock, MotorEvent
 from rbt_estimator.ros import convert
@@ -43,18 +51,31 @@ _SENSOR_SUFFIXES = {TOPIC_ROLLER: ROLLER, TOPIC_IDLER: IDLER, TOPIC_FORCE: "forc
                     TOPIC_MOTOR: "motor"}
 
 
-def default_params_file() -> Path | None:
-    """The shipped paper_table1.yaml (installed share/ of rbt_sim_plant, else the source tree)."""
-    try:
-        from ament_index_python.packages import get_package_share_directory
+#: custom-metadata key of the cell configuration a bag records (ROS parameter YAML)
+CELL_YAML_KEY = "rbt.cell_yaml"
 
-        p = Path(get_package_share_directory("rbt_sim_plant")) / "config/paper_table1.yaml"
-        if p.exists():
-            return p
-    except Exception:
-        pass
-    p = Path(__file__).resolve().parents[3] / "rbt_sim_plant/config/paper_table1.yaml"
-    return p if p.exists() else None
+
+def bag_custom_data(path: str) -> dict[str, str]:
+    """The bag's custom metadata (empty when it has none)."""
+    from rbt_bag.reader import open_bag
+
+    with open_bag(path) as bag:
+        return dict(bag.custom_data)
+
+
+def resolve_cell(cell_file: str | None, bag_path: str) -> tuple[EstimatorConfig, str]:
+    """The estimator configuration from ``--cell`` or the bag's recorded cell configuration."""
+    if cell_file:
+        return load_config(cell_file), cell_file
+    text = bag_custom_data(bag_path).get(CELL_YAML_KEY)
+    if not text:
+        raise InputError(f"{bag_path} records no cell configuration ({CELL_YAML_KEY}) and no --cell FILE was "
+                         "given: the tester's geometry and sensors are needed (see docs/interfaces.md, "
+                         "cell configuration); the paper's tester is never assumed")
+    tree = yaml.safe_load(text)
+    if not isinstance(tree, dict):
+        raise InputError(f"{bag_path}: {CELL_YAML_KEY} does not hold a mapping")
+    return config_from_mapping(tree), f"{bag_path} ({CELL_YAML_KEY})"
 
 
 def _topic_kind(name: str) -> str | None:
@@ -107,7 +128,16 @@ def run_bag(path: str, config: EstimatorConfig) -> tuple[list[EstimateBlock], in
 
 def identify(blocks: list[EstimateBlock], config: EstimatorConfig, source: str) -> CalibrationRecord:
     stamp = blocks[0].stamp_ns if blocks else 0
-    return calibrate(inertia_samples(blocks, config), config, stamp, source)
+    return calibrate_run(blocks, config, stamp, source)
+
+
+def read_inputs(path: str) -> list[Any]:
+    """The input blocks of a bag (sensor blocks, motor events, presence)."""
+    from rbt_bag.reader import open_bag
+
+    with open_bag(path) as bag:
+        _check_topics(bag, path)
+        return list(_blocks(bag))
 
 
 def _namespace_of(bag: Any) -> str:
@@ -134,7 +164,8 @@ def write_output(in_path: str, out_path: str, blocks: list[EstimateBlock], recor
         est_topic, cal_topic = ns + TOPIC_ESTIMATE, ns + TOPIC_CALIBRATION
         if est_topic in bag.topics() or cal_topic in bag.topics():
             raise InputError(f"{in_path} already holds {est_topic} or {cal_topic}: give a bag without them")
-        writer = BagWriter(out_path)
+        # the input's custom metadata (cell configuration, plant record of a simulation, ...) is carried over
+        writer = BagWriter(out_path, custom_metadata=dict(bag.custom_data))
         try:
             for name, info in bag.topics().items():
                 writer.add_topic(name, info.msgtype, qos=info.offered_qos_profiles or None, msgdef=info.msgdef)
@@ -183,7 +214,10 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--calibration-bag", metavar="BAG", help="identify Jc on the no-wheel spin-up in this bag")
     g.add_argument("--calibration", metavar="FILE", help="use this calibration record (JSON)")
     p.add_argument("--causal", action="store_true", help="the live node's causal outputs (default: zero-phase)")
-    p.add_argument("--params", metavar="FILE", help="ROS parameter YAML of the tester (default: paper_table1.yaml)")
+    p.add_argument("--cell", metavar="FILE", help="cell configuration (parameter YAML with a `cell` section; "
+                   "default: the one IN_BAG records)")
+    p.add_argument("--drive-bag", metavar="BAG", help="identify the drive inertia on the braking data of this bag "
+                   "(default: IN_BAG's own)")
     p.add_argument("--save-calibration", metavar="FILE", help="also write the calibration record used (JSON)")
     return p
 
@@ -191,8 +225,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        params = args.params or default_params_file()
-        config = load_config(params) if params else EstimatorConfig()
+        config, cell_source = resolve_cell(args.cell, args.in_bag)
         blocks, block_size, n_motor = run_bag(args.in_bag, config)
         if not blocks:
             raise InputError(f"{args.in_bag}: no roller samples to estimate from")
@@ -206,13 +239,23 @@ def main(argv: list[str] | None = None) -> int:
         else:
             record = identify(blocks, config, str(args.in_bag))
         jc = record.inertia_jc_kg_m2 if record.valid else math.nan
+        drive_note = ""
         if not record.valid:
             print(f"estimate: Jc not identified, corrected values are NaN: {record.message}", file=sys.stderr)
-        out_blocks = split_blocks(reestimate(config, blocks, jc, zero_phase=not args.causal), block_size)
+        elif not math.isfinite(record.drive_inertia_kg_m2):
+            drive_src = args.drive_bag or args.in_bag
+            try:
+                record = identify_drive(record, config, read_inputs(drive_src), str(drive_src))
+            except EstimatorError as exc:
+                drive_note = f"; drive inertia not identified ({exc}): kinematic filter"
+        filt = with_calibration(config, record)
+        if filt is not config:
+            blocks, _, _ = run_bag(args.in_bag, filt)
+        out_blocks = split_blocks(reestimate(filt, blocks, jc, zero_phase=not args.causal), block_size)
         n = write_output(args.in_bag, args.out, out_blocks, record)
         if args.save_calibration:
             save_calibration(record, args.save_calibration)
-    except (EstimatorError, OSError) as exc:
+    except (EstimatorError, ConfigError, OSError) as exc:
         print(f"estimate: error: {exc}", file=sys.stderr)
         return 1
     except Exception as exc:
@@ -221,6 +264,10 @@ def main(argv: list[str] | None = None) -> int:
             print(f"estimate: error: {exc}", file=sys.stderr)
             return 1
         raise
+    if filt.use_drive_model:
+        drive_note = (f"; drive J_d = {record.drive_inertia_kg_m2:.4g} +- {record.drive_inertia_stddev_kg_m2:.2g} "
+                      f"kg m^2, slope {filt.drive_damping_nm_s_rad:.4g} N m s/rad")
+    print(f"estimate: cell configuration from {cell_source}{drive_note}", file=sys.stderr)
     mode = "causal" if args.causal else "zero-phase"
     jc_txt = f"Jc = {record.inertia_jc_kg_m2:.5f} +- {record.inertia_jc_stddev_kg_m2:.5f} kg m^2" if record.valid \
         else "Jc not identified"

@@ -81,7 +81,12 @@ def calibration_msg(rec: CalibrationRecord, classes: dict[str, Any]) -> Any:
         inertia_jc_stddev=float(rec.inertia_jc_stddev_kg_m2), sample_count=int(rec.sample_count),
         residual_rms=float(rec.residual_rms_nm), method=rec.method, valid=bool(rec.valid), message=rec.message,
         data_source=rec.data_source, tester_configuration=rec.tester_configuration,
-        load_cell_offset=float(rec.load_cell_offset_n), viscous_coefficient=float(rec.viscous_coefficient_nm_s_rad))
+        load_cell_offset=float(rec.load_cell_offset_n), viscous_coefficient=float(rec.viscous_coefficient_nm_s_rad),
+        load_cell_noise=float(rec.load_cell_sigma_n), drive_free_acceleration=float(rec.drive_free_accel_rad_s2),
+        drive_acceleration_slope=float(rec.drive_free_accel_slope_1_s),
+        drive_acceleration_slope_stddev=float(rec.drive_free_accel_slope_stddev_1_s),
+        drive_no_load_speed=float(rec.drive_no_load_speed_rad_s), drive_inertia=float(rec.drive_inertia_kg_m2),
+        drive_inertia_stddev=float(rec.drive_inertia_stddev_kg_m2), drive_inertia_source=rec.drive_inertia_source)
 
 
 def calibration_from_msg(msg: Any) -> CalibrationRecord:
@@ -92,4 +97,7 @@ def calibration_from_msg(msg: Any) -> CalibrationRecord:
     return CalibrationRecord(fl(msg.inertia_jc), fl(msg.inertia_jc_stddev), int(msg.sample_count),
                              fl(msg.residual_rms), str(msg.method), bool(msg.valid), str(msg.message),
                              stamp_ns(msg.stamp), str(msg.data_source), str(msg.tester_configuration),
-                             fl(msg.load_cell_offset), fl(msg.viscous_coefficient))
+                             fl(msg.load_cell_offset), fl(msg.viscous_coefficient), fl(msg.load_cell_noise),
+                             fl(msg.drive_free_acceleration), fl(msg.drive_acceleration_slope),
+                             fl(msg.drive_acceleration_slope_stddev), fl(msg.drive_no_load_speed),
+                             fl(msg.drive_inertia), fl(msg.drive_inertia_stddev), str(msg.drive_inertia_source))

@@ -12,13 +12,13 @@ Service     estimator/calibrate (rbt_msgs/srv/Calibrate): identify Jc on the buf
             (the last `duration` seconds, 0 = the whole buffer); a driver-signalled calibration run
             (cell/state CALIBRATING) is identified on the data stamped in the CALIBRATING interval
             (state stamps +- RUN_MARGIN_S) once the estimates cover it after the state left it.
-Parameters  the shared tester keys (tester.*, vehicle.*; read-only: motor.inertia_kg_m2,
-            tester.gear_ratio, sensors.load_cell.noise_sigma_n/range_min_n/range_max_n, from which
-            the drive inertia and the load-cell noise and range follow as in the offline tool) and
-            estimator.<field> for every EstimatorConfig field (units and ranges in the descriptors;
-            estimator.drive_inertia_kg_m2, load_cell_sigma_n, load_cell_range_n are unset unless
-            given, and then override the shared keys); calibration_file (JSON record, loaded at
-            start, written after each valid calibration); calibration_buffer_s.
+Parameters  cell.<key> for every key of the cell configuration (rbt_common.cell.CellConfig; read-only,
+            required: pass the cell file with --params-file), estimator.<field> for the tuning
+            (EstimatorTuning: units and ranges in the descriptors), calibration_file (JSON record,
+            loaded at start, written after each valid calibration and drive identification),
+            calibration_buffer_s. Nothing of the plant (inertias, motor law, noise) is a parameter:
+            the calibration run identifies Jc, the load-cell noise and the drive's free acceleration,
+            the braking data of each test (TESTING interval) the drive inertia (docs/estimator.md).
 All arithmetic is in the core (`rbt_estimator.core`); callbacks convert, step, publish.
 """
 
@@ -34,16 +34,19 @@ from typing import Any
 
 import numpy as np
 import rclpy
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+from rbt_common.cell import CellConfig, cell_from_tree
+from rbt_common.fields import FieldSpec
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from rbt_estimator.core.config import FIELD_SPECS, EstimatorConfig, config_from_mapping
+from rbt_estimator.core.calibration import calibrate_run, identify_drive, with_calibration
+from rbt_estimator.core.config import EstimatorConfig, EstimatorTuning, config_from_cell
 from rbt_estimator.core.errors import EstimatorError
-from rbt_estimator.core.estimator import Estimator, blocks_in_interval, inertia_samples
-from rbt_estimator.core.inertia import calibrate
+from rbt_estimator.core.estimator import Estimator, blocks_in_interval
 from rbt_estimator.core.store import load_calibration, save_calibration
 from rbt_estimator.core.types import IDLER, ROLLER, CalibrationRecord, EstimateBlock
 from rbt_estimator.ros import convert
@@ -59,28 +62,9 @@ RUN_MARGIN_S = 0.1
 RUN_WAIT_S = 2.0
 LOG_THROTTLE_S = 5.0
 
-# read-only shared keys the derived fields come from (as in config_from_mapping):
-# name -> (default = the paper's Table 1, unit, low, high, description)
-DERIVED_SOURCES: dict[str, tuple[float, str, float, float, str]] = {
-    "motor.inertia_kg_m2": (0.01, "kg m^2", 0.0, 1.0e3, "motor rotor + pinion inertia Jm (drive inertia Jm*G^2)"),
-    "tester.gear_ratio": (24.67, "-", 1e-3, 1.0e4, "gear ratio G motor : roller (drive inertia Jm*G^2)"),
-    "motor.paper.viscous_nm_s_rad": (0.1137, "N m s/rad", 0.0, 1.0e4,
-                                     "paper motor slope Cm (drive torque-speed slope Cm*G^2)"),
-    "sensors.load_cell.noise_sigma_n": (5.0, "N", 0.0, 1.0e4, "load-cell noise, 1 sigma (filter R; 0 keeps 5 N)"),
-    "sensors.load_cell.range_min_n": (-2500.0, "N", -1.0e7, 0.0, "load-cell range, lower end (saturation)"),
-    "sensors.load_cell.range_max_n": (2500.0, "N", 0.0, 1.0e7, "load-cell range, upper end (saturation)"),
-}
-# estimator fields derived from DERIVED_SOURCES unless estimator.<field> is given
-DERIVED_FIELDS = ("drive_inertia_kg_m2", "drive_damping_nm_s_rad", "load_cell_sigma_n", "load_cell_range_n")
-
-# shared keys of the tester parameter file -> config field
-SHARED = {
-    "tester.roller_radius_m": "roller_radius_m",
-    "tester.idler_radius_m": "idler_radius_m",
-    "tester.lever_arm_m": "lever_arm_m",
-    "tester.beta_rad": "beta_rad",
-    "vehicle.wheel_load_n": "wheel_load_n",
-}
+TESTING = 5  # rbt_msgs/msg/CellState.TESTING
+#: input blocks of one test kept for the drive identification (at 1 kHz, 10-sample blocks)
+TEST_INPUT_LIMIT_S = 60.0
 
 
 def _float_array(a: np.ndarray) -> array.array:
@@ -122,7 +106,11 @@ class EstimatorNode(Node):
             "calibration_buffer_s", 30.0, ParameterDescriptor(
                 description="[s] sensor history kept for a calibration request",
                 floating_point_range=[FloatingPointRange(from_value=1.0, to_value=600.0)])).value)
+        self.base_config = self.config  # the cell + tuning; self.config adds what calibrations identified
+        self._record: CalibrationRecord | None = None  # the valid record in use
         self.estimator = Estimator(self.config)
+        self._test_inputs: list[Any] | None = None  # input blocks of the open TESTING interval
+        self._test_inputs_s = 0.0
         self._history: deque[EstimateBlock] = deque()
         self._run_start_ns: int | None = None  # stamp of the open CALIBRATING interval
         # a closed CALIBRATING interval waiting for its data: (start ns, end ns, wall deadline)
@@ -148,54 +136,41 @@ class EstimatorNode(Node):
 
     # ------------------------------------------------------------------ parameters
     def _declare_config(self) -> EstimatorConfig:
-        default = EstimatorConfig()
-        tree: dict[str, Any] = {}
-        shared_fields = set(SHARED.values())
-        for key, name in SHARED.items():
-            spec = FIELD_SPECS[name]
-            v = self.declare_parameter(key, float(getattr(default, name)), self._descriptor(spec)).value
-            sect, leaf = key.split(".")
-            tree.setdefault(sect, {})[leaf] = v
-        for key, (dv, unit, low, high, text) in DERIVED_SOURCES.items():
-            v = self.declare_parameter(key, dv, ParameterDescriptor(
-                description=f"[{unit}] {text}", read_only=True,
-                floating_point_range=[FloatingPointRange(from_value=low, to_value=high)])).value
-            node = tree
-            *path, leaf = key.split(".")
-            for part in path:
-                node = node.setdefault(part, {})
-            node[leaf] = float(v)
-        tree.setdefault("motor", {})["model"] = str(self.declare_parameter("motor.model", "paper", ParameterDescriptor(
-            description="motor model of the tester (paper | kloss): the drive slope is derived only for 'paper'",
-            read_only=True)).value)
+        cell: dict[str, Any] = {}
+        for f in fields(CellConfig):
+            spec = f.metadata["spec"]
+            ptype = Parameter.Type.INTEGER if spec.integer else Parameter.Type.DOUBLE
+            desc = self._descriptor(spec)
+            desc.read_only = True
+            v = self.declare_parameter(f"cell.{f.name}", ptype, desc).value
+            if v is not None:
+                cell[f.name] = v
         est: dict[str, Any] = {}
-        for f in fields(EstimatorConfig):
-            if f.name in shared_fields:
-                continue
-            if f.name in DERIVED_FIELDS:  # optional: unset = from the shared keys above
-                spec = FIELD_SPECS[f.name]
-                opt = self.declare_parameter(f"estimator.{f.name}", None, ParameterDescriptor(
-                    dynamic_typing=True, description=f"[{spec.unit}] {spec.description}; unset: from the shared "
-                    f"keys ({', '.join(DERIVED_SOURCES)}); allowed [{spec.low:g}, {spec.high:g}]")).value
-                if opt is not None:
-                    est[f.name] = float(opt)
-                continue
+        default = EstimatorTuning()
+        for f in fields(EstimatorTuning):
             dv = getattr(default, f.name)
             if isinstance(dv, bool):
                 est[f.name] = bool(self.declare_parameter(f"estimator.{f.name}", dv).value)
             else:
                 est[f.name] = float(self.declare_parameter(f"estimator.{f.name}", float(dv),
-                                                           self._descriptor(FIELD_SPECS[f.name])).value)
-        tree["estimator"] = est
-        return config_from_mapping(tree)
+                                                           self._descriptor(f.metadata["spec"])).value)
+        self.cell = cell_from_tree({"cell": cell})  # ConfigError naming the missing keys
+        return config_from_cell(self.cell, EstimatorTuning(**est))
 
     @staticmethod
-    def _descriptor(spec: Any) -> ParameterDescriptor:
+    def _descriptor(spec: FieldSpec) -> ParameterDescriptor:
+        if spec.integer:
+            return ParameterDescriptor(description=f"[{spec.unit}] {spec.description}", integer_range=[
+                IntegerRange(from_value=int(spec.low), to_value=int(spec.high), step=1)])
         return ParameterDescriptor(description=f"[{spec.unit}] {spec.description}", floating_point_range=[
             FloatingPointRange(from_value=float(spec.low), to_value=float(spec.high))])
 
     # ------------------------------------------------------------------ callbacks
     def _feed(self, block: Any) -> None:
+        if self._test_inputs is not None and self._test_inputs_s < TEST_INPUT_LIMIT_S:
+            self._test_inputs.append(block)
+            if getattr(block, "sensor", None) == ROLLER:
+                self._test_inputs_s += len(block) * block.sample_period_s
         try:
             for est in self.estimator.step(block):
                 self._pub_est.publish(convert.estimate_msg(est, self._classes))
@@ -250,6 +225,11 @@ class EstimatorNode(Node):
         # the interval by the state messages' stamps (the controller's clock = the sensors'); an
         # unstamped message counts from the newest estimated sample
         stamp = convert.stamp_ns(msg.header.stamp) or self._latest_ns() or 0
+        if msg.state == TESTING and self._test_inputs is None:
+            self._test_inputs, self._test_inputs_s = [], 0.0
+        elif msg.state != TESTING and self._test_inputs is not None:
+            inputs, self._test_inputs = self._test_inputs, None
+            self._identify_drive(inputs)
         if msg.state == CALIBRATING and self._run_start_ns is None:
             self._finish_run(force=True)  # a previous run still waiting for data: identify it now
             self._run_start_ns = stamp
@@ -295,10 +275,14 @@ class EstimatorNode(Node):
         if not blocks:
             rec = CalibrationRecord.invalid(empty_reason, stamp, source, self.config.digest())
         else:
-            rec = calibrate(inertia_samples(blocks, self.config), self.config, stamp, source)
+            rec = calibrate_run(blocks, self.base_config, stamp, source)
         if rec.valid:
-            self.estimator.set_inertia(rec.inertia_jc_kg_m2)
-            self._jc_in_use = rec.inertia_jc_kg_m2
+            if self._record is not None and math.isfinite(self._record.drive_inertia_kg_m2):
+                # the drive inertia of an earlier test stays valid for the same drive
+                rec = replace(rec, drive_inertia_kg_m2=self._record.drive_inertia_kg_m2,
+                              drive_inertia_stddev_kg_m2=self._record.drive_inertia_stddev_kg_m2,
+                              drive_inertia_source=self._record.drive_inertia_source)
+            self._apply(rec)
             self._pub_cal.publish(convert.calibration_msg(rec, self._classes))
             self.get_logger().info(rec.message)
             if self._cal_file:
@@ -316,6 +300,38 @@ class EstimatorNode(Node):
             self.get_logger().warn(f"calibration refused: {rec.message}")
         return rec
 
+    def _apply(self, rec: CalibrationRecord) -> None:
+        """Use a valid record: Jc, and a filter redesigned for the identified noise and drive."""
+        self._record = rec
+        self._jc_in_use = rec.inertia_jc_kg_m2
+        config = with_calibration(self.base_config, rec)
+        if config != self.config:  # the filter's model changed: restart it (between tests)
+            self.config = config
+            self.estimator = Estimator(config, rec.inertia_jc_kg_m2)
+        else:
+            self.estimator.set_inertia(rec.inertia_jc_kg_m2)
+
+    def _identify_drive(self, inputs: list[Any]) -> None:
+        """After a test: the drive inertia from its braking data (kept when not identifiable)."""
+        rec = self._record
+        if rec is None or not inputs:
+            return
+        try:
+            new = identify_drive(rec, self.base_config, inputs, "live: braking data of a test")
+        except EstimatorError as exc:
+            self.get_logger().info(f"drive inertia not identified on this test: {exc}")
+            return
+        new = replace(new, message=f"{rec.message}; drive inertia {new.drive_inertia_kg_m2:.4g} +- "
+                      f"{new.drive_inertia_stddev_kg_m2:.2g} kg m^2 from {new.drive_inertia_source}")
+        self._apply(new)
+        self._pub_cal.publish(convert.calibration_msg(new, self._classes))
+        self.get_logger().info(new.message)
+        if self._cal_file:
+            try:
+                save_calibration(new, self._cal_file)
+            except OSError as exc:
+                self.get_logger().error(f"cannot write {self._cal_file}: {exc}")
+
     def _load_calibration(self) -> None:
         if not self._cal_file or not Path(self._cal_file).exists():
             self.get_logger().info("no calibration record: corrected values are NaN until a calibration")
@@ -329,8 +345,7 @@ class EstimatorNode(Node):
             self.get_logger().warn(f"calibration record is for '{rec.tester_configuration}', the tester is "
                                    f"'{self.config.digest()}': using it anyway, recalibrate")
         if rec.valid and math.isfinite(rec.inertia_jc_kg_m2):
-            self.estimator.set_inertia(rec.inertia_jc_kg_m2)
-            self._jc_in_use = rec.inertia_jc_kg_m2
+            self._apply(rec)
             self._pub_cal.publish(convert.calibration_msg(rec, self._classes))
             self.get_logger().info(f"loaded {self._cal_file}: {rec.message}")
 
