@@ -1,4 +1,4 @@
-"""Estimator benchmarks: accuracy against the simulator's truth (issue-4 targets), the design
+"""Estimator benchmarks: accuracy against the simulator's truth (acceptance targets), the design
 comparison that justifies the acceleration estimator, batch == streaming, and throughput.
 
 Rows: name / value / unit / note; timings are medians of RUNS runs.
@@ -89,7 +89,7 @@ def _design_rows() -> list[dict[str, object]]:
     add("central 2nd difference of counts", np.gradient(np.gradient(theta, dt), dt), "naive")
     speed = np.gradient(theta, dt)
     add("Savitzky-Golay (51, 3) on encoder speed", sig.savgol_filter(speed, 51, 3, deriv=1, delta=dt),
-        "zero-phase, model-notes' naive method")
+        "zero-phase, the naive method of docs/model.md (sensors)")
     cfg = sim_util.estimator_config()
     for label, c in (("kinematic Kalman", cfg.replace(drive_inertia_kg_m2=0.0)), ("drive-model Kalman", cfg)):
         est = run_batch(c, sim_util.blocks_of(r), r.inertia_jc_kg_m2)
@@ -117,7 +117,7 @@ def _split_rows() -> list[dict[str, object]]:
              "note": "streaming in blocks of 1, 7, 10, 33 vs batch; target <= 1e-12"}]
 
 
-LONG_S = 60.0  # length of the throughput record (issue 4: "a long run")
+LONG_S = 60.0  # length of the throughput record: a long run, 60 s of paper_100
 
 
 def _long_run(tmp: Path) -> tuple[Any, Path]:

@@ -1,4 +1,4 @@
-"""Tire fitting: one 4 s test (issue 7: < 2 s) and a batch of 20 bags at 1 and 2 workers.
+"""Tire fitting: one 4 s test (acceptance target < 2 s) and a batch of 20 bags at 1 and 2 workers.
 
 Rows (medians of >= 3 runs):
 * fit_one_test_s: the four models (corrected and uncorrected points) of paper_100's test, i.e.

@@ -37,8 +37,8 @@ if has rbt_sim_plant simulate; then
     run rbt_sim_plant simulate --scenario "$scenario" --out "$offline/$scenario" --seed 1
   done
 else
-  missing+=("offline simulator (issue 3)")
-  echo "   not built yet: rbt_sim_plant simulate (issue 3)"
+  missing+=("offline simulator")
+  echo "   not built yet: rbt_sim_plant simulate"
 fi
 
 echo
@@ -47,8 +47,8 @@ if has rbt_estimator estimate && [ -d "$offline/paper_100" ]; then
   run rbt_estimator estimate "$offline/paper_100" --out "$offline/paper_100_estimated" \
     --calibration-bag "$offline/paper_spinup_no_wheel"
 else
-  missing+=("offline estimator (issue 4)")
-  echo "   not built yet: rbt_estimator estimate (issue 4)"
+  missing+=("offline estimator")
+  echo "   not built yet: rbt_estimator estimate"
 fi
 
 echo
@@ -58,8 +58,8 @@ if has rbt_estimator fit && [ -d "$offline/paper_100" ]; then
     "$offline/paper_2p5" --out "$out/offline_report" --workers 2
   python "$RBT_ROOT/scripts/report_headline.py" "$out/offline_report/report.json"
 else
-  missing+=("tire fitting and report (issue 7)")
-  echo "   not built yet: rbt_estimator fit (issue 7)"
+  missing+=("tire fitting and report")
+  echo "   not built yet: rbt_estimator fit"
 fi
 
 echo
@@ -70,8 +70,8 @@ if [ -x scripts/session.sh ] && has rbt_estimator fit; then
   echo "   session summary: $out/session/session_summary.txt"; cat "$out/session/session_summary.txt" | sed "s/^/   /"
   python "$RBT_ROOT/scripts/report_headline.py" "$out/session_report/report.json"
 else
-  missing+=("cell controller session (issue 6)")
-  echo "   not built yet: scripts/session.sh (issue 6)"
+  missing+=("cell controller session")
+  echo "   not built yet: scripts/session.sh"
 fi
 
 echo

@@ -14,13 +14,13 @@ Conventions (identical for all models)
   (the value at ``|s| = 1``: fully sliding; ``|s| > 1`` only happens when the wheel turns backwards).
 * ``normal_force_n`` is the tire normal load ``N`` [N]. On the roller tester this is
   ``N = W / cos(beta/2)`` (paper Eq. 15), not the wheel load ``W``.
-* ``mu = F / N`` is the tire-surface friction coefficient (model-notes item 9), not the tester's
+* ``mu = F / N`` is the tire-surface friction coefficient (docs/model.md E9), not the tester's
   braking efficiency ``F / W``.
 
 Models
 ------
 * :class:`JulienParams` / :func:`julien_force_n` — the paper's Julien-theory curve, Eqs. 28–37,
-  inverted to force versus slip (errata in model-notes items 6 and 8).
+  inverted to force versus slip (errata docs/model.md E6 and E8).
 * :class:`MagicFormulaParams` / :func:`magic_formula_force_n` — the longitudinal pure-slip Magic
   Formula with PAC2002 (MF 5.2) coefficient names and load dependence through ``dfz``.
 * :class:`BrushParams` / :func:`brush_force_n` — the brush model with a parabolic pressure
@@ -131,7 +131,7 @@ class JulienParams:
         return lam * (1.0 + lt / (2.0 * lam)) / (lt + lam) * self.mu_peak * normal_force_n
 
     def slip_at_peak(self, normal_force_n: float) -> float:
-        """i_m = F_xm / K: slip at the peak force [-] (model-notes: 9.145 % for Table 1)."""
+        """i_m = F_xm / K: slip at the peak force [-] (docs/model.md: 9.145 % for Table 1)."""
         return min(self.mu_peak * normal_force_n / self.stiffness_k_n, 1.0)
 
 

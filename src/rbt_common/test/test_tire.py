@@ -1,4 +1,4 @@
-"""Tire curves: reference values of model-notes, the paper's Eqs. 28-37, model properties."""
+"""Tire curves: reference values of docs/model.md, the paper's Eqs. 28-37, model properties."""
 
 from __future__ import annotations
 
@@ -14,12 +14,12 @@ from rbt_common import tire
 
 W_N = 4675.0
 BETA_RAD = math.radians(58.2)
-N_N = W_N / math.cos(BETA_RAD / 2.0)  # Eq. 15: 5350.4 N (model-notes table)
+N_N = W_N / math.cos(BETA_RAD / 2.0)  # Eq. 15: 5350.4 N (docs/model.md reference values)
 JP = tire.JulienParams()
 
 
 def paper_slip_of_force(f_act: float) -> float:
-    """Slip i(F_act) written directly from the paper's Eqs. 28-37 (with model-notes item 6 intervals)."""
+    """Slip i(F_act) written directly from the paper's Eqs. 28-37 (with the intervals of docs/model.md E6)."""
     K = 4610304.0 * 0.282 * 0.0315  # Eq. 29
     Kt = K * (1.0 + 0.282 / (2.0 * 0.0315))  # Eq. 30
     f_xm, f_xs = 0.7 * N_N, 0.5 * N_N  # Eqs. 13, 14
@@ -37,7 +37,7 @@ def paper_slip_of_force(f_act: float) -> float:
 
 
 def test_julien_reference_values_of_model_notes() -> None:
-    # model-notes table, quoted to 5 significant figures: relative tolerance 1e-4.
+    # docs/model.md reference values, quoted to 5 significant figures: relative tolerance 1e-4.
     n_n = N_N
     assert n_n == pytest.approx(5350.4, rel=1e-4)
     assert JP.stiffness_k_n == pytest.approx(40953, rel=1e-4)

@@ -14,7 +14,7 @@
       lockup_slip: 0.95
       lockup_time_limit_s: 0.5
       # Guideline minimum under load: 4 km/h for M1/N1, 2 km/h for other classes. The paper's
-      # motor (Tm - Cm w, model-notes item 5) drops the rollers to ~3.3 km/h under a full brake,
+      # motor (Tm - Cm w, docs/model.md E5) drops the rollers to ~3.3 km/h under a full brake,
       # so this tester can only meet the 2 km/h limit (its specification: 2-5.5 km/h, paper [46]).
       min_roller_surface_speed_under_load_m_s: 0.5556
       load_threshold_n: 500.0          # brake force above which the tester is "under load"

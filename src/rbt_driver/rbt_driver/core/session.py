@@ -156,7 +156,7 @@ def braking_mask(t_ns: IntArray, brake_torque_nm: FloatArray, roller_omega_rad_s
                  testing: Sequence[tuple[int, int]], min_omega_rad_s: float = 0.1) -> npt.NDArray[np.bool_]:
     """Braking phases of a session: brake torque applied, rollers turning, inside a TESTING interval.
 
-    The estimator issue's braking phase (brake onset while the roller turns) restricted to the tests:
+    The estimator's braking phase (brake onset while the roller turns) restricted to the tests:
     after a cut-off the motor is off and the coast-down is not test data.
     """
     inside = np.zeros(t_ns.shape[0], dtype=bool)

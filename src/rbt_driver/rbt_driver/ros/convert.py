@@ -95,7 +95,7 @@ def fill_result(msg: Any, r: TestResult) -> Any:
              "min_roller_surface_speed": r.min_roller_surface_speed_m_s,
              "retainer_warning": r.retainer_warning, "sample_count": r.samples}
     for name, value in extra.items():
-        if hasattr(msg, name):  # fields added to TestResult by issue 6
+        if hasattr(msg, name):  # fields added to TestResult after contract v1 (docs/interfaces.md)
             setattr(msg, name, value)
     return msg
 

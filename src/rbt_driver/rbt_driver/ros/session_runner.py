@@ -262,7 +262,7 @@ def write_summary(out: Path, summary: dict[str, Any]) -> None:
 
 
 def check_bag(bag_path: Path, ns: str) -> dict[str, Any]:
-    """The session's checked-by numbers from the recorded bag (sim/truth as the reference)."""
+    """The session's acceptance numbers from the recorded bag (sim/truth as the reference)."""
     import numpy as np
     from rbt_bag.reader import open_bag
 
@@ -334,7 +334,7 @@ def check_bag(bag_path: Path, ns: str) -> dict[str, Any]:
 
 
 def check_passed(c: dict[str, Any]) -> list[str]:
-    """Failed checks of session.sh (empty: all passed). Targets: the issue's checked-by list."""
+    """Failed checks of session.sh (empty: all passed). Targets: the session's acceptance targets (CONTRIBUTING.md)."""
     bad = [f"no {s} transition" for s in ("CALIBRATING", "TESTING", "STOPPED") if s not in c["transitions"]]
     if not abs(c.get("jc_error_pct", math.inf)) <= 0.3:
         bad.append(f"Jc error {c.get('jc_error_pct')} % (target |error| <= 0.3 %)")

@@ -38,9 +38,9 @@ MS = 1_000_000
 BLOCK_NS = 10 * MS
 SAMPLE_S = 0.001
 BLOCK = 10
-#: no-load roller speed of the paper's tester, Tm/(Cm G) (model-notes) [rad/s]
+#: no-load roller speed of the paper's tester, Tm/(Cm G) (docs/model.md) [rad/s]
 OMEGA_NO_LOAD = 12.727
-#: no-load spin-up time constant with Jm = 0.01 (model-notes) [s]
+#: no-load spin-up time constant with Jm = 0.01 (docs/model.md) [s]
 TAU_NO_LOAD_S = 0.143
 
 

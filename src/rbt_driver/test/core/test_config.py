@@ -25,7 +25,7 @@ def test_defaults_are_the_guideline_values() -> None:
 
 
 def test_sin_beta_of_the_paper() -> None:
-    # model-notes: sin(beta) = 0.8499 for beta = 58.2 deg (4 digits printed there)
+    # docs/model.md: sin(beta) = 0.8499 for beta = 58.2 deg (4 digits printed there)
     assert abs(DriverConfig().sin_beta - 0.8499) < 5e-5
 
 
@@ -71,7 +71,7 @@ def test_shipped_files_build_the_config() -> None:
     assert cfg.roller_radius_m == 0.12
     assert abs(math.degrees(cfg.beta_rad) - 58.2) < 1e-9
     assert cfg.slip_cutoff == 0.27
-    # the paper's soft motor drops to ~3.3 km/h under load (model-notes item 5): the shipped file
+    # the paper's soft motor drops to ~3.3 km/h under load (docs/model.md E5): the shipped file
     # uses the guideline's 2 km/h class limit (= the paper's 2-5.5 km/h specification)
     assert math.isclose(cfg.min_roller_surface_speed_under_load_m_s * 3.6, 2.0, rel_tol=1e-3)
 

@@ -320,7 +320,7 @@ def test_slip_passes_the_cutoff(graph: Graph) -> None:
     c.wait(lambda: bool(c.results) and c.results[-1].msg.test_id == "slip-cutoff", 5.0, "the test result")
     r = c.results[-1].msg
     assert r.cutoff_reason == state.reason
-    # the cut-off comes after the tire's peak (9.1 % slip, model-notes), so the peak is in the result:
+    # the cut-off comes after the tire's peak (9.1 % slip, docs/model.md), so the peak is in the result:
     # the uncorrected peak brake efficiency of a tester on the rollers is at most mu_p/cos(beta/2) = 0.801
     assert 0.3 < r.peak_efficiency < 0.9
     assert 0.0 < r.slip_at_peak < 0.27

@@ -27,7 +27,7 @@ sys.path.insert(0, str(HERE))
 from fake_sensors import TOPICS, expected_value  # noqa: E402
 
 ALL = [f"/rbt/{t}" for t in TOPICS]
-#: The recorder must finish the bag within this time after SIGINT/SIGTERM (issue 5).
+#: The recorder must finish the bag within this time after SIGINT/SIGTERM (acceptance target).
 CLOSE_DEADLINE_S = 5.0
 
 

@@ -1,4 +1,4 @@
-"""Recorder against the REAL ``sim_plant`` (issue 5, "Checked by"): bag content, SIGTERM, SIGKILL + recover.
+"""Recorder against the REAL ``sim_plant`` (acceptance targets): bag content, SIGTERM, SIGKILL + recover.
 
 One plant run serves the whole module (time): three recorders are started first (``main`` stops
 with SIGINT after the plant, ``term`` gets SIGTERM and ``kill`` SIGKILL while the plant is still
@@ -42,9 +42,9 @@ SWITCH = "sensors/wheel_present"
 CALIBRATION = f"{NS}/calibration"
 #: sample period 1 ms, 10 samples a block (paper_table1.yaml): first_index steps by 10
 BLOCK = 10
-#: issue 5: record >= 5 s; 5.5 s = 550 blocks a topic at 100 blocks/s
+#: acceptance target: record >= 5 s; 5.5 s = 550 blocks a topic at 100 blocks/s
 RECORD_BLOCKS = 550
-#: issue 5: metadata.yaml must exist within 5 s of SIGTERM
+#: acceptance target: metadata.yaml must exist within 5 s of SIGTERM
 CLOSE_DEADLINE_S = 5.0
 #: the plant's sensor and truth writers keep the last 100 blocks (reliable, transient local)
 PLANT_HISTORY_BLOCKS = 100
@@ -407,7 +407,7 @@ def test_sigkill_then_recover_loses_at_most_the_last_chunk(run: PlantRun) -> Non
 
 
 def test_report_numbers(run: PlantRun, capsys: pytest.CaptureFixture[str]) -> None:
-    """Not a check: prints the measured numbers (run with -s) for the issue's record."""
+    """Not a check: prints the measured numbers (run with -s) for the record."""
     with capsys.disabled():
         term = _decoded(run.bags["term"])
         rec = _decoded(run.recovered)

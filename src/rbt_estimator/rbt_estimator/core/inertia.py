@@ -2,7 +2,7 @@
 
 With no wheel, Eq. 38 reads L*F_l = Jc*alpha (+ a load-cell offset L*F0, + an optional viscous
 term c*omega of bearings between roller and housing). Differentiating a quantised speed is what
-makes the paper's fit noisy and biased (model-notes). Integral (modulating-function) form: for a
+makes the paper's fit noisy and biased (docs/model.md). Integral (modulating-function) form: for a
 test function phi that vanishes with its first derivative at both ends of a window,
 
     sum phi*L*F_l dt = Jc * sum phi''*theta dt + L*F0 * sum phi dt - c * sum phi'*theta dt

@@ -1,4 +1,4 @@
-"""Tire fitting, verdicts and the test report (issue 7), ROS-free.
+"""Tire fitting, verdicts and the test report, ROS-free.
 
     models   the fitted tire models (the simulator's curve functions), least-squares fit, CIs, AIC/BIC
     points   brake-test windows and mu-slip points from estimator output (both normalisations)

@@ -2,7 +2,7 @@
 
 Every model evaluates ``rbt_common.tire.mu(slip, params, N)`` with a parameter dataclass
 of that module (house style: one implementation of each curve, shared by simulator and fitter).
-The fit is on the tire-surface friction coefficient ``mu_tire = Fx / N`` (model-notes item 9).
+The fit is on the tire-surface friction coefficient ``mu_tire = Fx / N`` (docs/model.md E9).
 
 Fitted variables (dimensionless, so the fit does not depend on the load; ``N`` the normal force):
 

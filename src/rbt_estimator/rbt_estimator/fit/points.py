@@ -1,6 +1,6 @@
 """Brake-test windows and mu-slip points from per-sample estimator output.
 
-Two normalisations (model-notes item 9), corrected and uncorrected:
+Two normalisations (docs/model.md E9), corrected and uncorrected:
 
 * braking efficiency ``mu = F / W`` (what a tester's verdict uses), ``mu_corrected``;
 * tire-surface friction ``mu_tire = F / N`` with ``N = W / cos(beta/2)`` (what a tire model is

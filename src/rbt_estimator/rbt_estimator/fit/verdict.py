@@ -1,4 +1,4 @@
-"""Verdicts by a configurable rule set (domain.md: rules differ by jurisdiction).
+"""Verdicts by a configurable rule set (inspection rules differ by jurisdiction).
 
 A rule set YAML (``--rules FILE``; the shipped default is ``DEFAULT_RULES``)::
 
