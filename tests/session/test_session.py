@@ -5,7 +5,7 @@ recorded bag with rbt_bag (open_bag + deserialize), independently of the runner'
 
 * the bag holds the CALIBRATING, TESTING and STOPPED transitions (cell/state), and one test/result
   per planned test;
-* a valid calibration with |Jc - Jc_true| <= 0.3 % (issue 4's target; Jc_true from sim/truth);
+* a valid calibration with |Jc - Jc_true| <= 0.3 % (the estimator's acceptance target; Jc_true from sim/truth);
 * mu_corrected against sim/truth (friction_force / W) over the braking phases (brake torque > 0,
   rollers turning, inside TESTING) meets the estimator's live (causal) target: RMS <= 0.006,
   max <= 0.04;
@@ -31,7 +31,7 @@ pytestmark = [pytest.mark.graph, pytest.mark.slow]
 
 REPO = Path(__file__).resolve().parents[2]
 NS = "/rbt"
-# issue 4 (estimator) targets, restated by issue 6's checked-by list
+# the estimator's acceptance targets, which the session must meet live (CONTRIBUTING.md)
 JC_REL_TOL = 0.003
 MU_RMS_MAX = 0.006
 MU_ABS_MAX = 0.04
@@ -156,7 +156,7 @@ def test_bag_holds_the_transitions_and_the_results(session: Session) -> None:
     # No FAULT or e-stop once the session has begun (its first CALIBRATING). Before that, a FAULT
     # is allowed only as the interlock doing its job at start-up (a real-time plant starved of CPU
     # while the other nodes start on 2 cores: "sensor timeout"), and only if it was reset: the
-    # issue asks for the CALIBRATING/TESTING/STOPPED transitions, a valid calibration, the live
+    # session's acceptance targets are the CALIBRATING/TESTING/STOPPED transitions, a valid calibration, the live
     # accuracy and no sensor gaps, all checked here and in the tests below.
     first_cal = next(i for i, (_, st, _, _) in enumerate(session.states) if st == CellState.CALIBRATING)
     after = {st for _, st, _, _ in session.states[first_cal:]}
@@ -175,7 +175,7 @@ def test_bag_holds_the_transitions_and_the_results(session: Session) -> None:
     assert insp.startswith("slip cut-off")
     assert 24.0 <= float(insp.split()[2]) <= 30.0
     # the rollers' peak brake efficiency, corrected, is at most mu_p / cos(beta/2) = 0.801
-    # (model-notes item 9); a full brake reaches it within the 4 % of the live target (0.04/0.8)
+    # (docs/model.md E9); a full brake reaches it within the 4 % of the live target (0.04/0.8)
     for tid in ("paper_100", "inspection"):
         assert abs(by_id[tid].peak_efficiency_corrected - 0.801) <= 0.04, by_id[tid]
         # the uncorrected value is what today's testers show: lower, the inertia unloads the cell
@@ -186,7 +186,7 @@ def test_calibration_is_valid_and_within_0p3_percent(session: Session) -> None:
     valid = [c for c in session.calibrations if c.valid]
     assert valid, "no valid calibration in the bag"
     jc_true = session.truth[-1].inertia_jc
-    assert jc_true == pytest.approx(3.825, rel=1e-12)  # model-notes: J_ring + 2 J_r
+    assert jc_true == pytest.approx(3.825, rel=1e-12)  # docs/model.md: J_ring + 2 J_r
     err = (valid[-1].inertia_jc - jc_true) / jc_true
     print(f"\nsession Jc {valid[-1].inertia_jc:.5f} kg m^2, error {err * 100:+.3f} %")
     assert abs(err) <= JC_REL_TOL

@@ -29,7 +29,7 @@ def sim_available() -> bool:
 def param_tree(coarse: bool = False) -> dict[str, Any]:
     doc = yaml.safe_load(PARAMS.read_text())
     tree = copy.deepcopy(doc["/**"]["ros__parameters"])
-    if coarse:  # issue 4's coarse suite: 1024 counts/rev, load cell sigma 10 N
+    if coarse:  # the coarse-sensor suite: 1024 counts/rev, load cell sigma 10 N
         tree["sensors"]["roller_encoder"]["counts_per_rev"] = 1024
         tree["sensors"]["idler_encoder"]["counts_per_rev"] = 1024
         tree["sensors"]["load_cell"]["noise_sigma_n"] = 10.0
@@ -72,7 +72,7 @@ class Score:
 
 
 def braking_mask(r: Any) -> np.ndarray:
-    """Issue 4: from brake onset while the roller turns."""
+    """The braking phase of the acceptance targets: from brake onset while the roller turns."""
     onset = int(np.flatnonzero(r.brake_torque_nm > 0.0)[0])
     m = np.zeros(len(r.t_s), dtype=bool)
     m[onset:] = True

@@ -1,5 +1,5 @@
 # Result of one brake test, published by the driver on `test/result` and stored with the test.
-# Not in contract v1 (issue 6 asks for a per-test result).
+# Not in contract v1: added so that every test leaves a result record (docs/interfaces.md).
 
 std_msgs/Header header
 string test_id
@@ -10,7 +10,7 @@ float64 peak_efficiency_corrected   # [-] peak brake_force_corrected / W
 float64 slip_at_peak                # [-] slip at the corrected peak
 string cutoff_reason                # why the test ended
 float64 duration                    # [s]
-# Additions (issue 6, driver):
+# Additions (driver):
 uint8 mode                          # rbt_msgs/srv/StartTest MODE_* of the test
 float64 peak_mu_tire                # [-] peak corrected Fx/N (tire-surface friction mu_p)
 float64 max_slip                    # [-] highest slip seen during the test

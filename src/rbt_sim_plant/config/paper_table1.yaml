@@ -1,5 +1,5 @@
 # The paper's tester and tire (Muthoriq et al. 2023, Table 1) with the readings of
-# docs model-notes.md: Jm = 0.01 kg m^2 (item 1), r_id = 0.25 r_w (item 2).
+# docs/model.md: Jm = 0.01 kg m^2 (E1), r_id = 0.25 r_w (E2).
 # ROS parameter file: the sim_plant node, the offline `simulate` and the estimator read it.
 # Units are SI and in the key names. Derived (PlantParams properties): Jc = 3.825 kg m^2,
 # Jm G^2 + Jc = 9.911 kg m^2, N = W / cos(beta/2) = 5350.4 N, T_rr = 34.13 N m.
@@ -7,7 +7,7 @@
   ros__parameters:
     tester:
       roller_radius_m: 0.12            # r_r
-      idler_radius_m: 0.09125          # r_id = 0.25 r_w (model-notes item 2)
+      idler_radius_m: 0.09125          # r_id = 0.25 r_w (docs/model.md E2)
       lever_arm_m: 0.5                 # L
       beta_rad: 1.0157816246606999     # 58.2 deg
       # roller_centre_distance_m: 0.4717   # alternative: beta from 2 asin(d / (2 (r_r + r_w)))
@@ -23,7 +23,7 @@
       rolling_resistance_coeff: 0.02   # f_r
     motor:
       model: paper                     # paper: Tm - Cm w (Eq. 1) | kloss: induction motor
-      inertia_kg_m2: 0.01              # Jm (model-notes item 1)
+      inertia_kg_m2: 0.01              # Jm (docs/model.md E1)
       paper:
         torque_nm: 35.7                # Tm (Eq. 2)
         viscous_nm_s_rad: 0.1137       # Cm

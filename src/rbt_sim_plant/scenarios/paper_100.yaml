@@ -1,5 +1,5 @@
 # The paper's 100 % slip case (Fig. 11): wheel on, motor on at t = 0, brake torque ramp
-# 0 -> 1800 N m from 2.0 s to 2.5 s (the paper does not publish its ramp; model-notes: a 0.5 s ramp
+# 0 -> 1800 N m from 2.0 s to 2.5 s (the paper does not publish its ramp; docs/model.md: a 0.5 s ramp
 # gives a minimum roller speed of ~3.4 km/h). The wheel locks.
 scenario:
   name: paper_100

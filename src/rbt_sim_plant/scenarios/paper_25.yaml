@@ -1,5 +1,5 @@
 # The paper's 25 % slip case (Fig. 12). Past the tire's peak (9.1 % slip) a constant brake torque
-# locks the wheel (model-notes item 7), so the slip is held by a PI controller on the true slip:
+# locks the wheel (docs/model.md E7), so the slip is held by a PI controller on the true slip:
 # the torque rises at approach_rate_nm_s from 2.0 s until the slip reaches 25 % (~2.45 s), then the
 # controller holds it.
 scenario:

@@ -1,4 +1,4 @@
-"""Issue-4 accuracy targets against the simulator's ground truth (sim/truth arrays).
+"""The estimator's acceptance targets (CONTRIBUTING.md) against the simulator's ground truth (sim/truth arrays).
 
 The targets are the tolerances: Jc within 0.3 % of 3.825 and within 3 sigma; offline (zero-phase)
 RMS(mu_corrected - mu_true) <= 0.004, max <= 0.03; causal <= 0.006 / 0.04; a coarse suite where
@@ -17,7 +17,7 @@ import sim_util
 pytestmark = pytest.mark.skipif(not sim_util.sim_available(), reason="rbt_sim_plant simulator not available")
 
 CASES = ["paper_100", "paper_25", "paper_2p5"]
-JC_TRUE = 3.825  # model-notes: J_ring + 2 J_r
+JC_TRUE = 3.825  # docs/model.md: J_ring + 2 J_r
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2, 3, 4])
@@ -38,7 +38,7 @@ def test_mu_accuracy_offline_and_causal(case: str, seed: int) -> None:
     causal, offline = sim_util.estimate_case(case, seed=seed)
     assert offline.rms_corrected <= 0.004 and offline.max_corrected <= 0.03, offline
     assert causal.rms_corrected <= 0.006 and causal.max_corrected <= 0.04, causal
-    # the paper's uncorrected error (issue: ~0.035 RMS) is what the correction removes
+    # the paper's uncorrected error (~0.035 RMS without the correction) is what the correction removes
     assert offline.rms_uncorrected > 0.02
 
 

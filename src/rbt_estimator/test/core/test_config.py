@@ -18,9 +18,9 @@ ROOT = Path(__file__).resolve().parents[4]
 
 def test_defaults_are_the_paper_tester() -> None:
     c = EstimatorConfig()
-    # model-notes: N = W / cos(beta/2) = 5350.4 N (rounded to 0.1 N there)
+    # docs/model.md: N = W / cos(beta/2) = 5350.4 N (rounded to 0.1 N there)
     assert c.normal_force_n == pytest.approx(5350.4, abs=0.05)
-    # Jm G^2 = 0.01 * 24.67^2 = 6.0861 kg m^2 (model-notes: frame 9.911 - Jc 3.825)
+    # Jm G^2 = 0.01 * 24.67^2 = 6.0861 kg m^2 (docs/model.md: frame 9.911 - Jc 3.825)
     assert c.drive_inertia_kg_m2 == pytest.approx(9.911 - 3.825, abs=1e-3)
 
 

@@ -37,7 +37,7 @@ def test_accuracy_on_the_synthetic_plant(brake_run: dict) -> None:
     e_c = (_cat(est, "mu_corrected") - mu_true)[mask]
     e_s = (_cat(smooth(CFG, est), "mu_corrected") - mu_true)[mask]
     e_u = (_cat(est, "mu") - mu_true)[mask]
-    # The issue-4 targets (causal 0.006 / 0.04, offline 0.004 / 0.03) are checked against the real
+    # The acceptance targets (causal 0.006 / 0.04, offline 0.004 / 0.03) are checked against the real
     # simulator (test_accuracy_sim.py). This plant's tire curve locks the wheel within ~15 ms (a
     # harsher transient than the simulator's), so its causal bounds are 1.4x looser; offline: 1.25x.
     assert np.sqrt(np.mean(e_c**2)) <= 0.0085 and np.abs(e_c).max() <= 0.05

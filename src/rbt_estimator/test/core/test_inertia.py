@@ -34,7 +34,7 @@ def spinups() -> list[dict]:
 def test_jc_of_a_synthetic_spinup(spinups: list[dict]) -> None:
     for o in spinups:
         jc, sigma, rms, _off, _visc, used = identify_jc(_samples(o, rest=50), CFG)
-        # target of issue 4: |error| <= 0.3 % of 3.825 and covered by 3 sigma. The synthetic plant's
+        # acceptance target: |error| <= 0.3 % of 3.825 and covered by 3 sigma. The synthetic plant's
         # Euler integration makes its load cell consistent with Jc to ~0.4 % only (noise-free fit:
         # 3.840), so here 0.6 % and 3 sigma + that model error; the real simulator test is exact.
         assert abs(jc - sp.JC) <= 0.006 * sp.JC

@@ -8,7 +8,7 @@ from rbt_estimator.fit import models as M  # noqa: N812
 from rbt_estimator.fit.errors import FitError
 from rbt_common.tire import BrushParams, BurckhardtParams, JulienParams, MagicFormulaParams, mu
 
-N = 5350.4  # model-notes: N = W / cos(beta/2) for Table 1
+N = 5350.4  # docs/model.md: N = W / cos(beta/2) for Table 1
 SIGMA = 0.003  # mu noise of the synthetic points (about the corrected estimator's, 5 N load cell)
 
 
@@ -35,7 +35,7 @@ def test_julien_recovers_paper_tire() -> None:
     # the curve itself: within 2 noise sigmas of 1/sqrt(n) scale, far below the 0.01 target
     assert M.curve_rms(f.mu, lambda s: mu(s, tp, N)) < 0.003
     _mu_pk, s_pk = f.peak()
-    assert s_pk == pytest.approx(0.09145, rel=0.05)  # model-notes: slip at peak 9.145 %
+    assert s_pk == pytest.approx(0.09145, rel=0.05)  # docs/model.md: slip at peak 9.145 %
     for name, (lo, hi) in f.ci95.items():
         assert lo < v[name] < hi
 
@@ -53,7 +53,7 @@ def test_magic_formula_recovers_coefficients() -> None:
 
 
 def test_burckhardt_recovers_dry_asphalt() -> None:
-    tp = BurckhardtParams()  # domain.md: c1 1.2801, c2 23.99, c3 0.52
+    tp = BurckhardtParams()  # Burckhardt's dry-asphalt set: c1 1.2801, c2 23.99, c3 0.52
     f = M.fit_model(_points(tp, seed=2), "burckhardt", N)
     v = f.variables
     assert v["c1"] == pytest.approx(1.2801, rel=0.01)

@@ -54,7 +54,7 @@ def test_fit_uses_motor_commands_of_the_bag(sim_off: Any, tmp_path: Path) -> Non
     mu_true = r.friction_force_n / r.wheel_load_n
     window = (r.t_s >= 1.95) & (r.t_s <= T_OFF_S)
     true_peak = float(np.max(mu_true[window]))
-    assert true_peak == pytest.approx(0.801, abs=0.002)  # model-notes: mu_p N/W = 0.7 / cos(beta/2)
+    assert true_peak == pytest.approx(0.801, abs=0.002)  # docs/model.md E9: mu_p N/W = 0.7 / cos(beta/2)
     peaks = {}
     for with_cmd in (True, False):
         bag = tmp_path / f"bag_{with_cmd}"

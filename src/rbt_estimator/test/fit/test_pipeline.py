@@ -1,7 +1,7 @@
-"""Issue 7's checked-by numbers on simulated bags of the paper's tire (default sensors).
+"""The fit's acceptance targets (CONTRIBUTING.md) on simulated bags of the paper's tire (default sensors).
 
-True curve: Julien, K = 40953 N, mu_p 0.7, mu_s 0.5, slip at peak 9.145 % (model-notes table).
-Targets (the issue): best fit within 0.01 RMS of the true mu_tire curve over slip 0..1, its peak
+True curve: Julien, K = 40953 N, mu_p 0.7, mu_s 0.5, slip at peak 9.145 % (docs/model.md reference values).
+Targets: best fit within 0.01 RMS of the true mu_tire curve over slip 0..1, its peak
 within 1 % of 0.7, its slip at the peak within 10 % of 9.145 %; the same fit on uncorrected points
 reported and worse.
 """
@@ -18,7 +18,7 @@ from rbt_estimator.fit.pipeline import FitOptions, process_bag
 from rbt_estimator.fit.report import build_report, run_batch_bags
 
 PARAMS = Path(__file__).resolve().parents[4] / "src/rbt_sim_plant/config/paper_table1.yaml"
-JC_TRUE = 3.825  # model-notes: J_ring + 2 J_r
+JC_TRUE = 3.825  # docs/model.md: J_ring + 2 J_r
 MU_P, SLIP_PEAK = 0.7, 0.09145
 
 
@@ -61,7 +61,7 @@ def test_paper_100_alone_meets_the_targets(batch: tuple[dict, Path]) -> None:
     assert u["rms_vs_true_curve"] > e["rms_vs_true_curve"]
     # detected onset: the brake ramp starts at 2.0 s; 3-sigma crossing of a 10 kN/s force ramp < 20 ms later
     assert 2.0 <= t["window"]["start_s"] < 2.02 and t["window"]["source"] == "detected"
-    # braking efficiency peaks at mu_p / cos(beta/2) = 0.801 (model-notes item 9); noise 0.003 -> 1 %
+    # braking efficiency peaks at mu_p / cos(beta/2) = 0.801 (docs/model.md E9); noise 0.003 -> 1 %
     assert t["peak_mu_corrected"] == pytest.approx(0.801, rel=0.01)
     assert t["peak_mu"] < 0.75  # uncorrected: the roller inertia hides ~0.1 (the paper's point)
     assert t["mu_tire_peak"] == pytest.approx(0.7, rel=0.01)
@@ -73,7 +73,7 @@ def test_calibration_from_the_spinup_bag(batch: tuple[dict, Path], demo_bags: di
     cal = report["calibration"]
     for k in ("inertia_jc", "inertia_jc_stddev", "sample_count", "method"):
         assert k in cal
-    # issue 4's target: within 0.3 % of 3.825
+    # the estimator's acceptance target: within 0.3 % of 3.825
     assert cal["inertia_jc"] == pytest.approx(JC_TRUE, rel=3e-3)
     # the Jc is lent to the test bags: the block is the identification's own record, not "batch"
     spin_bag = str(demo_bags["paper_spinup_no_wheel"])

@@ -18,8 +18,8 @@ from rbt_estimator.fit.points import Series, windows_from_states
 from rbt_estimator.offline.fit_cli import main as fit_main
 
 PARAMS = Path(__file__).resolve().parents[4] / "src/rbt_sim_plant/config/paper_table1.yaml"
-JC_TRUE = 3.825  # model-notes: J_ring + 2 J_r
-MU_P, SLIP_PEAK = 0.7, 0.09145  # model-notes: Table 1 tire peak and slip at the peak
+JC_TRUE = 3.825  # docs/model.md: J_ring + 2 J_r
+MU_P, SLIP_PEAK = 0.7, 0.09145  # docs/model.md: Table 1 tire peak and slip at the peak
 S = 1_000_000_000
 # (stamp, state, test_id, reason): the brake ramp of paper_100 starts at 2.0 s, the wheel locks ~2.6 s
 STATES = [(0, 2, "", "motor on"), (int(1.5 * S), 3, "", "speed reached"),
@@ -89,9 +89,9 @@ def test_session_bag_tests_from_cell_state(session_bag: Path, tmp_path: Path, mo
     cal = t["calibration"]
     assert cal["source_kind"] == "calibration topic" and cal["source"] == "/rbt/calibration topic"
     assert cal["method"] == "integral-ls" and cal["sample_count"] > 1000
-    assert cal["inertia_jc"] == pytest.approx(JC_TRUE, rel=3e-3)  # issue 4's target
+    assert cal["inertia_jc"] == pytest.approx(JC_TRUE, rel=3e-3)  # the estimator's acceptance target
     assert report["calibration"]["source_kind"] == "calibration topic"
-    # issue 7's numbers on this one locked-wheel test (the same bound as test_pipeline's paper_100)
+    # the fit's acceptance targets on this one locked-wheel test (the same bound as test_pipeline's paper_100)
     e = t["truth"]["fits"][t["best_fit"]]
     assert e["rms_vs_true_curve"] < 0.01
     assert abs(e["peak_rel_error"]) < 0.01 and abs(e["slip_at_peak_rel_error"]) < 0.10

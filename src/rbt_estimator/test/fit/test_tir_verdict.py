@@ -41,7 +41,7 @@ def _t(tid: str, side: str, eff: float, w: float = 4675.0) -> dict:
 
 
 def test_efficiency_rule() -> None:
-    r = V.RuleSet(min_efficiency=0.58)  # domain.md: >= 58 % for newer M1
+    r = V.RuleSet(min_efficiency=0.58)  # service-brake rule for newer M1 cars: >= 58 %
     v = V.verdicts([_t("a", "/rbt", 0.80), _t("b", "/rbt", 0.55)], r)
     assert v["efficiency"]["a"]["severity"] == "pass"
     assert v["efficiency"]["b"]["severity"] == "major"

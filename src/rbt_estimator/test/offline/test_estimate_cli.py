@@ -37,7 +37,7 @@ def test_session_self_calibrates_and_meets_the_offline_target(session, tmp_path:
     assert main([str(bag), "--out", str(out), "--save-calibration", str(tmp_path / "cal.json")]) == 0
     cal = _read(out, "/calibration")
     assert len(cal) == 1 and cal[0].valid
-    assert abs(cal[0].inertia_jc - 3.825) <= 0.003 * 3.825  # issue-4 Jc target
+    assert abs(cal[0].inertia_jc - 3.825) <= 0.003 * 3.825  # Jc acceptance target
     est = _read(out, "/estimate")
     mu_c = np.concatenate([e.mu_corrected for e in est])
     assert len(mu_c) == len(r.t_s)

@@ -16,7 +16,7 @@ import sim_util
 
 pytestmark = pytest.mark.skipif(not sim_util.sim_available(), reason="simulator not available")
 
-JC_TRUE = 3.825  # model-notes: J_ring + 2 J_r
+JC_TRUE = 3.825  # docs/model.md: J_ring + 2 J_r
 S = 1_000_000_000
 
 
@@ -100,7 +100,7 @@ def test_refused_calibrations_are_published_and_the_last_valid_jc_stays(node: An
     resp = calibrate(node, 0.0)
     assert resp.success, resp.message
     jc = resp.calibration.inertia_jc
-    assert abs(jc - JC_TRUE) <= 0.003 * JC_TRUE  # issue 4's 0.3 % on the spin-up (as the graph test)
+    assert abs(jc - JC_TRUE) <= 0.003 * JC_TRUE  # the 0.3 % acceptance target on the spin-up (as the graph test)
     assert len(cal) == 2 and cal[1].valid and cal[1].inertia_jc == jc
     saved = (tmp_path / "cal.json").read_text()
     # 20 ms of steady data: too few samples -> refused and published with the reason; the
@@ -173,7 +173,7 @@ def test_calibration_run_is_chosen_by_the_state_stamps(node: Any, calibration_ru
     assert len(cal) == 1, [c.message for c in cal]
     c = cal[0]
     assert c.valid, c.message
-    assert abs(c.inertia_jc - JC_TRUE) <= 0.003 * JC_TRUE  # issue 4's 0.3 %
+    assert abs(c.inertia_jc - JC_TRUE) <= 0.003 * JC_TRUE  # the 0.3 % acceptance target
     assert c.data_source == "live: driver calibration run"
     # the fit's windows (0.15 s from the switch-on) lie inside the interval + margin: 1.1 s of data
     # = 7 windows of 150 samples at most; at least 6 (a 1 ms jitter of the onset costs one)

@@ -29,7 +29,7 @@ Brake profiles (times relative to ``start_s``; the torque before the start is 0)
 * ``slip_hold`` {target_slip, approach_rate_nm_s, kp_nm, ki_nm_s, max_torque_nm}: the brake
   torque rises at ``approach_rate_nm_s`` until the slip reaches ``target_slip``, then a PI
   controller on the true slip holds it (the paper's 25 % and 2.5 % cases; past the tire's peak the
-  slip is open-loop unstable, model-notes item 7, so holding it needs feedback).
+  slip is open-loop unstable, docs/model.md E7, so holding it needs feedback).
 
 Scenarios are resolved by name from (in order) ``$RBT_SIM_SCENARIO_PATH`` (colon-separated),
 the package share directory ``share/rbt_sim_plant/scenarios`` (ament index) and the source tree;

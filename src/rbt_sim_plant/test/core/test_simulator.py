@@ -1,4 +1,4 @@
-"""Simulator: the issue's "Checked by" numbers against analytic / independent references."""
+"""Simulator: its acceptance targets (CONTRIBUTING.md) against analytic / independent references."""
 
 from __future__ import annotations
 
@@ -37,14 +37,14 @@ def _with_substeps(p: PlantParams, n: int) -> PlantParams:
 def test_spinup_steady_speed_time_constant_and_jc(spinup: SimResult) -> None:
     G, Jm, Jc = 24.67, 0.01, 3.825
     Tm, Cm = 35.7, 0.1137
-    J = Jm * G**2 + Jc  # 9.911 kg m^2 (model-notes)
+    J = Jm * G**2 + Jc  # 9.911 kg m^2 (docs/model.md)
     w_inf = Tm / (Cm * G)  # 12.727 rad/s
     tau = J / (Cm * G**2)  # 0.143 s
     v = spinup.roller_omega_rad_s * KMH
-    # steady speed after 3 s = 21 tau (e^-21 ~ 1e-9): issue tolerance 0.5 % against 5.498 km/h
+    # steady speed after 3 s = 21 tau (e^-21 ~ 1e-9): acceptance tolerance 0.5 % against 5.498 km/h
     assert v[-1] == pytest.approx(5.498, rel=5e-3)
     assert v[-1] == pytest.approx(w_inf * KMH, rel=1e-6)
-    # time to 95 %: tau ln 20 = 0.429 s; issue tolerance 5 % against model-notes' 0.43 s
+    # time to 95 %: tau ln 20 = 0.429 s; acceptance tolerance 5 % against docs/model.md's 0.43 s
     t95 = float(spinup.t_s[np.argmax(v >= 0.95 * v[-1])])
     assert t95 == pytest.approx(0.43, rel=0.05)
     assert t95 == pytest.approx(tau * math.log(20.0), abs=1.5e-3)  # 1 sample + discretisation
@@ -100,7 +100,7 @@ def test_paper_100_min_roller_speed_against_independent_reference(run100: SimRes
     v = run100.roller_omega_rad_s * KMH
     after = run100.t_s >= 2.0
     v_min = float(np.min(v[after]))
-    # model-notes: ~3.4 km/h for a 0.5 s ramp; issue: 3.43 km/h within 0.1 km/h
+    # docs/model.md: ~3.4 km/h for a 0.5 s ramp; acceptance target: 3.43 km/h within 0.1 km/h
     assert v_min == pytest.approx(3.43, abs=0.1)
     ref_min, _ = _reference_min_speed_kmh()
     # same model, different integrator and brake regularisation: 1e-3 km/h (0.03 %) is ~10x the
@@ -115,7 +115,7 @@ def test_paper_100_locks_within_one_second(run100: SimResult) -> None:
     assert 2.0 < t_lock <= 3.0  # brake onset at 2.0 s
     # once locked the brake (1800 N m > F_xs r_w + ... = 976 N m) holds the wheel exactly still
     assert np.all(run100.wheel_omega_rad_s[lock[0]:] == 0.0)
-    # locked: Fx = mu_s N = 2675.2 N (model-notes)
+    # locked: Fx = mu_s N = 2675.2 N (docs/model.md)
     assert run100.friction_force_n[-1] == pytest.approx(2675.2, rel=1e-4)
 
 
@@ -155,7 +155,7 @@ def _check_energy(r: SimResult, p: PlantParams) -> None:
     p_brake = t_res * np.abs(r.wheel_omega_rad_s)
     e_in = np.trapezoid(p_in, t)
     e_out = ke[-1] - ke[0] + np.trapezoid(p_slip, t) + np.trapezoid(p_brake, t)
-    # 0.5 % of the motor's input energy (issue); quadrature on the 1 kHz grid is O(h^2)
+    # 0.5 % of the motor's input energy (acceptance target); quadrature on the 1 kHz grid is O(h^2)
     assert e_in > 0
     assert abs(e_out - e_in) < 5e-3 * e_in
 
@@ -175,7 +175,7 @@ def test_step_halving_converges(name: str) -> None:
     assert np.max(np.abs(r1.load_cell_force_n - r2.load_cell_force_n)) < 2.0
     # slip: < 0.01 (max over the fast runaway past the peak, a time shift below one sample)
     assert np.max(np.abs(r1.slip - r2.slip)) < 0.01
-    # minimum roller speed changes by < 1e-3 km/h (1 % of the issue's 0.1 km/h tolerance)
+    # minimum roller speed changes by < 1e-3 km/h (1 % of the acceptance target's 0.1 km/h tolerance)
     assert abs(np.min(r1.roller_omega_rad_s) - np.min(r2.roller_omega_rad_s)) * KMH < 1e-3
     # second order (BDF2): halving the step cuts the change by ~4; accept > 2.5
     assert d12 / d24 > 2.5
@@ -314,7 +314,7 @@ scenario:
     # no friction in the paper's drive train: the rollers coast at constant speed
     assert np.ptp(r.roller_omega_rad_s[off]) < 1e-9
     # Kloss motor: no-load speed = synchronous / G (T = 0 at zero motor slip); wheel test slows the
-    # rollers far less than the paper's soft motor (model-notes item 5)
+    # rollers far less than the paper's soft motor (docs/model.md E5)
     pk = params_from_dict({"motor": {"model": "kloss"}})
     rk = simulate(pk, load_scenario("paper_spinup_no_wheel"), 0)
     assert rk.roller_omega_rad_s[-1] == pytest.approx(314.159265 / 24.67, rel=1e-4)
