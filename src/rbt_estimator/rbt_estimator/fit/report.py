@@ -244,7 +244,7 @@ def build_report(outcomes: list[BagOutcome], options: FitOptions, out_dir: Path,
                     "f_scale": options.f_scale},
         "notes": [
             "mu / peak_mu / peak_mu_corrected: braking efficiency Fx/W (tester verdicts); mu_tire: tire-surface "
-            "friction Fx/N with N = W/cos(beta/2) (tire models; model-notes item 9)",
+            "friction Fx/N with N = W/cos(beta/2) (tire models; docs/model.md E9)",
             "fits are on mu_tire (corrected); 'uncorrected' holds the same fits on the uncorrected points",
             "ci95: Student-t 95 % intervals from the sandwich covariance; samples are serially correlated "
             "(1 kHz, filtered), so the true uncertainty is larger",

@@ -68,10 +68,10 @@ def _num(field_name: str, value: object, lo: float, hi: float, *, lo_open: bool 
 
 @dataclass(frozen=True)
 class TesterParams:
-    """The tester's mechanics (paper Table 1 with the model-notes readings)."""
+    """The tester's mechanics (paper Table 1 with the readings of docs/model.md)."""
 
     roller_radius_m: float = 0.12
-    idler_radius_m: float = 0.09125  # model-notes item 2: r_id = 0.25 r_w
+    idler_radius_m: float = 0.09125  # docs/model.md E2: r_id = 0.25 r_w
     lever_arm_m: float = 0.5
     beta_rad: float = math.radians(58.2)
     roller_centre_distance_m: float = 0.0  # 0: not given (beta_rad given directly)
@@ -136,7 +136,7 @@ class KlossMotorParams:
     """
 
     rated_power_w: float = 11000.0
-    rated_speed_rad_s: float = 2945.0 * 2.0 * math.pi / 60.0  # 308.4 rad/s (model-notes item 5)
+    rated_speed_rad_s: float = 2945.0 * 2.0 * math.pi / 60.0  # 308.4 rad/s (docs/model.md E5)
     synchronous_speed_rad_s: float = 3000.0 * 2.0 * math.pi / 60.0
     breakdown_torque_ratio: float = 2.5
     breakdown_slip: float = 0.0  # 0: derived from the rated point
@@ -170,7 +170,7 @@ class KlossMotorParams:
 @dataclass(frozen=True)
 class MotorParams:
     model: str = "paper"  # "paper" | "kloss"
-    inertia_kg_m2: float = 0.01  # model-notes item 1
+    inertia_kg_m2: float = 0.01  # docs/model.md E1
     paper: PaperMotorParams = field(default_factory=PaperMotorParams)
     kloss: KlossMotorParams = field(default_factory=KlossMotorParams)
 

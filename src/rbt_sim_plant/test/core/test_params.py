@@ -1,4 +1,4 @@
-"""Parameters: the shipped Table 1 file, derived values of model-notes, validation errors."""
+"""Parameters: the shipped Table 1 file, derived values of docs/model.md, validation errors."""
 
 from __future__ import annotations
 
@@ -22,7 +22,7 @@ def _write(tmp_path: Path, section: dict[str, object]) -> Path:
 
 def test_shipped_table1_reproduces_model_notes() -> None:
     p = load_params(CONFIG)
-    # model-notes derived table (values quoted to 4-5 significant figures -> rel 1e-4)
+    # docs/model.md reference values (values quoted to 4-5 significant figures -> rel 1e-4)
     assert p.inertia_jc_kg_m2 == pytest.approx(3.8250, rel=1e-12)  # exact sum 0.225 + 2 * 1.8
     assert p.roller_frame_inertia_kg_m2 == pytest.approx(9.911, rel=1e-4)
     assert p.normal_force_n == pytest.approx(5350.4, rel=1e-4)
