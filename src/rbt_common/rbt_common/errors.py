@@ -19,3 +19,7 @@ class ParameterError(ConfigError):
 
 class TirFormatError(ConfigError):
     """A TNO .tir property file cannot be read."""
+
+
+class BlockError(ValueError):
+    """A sample block is malformed (lengths that disagree, an impossible sample period, ...)."""

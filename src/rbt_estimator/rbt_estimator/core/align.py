@@ -17,6 +17,8 @@ import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+from rbt_common.blocks import BoolArray, FloatArray, ForceBlock, IntArray, SpeedBlock, UIntArray
+from rbt_common.stamps import NS_PER_S, sample_stamps_ns
 
 from rbt_estimator.core.types import (
     STATUS_DUPLICATE,
@@ -27,18 +29,11 @@ from rbt_estimator.core.types import (
     STATUS_SATURATED,
     STATUS_SENSOR_TIMEOUT,
     STATUS_STREAM_MISSING,
-    BoolArray,
-    FloatArray,
-    ForceBlock,
-    IntArray,
-    SpeedBlock,
-    UIntArray,
 )
 
 RESET = np.uint32(1 << 31)  # internal flag: the filter restarts at this sample (stripped from outputs)
 PUBLIC_MASK = np.uint32((1 << 31) - 1)  # the published status bits
 MAX_GAP_RECORDS = 32  # recent gaps remembered (a late block inside one is out of order, not a duplicate)
-NS_PER_S = 1_000_000_000
 _EMPTY_F = np.zeros(0)
 _EMPTY_I = np.zeros(0, dtype=np.int64)
 _EMPTY_U = np.zeros(0, dtype=np.uint32)
@@ -66,11 +61,6 @@ class Stream:
     counts_per_rev: int = 0
 
 
-def sample_times(stamp_ns: int, n: int, period_s: float) -> IntArray:
-    """Stamps [ns] of the n samples of a block that starts at stamp_ns."""
-    return stamp_ns + np.round(np.arange(n) * (period_s * NS_PER_S)).astype(np.int64)
-
-
 # ----------------------------------------------------------------------------------- ingestion
 def _classify_old(s: Stream, first: int, n: int) -> int:
     for a, b in s.gaps:
@@ -86,7 +76,7 @@ def ingest_samples(  # noqa: PLR0917
     n = len(values)
     if n == 0:
         return s
-    t = sample_times(stamp_ns, n, period_s)
+    t = sample_stamps_ns(stamp_ns, n, period_s)
     pending = s.pending_flags
     gaps = s.gaps
     if s.next_index is not None:

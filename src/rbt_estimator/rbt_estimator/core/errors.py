@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from rbt_common.errors import BlockError
+
 
 class EstimatorError(Exception):
     """Base class of all estimator errors."""
@@ -11,8 +13,10 @@ class ConfigError(EstimatorError, ValueError):
     """A configuration value is outside its allowed range (the message names field, value, range)."""
 
 
-class InputError(EstimatorError, ValueError):
-    """A sensor block is malformed (wrong lengths, impossible sample period, ...)."""
+class InputError(EstimatorError, BlockError):
+    """An input the estimator cannot use (an unknown block type, a bag without sensor topics, ...).
+
+    The block constructors of ``rbt_common.blocks`` raise its base, BlockError."""
 
 
 class IdentificationError(EstimatorError):

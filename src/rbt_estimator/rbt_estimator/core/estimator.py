@@ -25,6 +25,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+from rbt_common.blocks import IDLER, ROLLER, Block, ForceBlock, MotorEvent, PresenceSample, SpeedBlock
 
 from rbt_estimator.core import align, filtering, smoothing
 from rbt_estimator.core.align import PUBLIC_MASK, RESET, Events, Stream
@@ -35,19 +36,7 @@ from rbt_estimator.core.merge import merge_contiguous
 from rbt_estimator.core.outputs import compute_outputs
 from rbt_estimator.core.selection import blocks_in_interval, inertia_samples, split_blocks
 from rbt_estimator.core.smoothing import reestimate, smooth
-from rbt_estimator.core.types import (
-    IDLER,
-    ROLLER,
-    STATUS_INVALID_INPUT,
-    STATUS_SATURATED,
-    STATUS_WARMUP,
-    Block,
-    EstimateBlock,
-    ForceBlock,
-    MotorEvent,
-    PresenceSample,
-    SpeedBlock,
-)
+from rbt_estimator.core.types import STATUS_INVALID_INPUT, STATUS_SATURATED, STATUS_WARMUP, EstimateBlock
 
 __all__ = [
     "Block",

@@ -6,9 +6,8 @@ import itertools
 from collections.abc import Iterable
 
 import numpy as np
-
-from rbt_estimator.core.align import NS_PER_S
-from rbt_estimator.core.types import Block, ForceBlock, SpeedBlock
+from rbt_common.blocks import Block, ForceBlock, SpeedBlock
+from rbt_common.stamps import NS_PER_S
 
 
 def merge_contiguous(blocks: Iterable[Block]) -> list[Block]:

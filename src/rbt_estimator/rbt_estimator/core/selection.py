@@ -7,8 +7,8 @@ from collections.abc import Sequence
 from dataclasses import fields, replace
 
 import numpy as np
+from rbt_common.stamps import NS_PER_S, sample_stamps_ns
 
-from rbt_estimator.core.align import NS_PER_S, sample_times
 from rbt_estimator.core.config import EstimatorConfig
 from rbt_estimator.core.errors import InputError
 from rbt_estimator.core.inertia import InertiaSamples
@@ -49,7 +49,7 @@ def blocks_in_interval(blocks: Sequence[EstimateBlock], start_ns: int, end_ns: i
         n = len(b)
         if n == 0:
             continue
-        t = sample_times(b.stamp_ns, n, b.sample_period_s)
+        t = sample_stamps_ns(b.stamp_ns, n, b.sample_period_s)
         a = int(np.searchsorted(t, start_ns, side="left"))
         c = int(np.searchsorted(t, end_ns, side="right"))
         if c <= a:

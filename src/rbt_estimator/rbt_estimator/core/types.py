@@ -1,4 +1,8 @@
-"""Core input and output records (frozen dataclasses of numpy arrays)."""
+"""Core input and output records (frozen dataclasses of numpy arrays).
+
+The input blocks (SpeedBlock, ForceBlock, PresenceSample, MotorEvent) are the shared ones of
+``rbt_common.blocks``, re-exported here; this module adds the estimator's outputs and flags.
+"""
 
 from __future__ import annotations
 
@@ -6,14 +10,47 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-import numpy.typing as npt
+from rbt_common.blocks import (
+    IDLER,
+    ROLLER,
+    Block,
+    BoolArray,
+    FloatArray,
+    ForceBlock,
+    IntArray,
+    MotorEvent,
+    PresenceSample,
+    SpeedBlock,
+    UIntArray,
+)
 
-from rbt_estimator.core.errors import InputError
-
-FloatArray = npt.NDArray[np.float64]
-IntArray = npt.NDArray[np.int64]
-UIntArray = npt.NDArray[np.uint32]
-BoolArray = npt.NDArray[np.bool_]
+__all__ = [
+    "IDLER",
+    "ROLLER",
+    "STATUS_DUPLICATE",
+    "STATUS_GAP",
+    "STATUS_INVALID_INPUT",
+    "STATUS_LOW_SPEED",
+    "STATUS_NEGATIVE_SPEED",
+    "STATUS_NOT_CALIBRATED",
+    "STATUS_OK",
+    "STATUS_OUT_OF_ORDER",
+    "STATUS_SATURATED",
+    "STATUS_SENSOR_TIMEOUT",
+    "STATUS_STREAM_MISSING",
+    "STATUS_WARMUP",
+    "Block",
+    "BoolArray",
+    "CalibrationRecord",
+    "EstimateBlock",
+    "FloatArray",
+    "ForceBlock",
+    "IntArray",
+    "MotorEvent",
+    "PresenceSample",
+    "SpeedBlock",
+    "UIntArray",
+]
 
 # Status flags: the values of rbt_msgs/msg/BrakeEstimate (kept identical; a test checks).
 STATUS_OK = 0
@@ -28,83 +65,6 @@ STATUS_SENSOR_TIMEOUT = 128
 STATUS_NEGATIVE_SPEED = 256
 STATUS_WARMUP = 512
 STATUS_STREAM_MISSING = 1024
-
-ROLLER = "roller"
-IDLER = "idler"
-
-
-def _check_period(period: float) -> None:
-    if not (math.isfinite(period) and 1e-7 <= period <= 10.0):
-        raise InputError(f"sample_period_s = {period!r} is outside the allowed range [1e-07, 10] s")
-
-
-@dataclass(frozen=True)
-class SpeedBlock:
-    """Consecutive samples of one speed sensor (an encoder when counts_per_rev > 0)."""
-
-    sensor: str
-    stamp_ns: int
-    first_index: int
-    sample_period_s: float
-    omega_rad_s: FloatArray
-    count: IntArray
-    counts_per_rev: int
-
-    def __post_init__(self) -> None:
-        _check_period(self.sample_period_s)
-        if self.sensor not in (ROLLER, IDLER):
-            raise InputError(f"sensor = {self.sensor!r}: must be 'roller' or 'idler'")
-        n = len(self.omega_rad_s)
-        if self.counts_per_rev > 0 and len(self.count) != n:
-            raise InputError(f"{self.sensor}: {len(self.count)} counts for {n} speed samples")
-        if self.counts_per_rev < 0:
-            raise InputError(f"counts_per_rev = {self.counts_per_rev} must be >= 0")
-        if self.first_index < 0:
-            raise InputError(f"first_index = {self.first_index} must be >= 0")
-
-    def __len__(self) -> int:
-        return len(self.omega_rad_s)
-
-
-@dataclass(frozen=True)
-class ForceBlock:
-    """Consecutive load-cell samples [N], positive when the wheel brakes."""
-
-    stamp_ns: int
-    first_index: int
-    sample_period_s: float
-    force_n: FloatArray
-    range_min_n: float = math.nan  # load-cell range reported by the sensor; NaN: use the config
-    range_max_n: float = math.nan
-
-    def __post_init__(self) -> None:
-        _check_period(self.sample_period_s)
-        if self.first_index < 0:
-            raise InputError(f"first_index = {self.first_index} must be >= 0")
-
-    def __len__(self) -> int:
-        return len(self.force_n)
-
-
-@dataclass(frozen=True)
-class PresenceSample:
-    """Wheel-present switch reading."""
-
-    stamp_ns: int
-    present: bool
-
-
-@dataclass(frozen=True)
-class MotorEvent:
-    """The drive motor was switched on (enabled) or off at stamp_ns (a known input of the model).
-
-    It applies from the first roller sample with stamp >= stamp_ns (see `core.estimator`)."""
-
-    stamp_ns: int
-    enabled: bool
-
-
-Block = SpeedBlock | ForceBlock | PresenceSample | MotorEvent  # an input of the estimator
 
 
 @dataclass(frozen=True)
@@ -138,6 +98,8 @@ class EstimateBlock:
     # per sample: index into the motor-event transient of the roller filter (-1: steady state);
     # 0 marks the sample a motor event applies from (the smoother needs it)
     transient_index: IntArray = field(repr=False, default_factory=lambda: np.zeros(0, dtype=np.int64))
+    # load-cell zero subtracted from every sample of the block (tare at standstill: core/tare.py) [N]
+    load_cell_zero_n: float = 0.0
 
     @property
     def status(self) -> int:
