@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 from rbt_common.errors import TirFormatError
+
 from rbt_estimator.core.errors import EstimatorError
 
-__all__ = ["BagContentError", "FitError", "RuleSetError", "TirFormatError"]
+__all__ = ["BagContentError", "CellConfigError", "FitError", "RuleSetError", "TirFormatError"]
 
 
 class FitError(EstimatorError):
@@ -18,3 +19,7 @@ class BagContentError(EstimatorError):
 
 class RuleSetError(EstimatorError, ValueError):
     """A verdict rule set is invalid; the message names the field, the value and the allowed range."""
+
+
+class CellConfigError(BagContentError):
+    """No usable cell configuration for a bag (neither ``--cell`` nor one recorded in the bag)."""

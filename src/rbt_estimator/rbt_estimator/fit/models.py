@@ -240,6 +240,12 @@ class FitResult:
     nfev: int
     starts: int = 0
     extra: dict[str, float] = field(default_factory=dict)
+    #: the box bounds of each fitted variable (identifiability: a variable at a bound is not identified)
+    bounds: dict[str, tuple[float, float]] = field(default_factory=dict)
+    #: covariance of the fitted variables (sandwich, see the module doc); None when it failed
+    covariance: tuple[tuple[float, ...], ...] | None = None
+    #: rebuilds the parameter dataclass from a vector of the fitted variables (peak CI)
+    builder: Callable[[FloatArray, float], TireModelParams] | None = None
 
     def mu(self, slip: npt.ArrayLike) -> FloatArray:
         """The fitted mu_tire(slip) (the simulator's curve function)."""
@@ -250,10 +256,91 @@ class FitResult:
         return s, self.mu(s)
 
     def peak(self) -> tuple[float, float]:
-        """(mu at the peak, slip at the peak) on the 1e-4 slip grid over [0, 1]."""
-        s, y = self.curve()
-        k = int(np.argmax(y))
+        """(mu at the peak, slip at the peak) over [0, 1]: the 1e-4 grid maximum, refined between
+        its neighbours (bounded Brent search), so the slip at the peak is not quantised to the grid."""
+        return curve_peak(self.params, self.normal_force_n)
+
+    @property
+    def identification_issues(self) -> list[str]:
+        """Why the fitted variables are not identified by the data (empty: identified).
+
+        A variable at (within IDENT_BOUND_FRACTION of the range of) a box bound was pinned by the
+        bound, not by the data; a 95 % interval wider than the bound range, or not finite, means the
+        data do not constrain it; a fit that did not converge identifies nothing.
+        """
+        out: list[str] = []
+        if not self.success:
+            out.append(f"not converged ({self.message})")
+        for name, v in self.variables.items():
+            lo_b, hi_b = self.bounds.get(name, (-math.inf, math.inf))
+            span = hi_b - lo_b
+            tol = IDENT_BOUND_FRACTION * span if math.isfinite(span) else 0.0
+            if math.isfinite(lo_b) and v - lo_b <= tol:
+                out.append(f"{name} = {v:.6g} at its lower bound {lo_b:g}")
+            elif math.isfinite(hi_b) and hi_b - v <= tol:
+                out.append(f"{name} = {v:.6g} at its upper bound {hi_b:g}")
+            lo, hi = self.ci95.get(name, (math.nan, math.nan))
+            if not (math.isfinite(lo) and math.isfinite(hi)):
+                out.append(f"{name}: no finite 95 % interval")
+            elif math.isfinite(span) and hi - lo > span:
+                out.append(f"{name}: 95 % interval [{lo:.4g}, {hi:.4g}] wider than the bound range "
+                           f"[{lo_b:g}, {hi_b:g}]")
+        return out
+
+    @property
+    def identified(self) -> bool:
+        return not self.identification_issues
+
+    def peak_ci95(self) -> tuple[tuple[float, float], tuple[float, float]] | None:
+        """95 % intervals of (peak mu, slip at the peak) by the delta method on the variables'
+        covariance (central differences of :meth:`peak`; the same Student-t factor as ``ci95``).
+        None without a covariance."""
+        if self.covariance is None or self.builder is None:
+            return None
+        x = np.asarray(list(self.variables.values()), dtype=np.float64)
+        cov = np.asarray(self.covariance, dtype=np.float64)
+        if not np.all(np.isfinite(cov)):
+            return None
+        grads = np.zeros((2, len(x)))
+        for i, name in enumerate(self.variables):
+            lo_b, hi_b = self.bounds.get(name, (-math.inf, math.inf))
+            h = PEAK_CI_REL_STEP * max(abs(x[i]), 1e-3 * (hi_b - lo_b) if math.isfinite(hi_b - lo_b) else 1e-3)
+            xp, xm = x.copy(), x.copy()
+            xp[i] = min(x[i] + h, hi_b)
+            xm[i] = max(x[i] - h, lo_b)
+            if xp[i] <= xm[i]:
+                continue
+            try:
+                pp = curve_peak(self.builder(xp, self.normal_force_n), self.normal_force_n)
+                pm = curve_peak(self.builder(xm, self.normal_force_n), self.normal_force_n)
+            except ValueError:
+                return None
+            grads[:, i] = (np.asarray(pp) - np.asarray(pm)) / (xp[i] - xm[i])
+        t = float(stats.t.ppf(0.975, max(self.n_points - self.n_parameters, 1)))
+        pk, spk = self.peak()
+        se = np.sqrt(np.clip(np.einsum("ij,jk,ik->i", grads, cov, grads), 0.0, None))
+        return (pk - t * float(se[0]), pk + t * float(se[0])), (spk - t * float(se[1]), spk + t * float(se[1]))
+
+
+#: a fitted variable this close to a bound (fraction of the bound range) is "at the bound"
+IDENT_BOUND_FRACTION = 1e-3
+#: relative step of the central differences of the peak CI (the peak search resolves ~1e-8 in slip)
+PEAK_CI_REL_STEP = 1e-3
+
+
+def curve_peak(params: TireModelParams, normal_force_n: float, step: float = CURVE_SLIP_STEP) -> tuple[float, float]:
+    """(max mu, slip at the max) of a curve over slip [0, 1] (grid, then Brent between neighbours)."""
+    s = np.linspace(0.0, 1.0, round(1.0 / step) + 1)
+    y = mu(s, params, normal_force_n)
+    k = int(np.argmax(y))
+    a, b = s[max(k - 1, 0)], s[min(k + 1, len(s) - 1)]
+    if b <= a:
         return float(y[k]), float(s[k])
+    r = optimize.minimize_scalar(lambda v: -float(mu(v, params, normal_force_n)), bounds=(a, b), method="bounded",
+                                 options={"xatol": 1e-9})
+    if r.success and -float(r.fun) >= float(y[k]):
+        return -float(r.fun), float(r.x)
+    return float(y[k]), float(s[k])
 
 
 def curve_rms(f: Callable[[FloatArray], FloatArray], g: Callable[[FloatArray], FloatArray],
@@ -313,13 +400,17 @@ def fit_model(data: MuSlipData, model: str, normal_force_n: float, *, loss: str 
     # sandwich (HC1) covariance: the balancing weights are not inverse variances, so the plain
     # s^2 (J^T J)^-1 would be wrong; J is the Jacobian of the weighted residuals sqrt(w) r.
     J = np.asarray(best.jac, dtype=np.float64)
+    cov: FloatArray | None
     try:
         a_inv = np.linalg.pinv(J.T @ J)
         meat = J.T @ (J * (data.weight * raw**2)[:, None])
         cov = a_inv @ meat @ a_inv * (n / dof)
         se = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+        if np.linalg.matrix_rank(J) < k:  # a direction the data do not see: no finite interval
+            se = np.where(np.diag(a_inv @ (J.T @ J)) < 0.5, np.inf, se)
     except np.linalg.LinAlgError:
         se = np.full(k, math.nan)
+        cov = None
     del s2
     t = float(stats.t.ppf(0.975, dof))
     ci = {name: (float(v - t * e), float(v + t * e)) for name, v, e in zip(sp.variables, x, se, strict=True)}
@@ -329,7 +420,10 @@ def fit_model(data: MuSlipData, model: str, normal_force_n: float, *, loss: str 
         params=params, normal_force_n=normal_force_n, rms=float(np.sqrt(np.mean(raw**2))),
         rms_weighted=float(np.sqrt(rss_w / n)), aic=n * math.log(rss_n) + 2 * k,
         bic=n * math.log(rss_n) + k * math.log(n), n_points=n, n_parameters=k, success=bool(best.success),
-        message=str(best.message), nfev=nfev, starts=len(starts))
+        message=str(best.message), nfev=nfev, starts=len(starts),
+        bounds={nm: (float(a), float(b)) for nm, a, b in zip(sp.variables, sp.lower, sp.upper, strict=True)},
+        covariance=tuple(tuple(float(v) for v in row) for row in cov) if cov is not None else None,
+        builder=sp.build)
 
 
 def fit_all(data: MuSlipData, normal_force_n: float, models: Sequence[str] = MODEL_NAMES,
@@ -350,3 +444,52 @@ def best_model(fits: dict[str, FitResult]) -> str | None:
     if not fits:
         return None
     return min(fits, key=lambda m: fits[m].aic)
+
+
+#: the data pass a fitted peak when they reach PEAK_COVER_FACTOR x its slip (and its 95 % upper
+#: bound) with at least MIN_POINTS_PAST_PEAK points beyond the peak: near the peak a curve is flat,
+#: so only data well past it show the fall (or the plateau) that fixes where the peak is
+PEAK_COVER_FACTOR = 1.5
+MIN_POINTS_PAST_PEAK = 10
+
+
+def peak_coverage(f: FitResult, slip: FloatArray) -> tuple[bool, str]:
+    """Do the data pass the fitted peak? (True, "") or (False, why not)."""
+    s = np.asarray(slip, dtype=np.float64)
+    s = s[np.isfinite(s)]
+    if not len(s):
+        return False, "no points"
+    _pk, spk = f.peak()
+    ci = f.peak_ci95()
+    need = PEAK_COVER_FACTOR * spk
+    if ci is not None and math.isfinite(ci[1][1]):
+        need = max(need, ci[1][1])
+    top = float(np.max(s))
+    past = int(np.count_nonzero(s > spk))
+    if top < need:
+        return False, (f"the data end at slip {top:.4f}, before {need:.4f} "
+                       f"(= max({PEAK_COVER_FACTOR:g} x the fitted slip at the peak {spk:.4f}, its 95 % upper bound)): "
+                       "the peak is an extrapolation")
+    if past < MIN_POINTS_PAST_PEAK:
+        return False, f"{past} points past the fitted peak (slip {spk:.4f}), {MIN_POINTS_PAST_PEAK} needed"
+    return True, ""
+
+
+def best_identified(fits: dict[str, FitResult], slip: FloatArray) -> tuple[str | None, dict[str, str]]:
+    """The lowest-AIC fit whose variables are identified and whose peak the data pass, and for every
+    other model why it was not taken."""
+    why: dict[str, str] = {}
+    ok: list[str] = []
+    for m, f in fits.items():
+        issues = f.identification_issues
+        if issues:
+            why[m] = "not identified: " + "; ".join(issues)
+            continue
+        covered, reason = peak_coverage(f, slip)
+        if not covered:
+            why[m] = "peak not reached: " + reason
+            continue
+        ok.append(m)
+    if not ok:
+        return None, why
+    return min(ok, key=lambda m: fits[m].aic), why

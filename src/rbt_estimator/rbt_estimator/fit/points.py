@@ -41,6 +41,8 @@ UIntArray = npt.NDArray[np.uint32]
 BAD_POINT_FLAGS = (STATUS_GAP | STATUS_INVALID_INPUT | STATUS_LOW_SPEED | STATUS_NEGATIVE_SPEED | STATUS_SATURATED
                    | STATUS_SENSOR_TIMEOUT | STATUS_STREAM_MISSING | STATUS_WARMUP)
 _ = STATUS_NOT_CALIBRATED
+#: end reason of a test whose data end inside it (no stop transition, no release)
+END_OF_DATA = "end of data"
 
 
 @dataclass(frozen=True)
@@ -110,6 +112,10 @@ class TestWindow:
     stop: int
     source: str  # "cell/state" or "detected"
     reason: str = ""
+    #: the CellState the TESTING interval ended in (None: detected window, or the data ended first)
+    end_state: int | None = None
+    #: unique key of the test in a report (set by the pipeline; test ids may repeat)
+    key: str = ""
 
 
 def _runs(mask: BoolArray) -> list[tuple[int, int]]:
@@ -129,9 +135,10 @@ def windows_from_states(series: Series, states: list[CellStateEvent], prefix: st
         end_ns = ev[i + 1].stamp_ns if i + 1 < len(ev) else math.inf
         a = int(np.searchsorted(t_ns, e.stamp_ns, side="left"))
         b = int(np.searchsorted(t_ns, end_ns, side="left")) if math.isfinite(end_ns) else len(t_ns)
-        reason = ev[i + 1].reason if i + 1 < len(ev) else "end of data"
+        reason = ev[i + 1].reason if i + 1 < len(ev) else END_OF_DATA
+        end_state = ev[i + 1].state if i + 1 < len(ev) else None
         if b > a:
-            out.append(TestWindow(e.test_id or f"{prefix}-{len(out) + 1}", a, b, "cell/state", reason))
+            out.append(TestWindow(e.test_id or f"{prefix}-{len(out) + 1}", a, b, "cell/state", reason, end_state))
     return out
 
 
@@ -179,7 +186,7 @@ def detect_windows(series: Series, prefix: str, sigma_force_n: float, cfg: Detec
         start = onset - n_quiet + int(lows[-1]) + 1 if len(lows) else onset
         # end: wheel leaves or rollers stop, or force below threshold for release_s
         stop = n
-        reason = "end of data"
+        reason = END_OF_DATA
         gone = np.flatnonzero(~rolling[onset:])
         if len(gone):
             stop = onset + int(gone[0])

@@ -25,7 +25,6 @@ from typing import Any
 import numpy as np
 
 from rbt_estimator.core.types import CalibrationRecord
-from rbt_estimator.fit import models as M
 from rbt_estimator.fit.pipeline import (
     CAL_BATCH,
     CAL_SPINUP,
@@ -36,7 +35,8 @@ from rbt_estimator.fit.pipeline import (
     calibration_dict,
     combine_groups,
     combined_fit,
-    process_bag,
+    process_bag_full,
+    wheel_stint,
 )
 from rbt_estimator.fit.verdict import DEFAULT_RULES, RuleSet, verdicts
 
@@ -55,6 +55,9 @@ class BagOutcome:
     #: the candidates to lend to the batch's bags without one
     identified: list[tuple[str, CalibrationRecord, str]] = field(default_factory=list)
     plots: dict[str, list[str]] = field(default_factory=dict)
+    cell_source: str = ""
+    cell_notes: list[str] = field(default_factory=list)
+    true_curve_source: str = ""
 
 
 def _safe(name: str) -> str:
@@ -67,18 +70,19 @@ def _plots_for(run: StationRun, out: Path, roller_radius_m: float, idler_radius_
     made: dict[str, list[str]] = {}
     spin = plots.plot_spinup(run, out / f"{_safe(run.bag)}{_safe(run.namespace)}_jc_spinup.png")
     for w in run.windows:
-        tid = _safe(w.test_id)
-        p = run.points[w.test_id]
+        key = w.key or w.test_id
+        tid = _safe(key)
+        p = run.points[key]
         names = [
             plots.plot_mu_time(run, w, out / f"{tid}_mu_time.png"),
-            plots.plot_mu_slip(f"{w.test_id}: mu-slip points and every fit", p.slip, p.mu_tire,
-                               p.mu_tire_uncorrected, run.fits[w.test_id], run.fits_uncorrected[w.test_id],
+            plots.plot_mu_slip(f"{key}: mu-slip points and every fit", p.slip, p.mu_tire,
+                               p.mu_tire_uncorrected, run.fits[key], run.fits_uncorrected[key],
                                run.true_tire, run.series.normal_force_n, out / f"{tid}_mu_slip.png"),
             plots.plot_speeds(run, w, out / f"{tid}_speeds.png", roller_radius_m, idler_radius_m),
         ]
         if spin:
             names.append(spin)
-        made[w.test_id] = names
+        made[key] = names
     if spin and not run.windows:
         made[f"{run.bag}{run.namespace}"] = [spin]
     return made
@@ -87,12 +91,12 @@ def _plots_for(run: StationRun, out: Path, roller_radius_m: float, idler_radius_
 def process_one(path: str, options: FitOptions, out_dir: str, make_plots: bool = True) -> BagOutcome:
     """Worker: never raises (a bad bag becomes an outcome with ok = False)."""
     try:
-        from rbt_estimator.core.config import load_config
-
-        cfg = load_config(options.params_file)
-        runs = process_bag(path, options)
+        bag = process_bag_full(path, options)
         res = BagOutcome(bag=path, ok=True)
-        for run in runs:
+        res.cell_source = bag.cell.source
+        res.cell_notes = list(bag.cell_notes)
+        res.true_curve_source = bag.true_tire.source
+        for run in bag.runs:
             if run.tests and run.calibration is None:
                 res.needs_jc = True
             res.stations.append({"namespace": run.namespace, "side": run.side,
@@ -102,11 +106,15 @@ def process_one(path: str, options: FitOptions, out_dir: str, make_plots: bool =
             if (run.calibration is not None and run.calibration.valid
                     and run.calibration_kind in (CAL_SPINUP, CAL_TOPIC)):
                 res.identified.append((run.namespace, run.calibration, run.calibration_source))
-            for t in run.tests:
-                res.refs.append(TestRef(t["id"], run.side, t["wheel_load_n"], t["normal_force_n"],
-                                        run.points[t["id"]], "truth" in t, run.true_tire, run.true_curve_source))
+            for w, t in zip(run.windows, run.tests, strict=True):
+                res.refs.append(TestRef(t["key"], t["id"], run.side, t["wheel_load_n"], t["normal_force_n"],
+                                        run.points[t["key"]], "truth" in t, run.true_tire, run.true_curve_source,
+                                        bag=run.bag, station=run.namespace, cell=bag.cell.cell,
+                                        tire_identity=run.tire_identity, stint=wheel_stint(run.series, w.start),
+                                        complete=t["status"] == "complete"))
             if make_plots:
-                res.plots.update(_plots_for(run, Path(out_dir), cfg.roller_radius_m, cfg.idler_radius_m))
+                res.plots.update(_plots_for(run, Path(out_dir), bag.cell.cell.roller_radius_m,
+                                            bag.cell.cell.idler_radius_m))
         return res
     except Exception as exc:
         tb = traceback.format_exception_only(type(exc), exc)[-1].strip()
@@ -190,6 +198,63 @@ def write_points_csv(path: Path, refs: list[TestRef]) -> None:
                 wr.writerow([r.test_id, r.side, *(f"{x:.6g}" if math.isfinite(x) else "" for x in row)])
 
 
+def _unique_keys(tests: list[dict[str, Any]], refs: list[TestRef]) -> None:
+    """Make the tests' keys unique across the batch (two bags may share a directory name)."""
+    seen: dict[str, int] = {}
+    by_key: dict[str, list[int]] = {}
+    for i, r in enumerate(refs):
+        by_key.setdefault(r.key, []).append(i)
+    for t in tests:
+        k = t["key"]
+        seen[k] = seen.get(k, 0) + 1
+        if seen[k] > 1:
+            new = f"{k}~{seen[k]}"
+            idx = by_key.get(k, [])
+            if len(idx) >= seen[k]:
+                j = idx[seen[k] - 1]
+                refs[j] = replace(refs[j], key=new)
+            t["key"] = new
+
+
+def tir_extras_for(points_slip: np.ndarray, normal_force_n: float, wheel_load_n: float,
+                   options: FitOptions) -> Any:
+    from rbt_common.tir import TirExtras
+
+    top = float(np.nanmax(points_slip)) if len(points_slip) and np.any(np.isfinite(points_slip)) else 1.0
+    return TirExtras(unloaded_radius_m=options.tire_unloaded_radius_m,
+                     vertical_stiffness_n_m=options.tire_vertical_stiffness_n_m,
+                     slip_max=min(max(top, 1e-3), 1.0), fz_min_n=normal_force_n, fz_max_n=normal_force_n,
+                     wheel_load_n=wheel_load_n)
+
+
+def _mf_params(block: dict[str, Any]) -> Any:
+    from rbt_common.tire import MagicFormulaParams
+
+    mf = block["fits"].get("magic_formula")
+    if mf is None:
+        return None
+    return MagicFormulaParams(**{k: v for k, v in mf["params"].items() if k in MagicFormulaParams.__dataclass_fields__})
+
+
+def _tir_block(out_dir: Path, ident: str, block: dict[str, Any], slip: np.ndarray,
+               normal_force_n: float, wheel_load_n: float, tests: list[str], options: FitOptions) -> dict[str, Any]:
+    """Write the .tir of the Magic Formula fit when it is identified and the data pass its peak."""
+    p = _mf_params(block)
+    if p is None:
+        return {"file": None, "reason": "no Magic Formula fit" + (f" ({block['fit_errors'].get('magic_formula')})"
+                                                                  if block.get("fit_errors", {}).get("magic_formula") else "")}
+    d = block["fits"]["magic_formula"]
+    if not d["identified"]:
+        return {"file": None, "reason": "Magic Formula fit not identified: " + "; ".join(d["identification_issues"])}
+    if not d["peak_reached"]:
+        return {"file": None, "reason": "Magic Formula peak not reached by the data: " + d["peak_reached_reason"]}
+    extras = tir_extras_for(slip, normal_force_n, wheel_load_n, options)
+    name = _write_tir(out_dir, ident, p, tests, extras)
+    return {"file": name, "assumed": list(extras.assumed),
+            "note": ("values not measured on the roller tester and not given (fit --tire-radius, "
+                     "--tire-vertical-stiffness) are written as ASSUMED typical values") if extras.assumed else ""}
+
+
 def build_report(outcomes: list[BagOutcome], options: FitOptions, out_dir: Path, rules: RuleSet = DEFAULT_RULES,
                  make_plots: bool = True, tir: bool = True) -> dict[str, Any]:
     """Assemble report.json (+ CSV, combined fits and their plots, .tir files, HTML)."""
@@ -197,17 +262,22 @@ def build_report(outcomes: list[BagOutcome], options: FitOptions, out_dir: Path,
     calibs: list[dict[str, Any]] = []
     refs: list[TestRef] = []
     plots: dict[str, list[str]] = {}
+    sources: list[dict[str, Any]] = []
     for o in outcomes:
         if not o.ok:
             continue
+        sources.append({"bag": o.bag, "cell": o.cell_source, "cell_notes": o.cell_notes,
+                        "true_curve": o.true_curve_source})
         for st in o.stations:
             calibs.append({"bag": o.bag, "namespace": st["namespace"], **st["calibration"]})
             tests.extend(st["tests"])
         refs.extend(o.refs)
         plots.update(o.plots)
+    _unique_keys(tests, refs)
     top_cal = _top_calibration(calibs, tests)
     combined: list[dict[str, Any]] = []
-    for i, g in enumerate(combine_groups(refs), start=1):
+    groups, alone = combine_groups(refs)
+    for i, g in enumerate(groups, start=1):
         summary, arrays = combined_fit(g, options, i)
         if make_plots:
             from rbt_estimator.fit import plots as P
@@ -218,37 +288,57 @@ def build_report(outcomes: list[BagOutcome], options: FitOptions, out_dir: Path,
                                   arrays["fits_uncorrected"], tt, summary["normal_force_n"],
                                   out_dir / f"{summary['id']}_mu_slip.png")
             plots[summary["id"]] = [name]
-        if tir and "magic_formula" in arrays["fits"]:
-            summary["tir_file"] = _write_tir(out_dir, summary["id"], arrays["fits"]["magic_formula"], summary["tests"])
+        if tir:
+            summary["tir"] = _tir_block(out_dir, summary["id"], summary, arrays["slip"], summary["normal_force_n"], summary["wheel_load_n"], summary["tests"], options)
+            summary["tir_file"] = summary["tir"]["file"]
         combined.append(summary)
     if tir:
+        by_key = {r.key: r for r in refs}
         for t in tests:
-            mf = t["fits"].get("magic_formula")
-            if mf is not None:
-                from rbt_common.tire import MagicFormulaParams
-
-                p = {k: v for k, v in mf["params"].items() if k in MagicFormulaParams.__dataclass_fields__}
-                t["tir_file"] = _write_tir_params(out_dir, t["id"], MagicFormulaParams(**p), [t["id"]])
+            r = by_key.get(t["key"])
+            if r is None:
+                continue
+            t["tir"] = _tir_block(out_dir, t["key"], t, r.points.slip, t["normal_force_n"], t["wheel_load_n"],
+                                  [t["key"]], options)
+            t["tir_file"] = t["tir"]["file"]
     write_points_csv(out_dir / "points.csv", refs)
+    verdict = verdicts(tests, rules, options.retainer_fitted)
+    for t in tests:
+        t["verdict"] = verdict["efficiency"].get(t["key"])
     report = {
         "report_version": REPORT_VERSION,
         "calibration": top_cal,
         "calibrations": calibs,
         "tests": tests,
         "combined": combined,
-        "verdicts": verdicts(tests, rules),
+        "grouping": {"rule": "tests are combined only when they share the side, the cell configuration and a "
+                             "recorded tire identity (metadata rbt.tire_id or the recorded plant tire); without one, "
+                             "only the complete tests of one wheel stint of one station of one bag",
+                     "groups": [{"id": c["id"], "tests": c["tests"], "basis": c["basis"]} for c in combined],
+                     "not_combined": alone},
+        "verdicts": verdict,
         "errors": [{"bag": o.bag, "error": o.error} for o in outcomes if not o.ok],
         "bags": [o.bag for o in outcomes],
-        "options": {"params_file": str(options.params_file), "use_bag_estimate": options.use_bag_estimate,
-                    "causal": options.causal, "models": list(options.models), "loss": options.loss,
-                    "f_scale": options.f_scale},
+        "sources": sources,
+        "options": {"cell": options.cell.source if options.cell else "each bag's recorded cell configuration",
+                    "use_bag_estimate": options.use_bag_estimate, "causal": options.causal,
+                    "models": list(options.models), "loss": options.loss, "f_scale": options.f_scale,
+                    "retainer_fitted": options.retainer_fitted,
+                    "tire_unloaded_radius_m": options.tire_unloaded_radius_m,
+                    "tire_vertical_stiffness_n_m": options.tire_vertical_stiffness_n_m},
         "notes": [
             "mu / peak_mu / peak_mu_corrected: braking efficiency Fx/W (tester verdicts); mu_tire: tire-surface "
-            "friction Fx/N with N = W/cos(beta/2) (tire models; docs/model.md E9)",
+            "friction Fx/N with N = W/cos(beta/2) (tire models; docs/model.md)",
+            "headline peak (peak_mu_corrected, peak_mu, mu_tire_peak, slip_at_peak; block 'peak'): the peak of the best "
+            "identified fit whose peak the data pass, with a 95 % CI; null with peak.reason otherwise; "
+            "raw_maximum is the largest single sample (secondary)",
+            "a fit is identified when no fitted variable sits at a bound and every 95 % interval is finite and "
+            "narrower than the bound range; its peak is reached when the data extend to 1.5x its slip",
             "fits are on mu_tire (corrected); 'uncorrected' holds the same fits on the uncorrected points",
             "ci95: Student-t 95 % intervals from the sandwich covariance; samples are serially correlated "
             "(1 kHz, filtered), so the true uncertainty is larger",
-            "best_fit: lowest AIC among the models fitted to the same points and weights",
+            "verdicts: a test is judged only when complete, with its efficiency known (corrected needs a Jc) and, "
+            "when mu_p >= sin(beta), a retainer; otherwise 'no verdict' / 'incomplete' with the reason",
         ],
         "plots": plots,
         "points_csv": "points.csv",
@@ -281,22 +371,15 @@ def _top_calibration(calibs: list[dict[str, Any]], tests: list[dict[str, Any]]) 
     if top is None:
         top = dict(next((c for c in calibs if key(c) == key(first) and c.get("source_kind") == first.get("source_kind")),
                         first))
-    top["used_by_tests"] = [t["id"] for t in tests if t["calibration"].get("valid") and key(t["calibration"]) == key(first)]
+    top["used_by_tests"] = [t["key"] for t in tests if t["calibration"].get("valid") and key(t["calibration"]) == key(first)]
     return top
 
 
-def _write_tir(out_dir: Path, ident: str, f: M.FitResult, tests: list[str]) -> str:
-    from rbt_common.tire import MagicFormulaParams
-
-    assert isinstance(f.params, MagicFormulaParams)
-    return _write_tir_params(out_dir, ident, f.params, tests)
-
-
-def _write_tir_params(out_dir: Path, ident: str, p: Any, tests: list[str]) -> str:
+def _write_tir(out_dir: Path, ident: str, p: Any, tests: list[str], extras: Any = None) -> str:
     from rbt_common.tir import write_tir
 
     path = write_tir(out_dir / f"{_safe(ident)}_magic_formula.tir", p, title=f"rbt fit {ident}",
-                     source=f"tests {', '.join(tests)}")
+                     source=f"tests {', '.join(tests)}", extras=extras)
     return path.name
 
 
@@ -322,7 +405,7 @@ def _fits_table(block: dict[str, Any], truth: dict[str, Any] | None, key: str) -
             + "<th>parameters (95 % CI)</th></tr>"]
     for m, f in block.get("fits", {}).items():
         tr = (truth or {}).get(key, {}).get(m, {}) if truth else {}
-        star = " (best)" if m == block.get("best_fit") else ""
+        star = (" (best)" if m == block.get("best_fit") else "") + ("" if f.get("identified") else " (not identified)")
         ci = ", ".join(f"{k} {_fmt(v)} [{_fmt(f['ci95'][k][0])}, {_fmt(f['ci95'][k][1])}]"
                        for k, v in f["fitted_variables"].items())
         rows.append(f"<tr><td>{m}{star}</td><td>{_fmt(f['rms'])}</td><td>{_fmt(f['aic'], 6)}</td>"
@@ -333,18 +416,32 @@ def _fits_table(block: dict[str, Any], truth: dict[str, Any] | None, key: str) -
     return "<table>" + "".join(rows) + "</table>"
 
 
+def _peak_cell(pk: dict[str, Any] | None) -> str:
+    if not pk or pk.get("mu_tire") is None:
+        return f"- ({html.escape(str((pk or {}).get('reason', 'no fit'))[:160])})"
+    ci = pk.get("mu_tire_ci95") or [None, None]
+    sci = pk.get("slip_ci95") or [None, None]
+    return (f"{_fmt(pk['mu_tire'])} [{_fmt(ci[0])}, {_fmt(ci[1])}] at slip {_fmt(pk['slip'])} "
+            f"[{_fmt(sci[0])}, {_fmt(sci[1])}] ({html.escape(str(pk.get('model')))})")
+
+
 def write_html(path: Path, report: dict[str, Any], out_dir: Path) -> None:
     """Self-contained HTML (PNG embedded as data URIs)."""
     c = report["calibration"]
+    v = report["verdicts"]
     parts = [
         "<!doctype html><html><head><meta charset='utf-8'><title>rbt test report</title><style>",
         "body{font-family:sans-serif;max-width:1100px;margin:auto;padding:1em}table{border-collapse:collapse;"
         "margin:.5em 0}td,th{border:1px solid #bbb;padding:2px 6px;font-size:13px}img{max-width:100%}"
         ".fail{color:#b00}.pass{color:#070}figure{margin:.5em 0}</style></head><body>",
         "<h1>Roller brake tester report</h1>",
-        f"<p>Bags: {len(report['bags'])}; tests: {len(report['tests'])}; skipped bags: {len(report['errors'])}. "
-        f"Verdict ({html.escape(report['verdicts']['rule_set'])}): <b>{html.escape(report['verdicts']['overall'])}</b></p>",
+        f"<p>Bags: {len(report['bags'])}; tests: {len(report['tests'])} ({v['judged_tests']} judged); skipped bags: "
+        f"{len(report['errors'])}. Verdict ({html.escape(v['rule_set'])}): <b>{html.escape(v['overall'])}</b> "
+        f"&mdash; {html.escape(v['overall_reason'])}</p>",
         "<ul>" + "".join(f"<li>{html.escape(n)}</li>" for n in report["notes"]) + "</ul>",
+        "<h2>Inputs</h2><ul>" + "".join(
+            f"<li>{html.escape(src['bag'])}: cell from {html.escape(src['cell'])}; {html.escape(src['true_curve'])}"
+            + "".join(f"; {html.escape(n)}" for n in src["cell_notes"]) + "</li>" for src in report["sources"]) + "</ul>",
         "<h2>Calibration</h2>",
         f"<p>Jc = {_fmt(c.get('inertia_jc'), 5)} &plusmn; {_fmt(c.get('inertia_jc_stddev'), 3)} kg m&sup2; (1 sigma), "
         f"{c.get('sample_count')} samples, method {html.escape(str(c.get('method')))}, "
@@ -356,29 +453,44 @@ def write_html(path: Path, report: dict[str, Any], out_dir: Path) -> None:
             f"<li>{html.escape(e['bag'])}: {html.escape(e['error'])}</li>" for e in report["errors"]) + "</ul>")
     for t in report["tests"]:
         tr = t.get("truth")
-        parts += [f"<h2>Test {html.escape(t['id'])}</h2>",
-                  f"<p>bag {html.escape(t['bag'])}, station {html.escape(t['station'])}; window "
+        tv = t.get("verdict") or {}
+        raw = t.get("raw_maximum") or {}
+        co = t.get("climb_out") or {}
+        parts += [f"<h2>Test {html.escape(t['key'])}</h2>",
+                  f"<p>id {html.escape(t['id'])}, bag {html.escape(t['bag'])}, station {html.escape(t['station'])}; window "
                   f"{_fmt(t['window']['start_s'], 3)}-{_fmt(t['window']['stop_s'], 3)} s ({html.escape(t['window']['source'])}, "
-                  f"{html.escape(t['window']['end_reason'])}); W = {_fmt(t['wheel_load_n'], 1)} N, N = {_fmt(t['normal_force_n'], 1)} N</p>",
-                  "<table><tr><th>peak Fx/W uncorrected</th><th>peak Fx/W corrected</th><th>slip at peak</th>"
-                  "<th>peak Fx/N</th><th>sliding Fx/N</th><th>efficiency verdict</th></tr>"
-                  f"<tr><td>{_fmt(t['peak_mu'])}</td><td>{_fmt(t['peak_mu_corrected'])}</td><td>{_fmt(t['slip_at_peak'])}</td>"
-                  f"<td>{_fmt(t['mu_tire_peak'])}</td><td>{_fmt(t['mu_tire_sliding'])}</td>"
-                  f"<td>{html.escape(str(report['verdicts']['efficiency'].get(t['id'], {}).get('severity')))}</td></tr></table>",
+                  f"{html.escape(t['window']['end_reason'])}); <b>{html.escape(t['status'])}</b>: "
+                  f"{html.escape(t['status_reason'])}; W = {_fmt(t['wheel_load_n'], 1)} N, N = {_fmt(t['normal_force_n'], 1)} N</p>",
+                  "<table><tr><th>peak Fx/W uncorrected</th><th>peak Fx/W corrected</th><th>peak Fx/N [95 % CI] at slip [CI]</th>"
+                  "<th>sliding Fx/N</th><th>raw max Fx/N (single sample) at slip</th><th>efficiency verdict</th></tr>"
+                  f"<tr><td>{_fmt(t['peak_mu'])}</td><td>{_fmt(t['peak_mu_corrected'])}</td><td>{_peak_cell(t.get('peak'))}</td>"
+                  f"<td>{_fmt(t['mu_tire_sliding'])}</td><td>{_fmt(raw.get('mu_tire'))} at {_fmt(raw.get('slip_at_max'))}</td>"
+                  f"<td>{html.escape(str(tv.get('severity')))}: {_fmt(tv.get('value'))} "
+                  f"{html.escape(str(tv.get('value_source') or ''))} {html.escape(str(tv.get('reason') or ''))}</td></tr></table>",
+                  f"<p>Climb-out (Eq. 23-24): mu_p {_fmt(co.get('mu_p'))} vs sin(beta) {_fmt(co.get('sin_beta'))}: "
+                  f"retainer required {html.escape(str(co.get('retainer_required')))}. {html.escape(str(co.get('note', '')))}</p>",
+                  f"<p>.tir: {html.escape(str((t.get('tir') or {}).get('file') or (t.get('tir') or {}).get('reason', '-')))}</p>",
                   "<h3>Fits on corrected points</h3>", _fits_table(t, tr, "fits"),
                   "<h3>Same fits on uncorrected points</h3>", _fits_table(t["uncorrected"], tr, "fits_uncorrected")]
         if tr:
             parts.append(f"<p>Truth (sim/truth): mu RMS error uncorrected {_fmt(tr['mu']['rms'])}, corrected "
-                         f"{_fmt(tr['mu_corrected']['rms'])}; {html.escape(tr['true_curve_source'])}</p>")
-        for name in report["plots"].get(t["id"], []):
+                         f"{_fmt(tr['mu_corrected']['rms'])}; {html.escape(tr['true_curve_source'])}"
+                         f"{'; ' + html.escape(tr['true_curve_note']) if tr.get('true_curve_note') else ''}</p>")
+        for name in report["plots"].get(t["key"], []):
             parts.append(_img(out_dir, name))
     for cmb in report["combined"]:
         parts += [f"<h2>Combined fit {html.escape(cmb['id'])}: {html.escape(', '.join(cmb['tests']))}</h2>",
+                  f"<p>basis: {html.escape(cmb['basis'])}; peak {_peak_cell(cmb.get('peak'))}; .tir: "
+                  f"{html.escape(str((cmb.get('tir') or {}).get('file') or (cmb.get('tir') or {}).get('reason', '-')))}</p>",
                   "<h3>Corrected</h3>", _fits_table(cmb, cmb.get("truth"), "fits"),
                   "<h3>Uncorrected</h3>", _fits_table(cmb["uncorrected"], cmb.get("truth"), "fits_uncorrected")]
         for name in report["plots"].get(cmb["id"], []):
             parts.append(_img(out_dir, name))
-    shown = {n for t in report["tests"] for n in report["plots"].get(t["id"], [])}
+    nc = report["grouping"]["not_combined"]
+    if nc:
+        parts.append("<h2>Tests not combined</h2><ul>" + "".join(
+            f"<li>{html.escape(x['test'])}: {html.escape(x['reason'])}</li>" for x in nc) + "</ul>")
+    shown = {n for t in report["tests"] for n in report["plots"].get(t["key"], [])}
     for key, names in report["plots"].items():
         for name in names:
             if name not in shown and not key.startswith("combined-"):

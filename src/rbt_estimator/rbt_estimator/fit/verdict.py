@@ -103,13 +103,20 @@ def _worst(a: str, b: str) -> str:
     return a if SEVERITIES.index(a) >= SEVERITIES.index(b) else b
 
 
-def efficiency_verdict(peak_efficiency: float | None, rules: RuleSet) -> dict[str, Any]:
+#: severities of a test that was not judged ("incomplete": the test itself did not finish)
+NO_VERDICT = "no verdict"
+INCOMPLETE = "incomplete"
+
+
+def efficiency_verdict(peak_efficiency: float | None, rules: RuleSet, source: str | None = None) -> dict[str, Any]:
+    """Judge one value; a missing value is NO_VERDICT (never a pass)."""
+    rule = f"efficiency >= {rules.min_efficiency:g} (Fx/W, {rules.efficiency_quantity})"
     if peak_efficiency is None or not math.isfinite(peak_efficiency):
-        return {"rule": f"efficiency >= {rules.min_efficiency}", "value": None, "severity": "not judged",
-                "reason": f"no {rules.efficiency_quantity} peak efficiency"}
+        return {"rule": rule, "value": None, "severity": NO_VERDICT, "judged": False,
+                "reason": f"no {rules.efficiency_quantity} efficiency"}
     ok = peak_efficiency >= rules.min_efficiency
-    return {"rule": f"efficiency >= {rules.min_efficiency:g} (Fx/W, {rules.efficiency_quantity})",
-            "value": peak_efficiency, "severity": "pass" if ok else rules.efficiency_severity}
+    return {"rule": rule, "value": peak_efficiency, "value_source": source, "judged": True,
+            "severity": "pass" if ok else rules.efficiency_severity}
 
 
 def imbalance_verdict(left_force_n: float, right_force_n: float, rules: RuleSet) -> dict[str, Any]:
@@ -129,23 +136,87 @@ def imbalance_verdict(left_force_n: float, right_force_n: float, rules: RuleSet)
             "weaker": "left" if left_force_n < right_force_n else "right"}
 
 
-def verdicts(tests: list[dict[str, Any]], rules: RuleSet) -> dict[str, Any]:
-    """Per-test efficiency and, where left and right tests exist, per-pair imbalance; overall worst."""
-    key = "peak_mu_corrected" if rules.efficiency_quantity == "corrected" else "peak_mu"
-    per_test = {t["id"]: efficiency_verdict(t.get(key), rules) for t in tests}
-    left = [t for t in tests if t.get("side") == "left"]
-    right = [t for t in tests if t.get("side") == "right"]
+def judge_test(t: dict[str, Any], rules: RuleSet, retainer_fitted: bool = False) -> dict[str, Any]:
+    """The efficiency verdict of one test of the report (fit.pipeline's test dict).
+
+    Not judged (severity INCOMPLETE or NO_VERDICT, with the reason): an incomplete test; no
+    efficiency of the rule's quantity (e.g. corrected without a calibration); a tire with
+    mu_p >= sin(beta) when no retainer held the vehicle (paper Eq. 23-24: the reading is not a
+    valid brake test). Otherwise the efficiency is judged against the rule.
+    """
+    ident = {"test": t.get("key", t.get("id")), "test_id": t.get("id"), "bag": t.get("bag"),
+             "station": t.get("station"), "side": t.get("side")}
+    rule = f"efficiency >= {rules.min_efficiency:g} (Fx/W, {rules.efficiency_quantity})"
+    if t.get("status") == INCOMPLETE:
+        return {**ident, "rule": rule, "value": None, "severity": INCOMPLETE, "judged": False,
+                "reason": f"incomplete test: {t.get('status_reason', '')}"}
+    eff = (t.get("efficiency") or {}).get(rules.efficiency_quantity)
+    if eff is None:  # a test dict without the efficiency block: its headline peak
+        key = "peak_mu_corrected" if rules.efficiency_quantity == "corrected" else "peak_mu"
+        eff = {"value": t.get(key), "source": key}
+    v = efficiency_verdict(eff.get("value"), rules, eff.get("source"))
+    if not v["judged"]:
+        v["reason"] = eff.get("reason") or v["reason"]
+    co = t.get("climb_out") or {}
+    if co.get("retainer_required"):
+        if retainer_fitted:
+            v["note"] = "mu_p >= sin(beta): judged because a retainer held the vehicle (fit --retainer)"
+        else:
+            v = {"rule": rule, "value": v.get("value"), "value_source": v.get("value_source"),
+                 "severity": NO_VERDICT, "judged": False,
+                 "reason": (f"retainer required: {co.get('note', 'mu_p >= sin(beta)')} (Muthoriq et al. 2023, "
+                            "Eq. 23-24); no retainer recorded: rerun with a retainer and fit --retainer")}
+    return {**ident, **v}
+
+
+def verdicts(tests: list[dict[str, Any]], rules: RuleSet, retainer_fitted: bool = False) -> dict[str, Any]:
+    """Per-test efficiency (keyed by the test's unique key), per left/right pair imbalance, overall.
+
+    ``overall`` is the worst severity judged when one fails; otherwise "pass" only when every test
+    was judged; else NO_VERDICT with ``overall_reason`` (no test at all, or tests not judged).
+    """
+    per_test: dict[str, dict[str, Any]] = {}
+    for i, t in enumerate(tests):
+        k = str(t.get("key") or t.get("id") or f"test-{i + 1}")
+        if k in per_test:  # keys are unique in a report; a hand-made list may repeat ids
+            n = 2
+            while f"{k}#{n}" in per_test:
+                n += 1
+            k = f"{k}#{n}"
+        per_test[k] = judge_test(t, rules, retainer_fitted)
+    keys = list(per_test)
+    left = [(k, t) for k, t in zip(keys, tests, strict=True) if t.get("side") == "left"]
+    right = [(k, t) for k, t in zip(keys, tests, strict=True) if t.get("side") == "right"]
     pairs = []
-    for lt, rt in zip(left, right, strict=False):
-        lf, rf = lt.get(key), rt.get(key)
-        if lf is None or rf is None:
+    for (lk, lt), (rk, rt) in zip(left, right, strict=False):
+        lv, rv = per_test[lk], per_test[rk]
+        if not (lv["judged"] and rv["judged"]):
+            pairs.append({"left": lk, "right": rk, "severity": NO_VERDICT, "judged": False,
+                          "reason": "both wheels must be judged for an imbalance verdict"})
             continue
-        v = imbalance_verdict(lf * lt["wheel_load_n"], rf * rt["wheel_load_n"], rules)
-        pairs.append({"left": lt["id"], "right": rt["id"], **v})
-    overall = "pass"
-    for v in [*per_test.values(), *pairs]:
-        if v["severity"] in SEVERITIES:
-            overall = _worst(overall, v["severity"])
+        v = imbalance_verdict(lv["value"] * lt["wheel_load_n"], rv["value"] * rt["wheel_load_n"], rules)
+        pairs.append({"left": lk, "right": rk, "judged": True, **v})
+    judged = [v for v in [*per_test.values(), *pairs] if v.get("judged")]
+    not_judged = [v for v in per_test.values() if not v.get("judged")]
+    worst = "pass"
+    for v in judged:
+        worst = _worst(worst, v["severity"])
+    if not tests:
+        overall, why = NO_VERDICT, "no brake test in the bags: nothing was judged"
+    elif worst != "pass":
+        overall, why = worst, f"{sum(v['severity'] != 'pass' for v in judged)} judged value(s) fail"
+        if not_judged:
+            why += f"; {len(not_judged)} test(s) not judged"
+    elif not_judged:
+        overall = NO_VERDICT
+        why = (f"{len(not_judged)} of {len(per_test)} test(s) not judged: "
+               + "; ".join(f"{v['test']}: {v['reason']}" for v in not_judged))
+    else:
+        overall, why = "pass", f"every test judged ({len(per_test)}) passes"
     return {"rule_set": rules.name, "efficiency": per_test, "imbalance": pairs, "overall": overall,
+            "overall_reason": why, "judged_tests": sum(1 for v in per_test.values() if v["judged"]),
+            "not_judged_tests": len(not_judged), "retainer_fitted": retainer_fitted,
+            "climb_out": [{"test": k, **(t.get("climb_out") or {})} for k, t in zip(keys, tests, strict=True)
+                          if (t.get("climb_out") or {}).get("retainer_required")],
             "note": "per-wheel efficiency Fx/W; imbalance needs left and right stations (namespaces .../left, "
                     ".../right)" if not pairs else "per-wheel efficiency Fx/W"}

@@ -1,39 +1,38 @@
 """``fit BAG... --out DIR``: brake tests of recorded bags -> mu-slip points, tire fits, verdicts, report.
 
-    fit BAG [BAG ...] --out DIR [--params FILE] [--use-bag-estimate] [--causal]
-        [--calibration FILE] [--jc KG_M2] [--rules FILE] [--workers N] [--models M ...] [--no-plots]
+    fit BAG [BAG ...] --out DIR [--cell FILE] [--use-bag-estimate] [--causal]
+        [--calibration FILE] [--jc KG_M2] [--rules FILE] [--retainer] [--tire-radius M]
+        [--tire-vertical-stiffness N_M] [--workers N] [--models M ...] [--no-plots]
 
-Writes DIR/report.json (interfaces.md keys), DIR/points.csv, PNG plots, DIR/report.html (self-contained)
-and a PAC2002 ``.tir`` file per Magic Formula fit. The estimator core runs offline on the sensor
-topics (zero-phase by default, ``--causal`` for the live node's outputs) unless
-``--use-bag-estimate`` takes the bag's own ``estimate`` topic; the bag's ``motor/command``
-messages are the filter's motor events, as in ``estimate`` (a test's ``motor_commands``).
-Tests come from ``cell/state``, else by brake-onset detection.
-``--params`` (default: the shipped paper_table1.yaml) gives the
-tester geometry, W and N, and - when the bag holds ``sim/truth`` - the true tire curve.
-A bag that cannot be processed is reported and skipped. Exit codes: 0 all bags processed,
-3 some bags skipped, 1 no bag processed, 2 usage / bad option files.
+Writes DIR/report.json (docs/interfaces.md keys), DIR/points.csv, PNG plots, DIR/report.html
+(self-contained) and a complete PAC2002 ``.tir`` file per identified Magic Formula fit. The
+estimator core runs offline on the sensor topics (zero-phase by default, ``--causal`` for the live
+node's outputs) unless ``--use-bag-estimate`` takes the bag's own ``estimate`` topic; the bag's
+``motor/command`` messages are the filter's motor events, as in ``estimate``. Tests come from
+``cell/state``, else by brake-onset detection.
+
+The tester geometry and the wheel load come only from the cell configuration: ``--cell FILE`` (a
+parameter file with a ``cell:`` section), else the one the bag records (metadata ``rbt.cell_yaml``
+or the recorder's ``tester_configuration``); a bag with neither is refused (never the paper's
+tester). A simulated bag's true tire curve comes from the plant model it records (else no truth
+comparison of curves).
+
+Exit codes: 0 every bag processed and something judged, 3 some bags skipped, 1 no bag processed,
+4 bags processed but no test judged (no test, incomplete tests, no calibration ...: the verdict
+is "no verdict" with its reason), 2 usage / bad option files.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 from pathlib import Path
 from typing import Any
 
-
-def _default_params() -> Path:
-    try:
-        from ament_index_python.packages import get_package_share_directory
-
-        p = Path(get_package_share_directory("rbt_sim_plant")) / "config/paper_table1.yaml"
-        if p.is_file():
-            return p
-    except Exception:
-        pass
-    return Path(__file__).resolve().parents[3] / "rbt_sim_plant/config/paper_table1.yaml"
+#: exit code: bags processed but nothing judged
+EXIT_NOTHING_JUDGED = 4
 
 
 class _PassBars:
@@ -64,13 +63,18 @@ def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="fit", description=(__doc__ or "").split("\n\n")[0])
     ap.add_argument("bags", nargs="+", help="bag directories or bare .mcap files")
     ap.add_argument("--out", type=Path, required=True, help="report directory (created)")
-    ap.add_argument("--params", type=Path, default=None,
-                    help="ROS parameter YAML of tester, vehicle and tire (default: shipped paper_table1.yaml)")
+    ap.add_argument("--cell", "--params", dest="cell", type=Path, default=None,
+                    help="cell configuration (parameter YAML with a cell: section; default: the one each bag records)")
     ap.add_argument("--use-bag-estimate", action="store_true", help="use the bag's estimate topic")
     ap.add_argument("--causal", action="store_true", help="causal estimator outputs (default: zero-phase)")
     ap.add_argument("--calibration", type=Path, default=None, help="calibration record JSON (Jc) for every bag")
     ap.add_argument("--jc", type=float, default=None, help="Jc in kg m^2 for bags without a calibration")
     ap.add_argument("--rules", type=Path, default=None, help="verdict rule set YAML (default: EU 2014/45 M1)")
+    ap.add_argument("--retainer", action="store_true",
+                    help="a retainer held the non-tested wheel: judge tires with mu_p >= sin(beta) (Eq. 23-24)")
+    ap.add_argument("--tire-radius", type=float, default=None, help="tested tire's unloaded radius [m] for the .tir")
+    ap.add_argument("--tire-vertical-stiffness", type=float, default=None,
+                    help="tested tire's vertical stiffness [N/m] for the .tir")
     ap.add_argument("--workers", type=int, default=min(os.cpu_count() or 1, 4), help="processes (default: cores)")
     ap.add_argument("--models", nargs="+", default=list(MODEL_NAMES), choices=list(MODEL_NAMES))
     ap.add_argument("--no-plots", action="store_true", help="skip PNGs (faster)")
@@ -83,21 +87,26 @@ def main(argv: list[str] | None = None) -> int:
     from rbt_estimator.core.errors import EstimatorError
     from rbt_estimator.fit.pipeline import FitOptions
     from rbt_estimator.fit.report import build_report, run_batch_bags
+    from rbt_estimator.fit.sources import cell_source_from_file
     from rbt_estimator.fit.verdict import DEFAULT_RULES, load_rules
 
-    params = args.params or _default_params()
     try:
-        if not params.is_file():
-            raise EstimatorError(f"parameter file {params} not found")
+        cell = cell_source_from_file(args.cell) if args.cell is not None else None
         rules = load_rules(args.rules) if args.rules else DEFAULT_RULES
         if args.calibration is not None and not args.calibration.is_file():
             raise EstimatorError(f"calibration file {args.calibration} not found")
+        for name, v in (("--tire-radius", args.tire_radius),
+                        ("--tire-vertical-stiffness", args.tire_vertical_stiffness), ("--jc", args.jc)):
+            if v is not None and not (math.isfinite(v) and v > 0.0):
+                raise EstimatorError(f"{name} = {v!r}: must be a finite number > 0")
     except EstimatorError as exc:
         print(f"fit: {exc}", file=sys.stderr)
         return 2
-    opts = FitOptions(params_file=params, use_bag_estimate=args.use_bag_estimate, causal=args.causal,
+    opts = FitOptions(cell=cell, use_bag_estimate=args.use_bag_estimate, causal=args.causal,
                       calibration_file=args.calibration, inertia_jc_kg_m2=args.jc,
-                      calibration_from="--jc" if args.jc is not None else "", models=tuple(args.models))
+                      calibration_from="--jc" if args.jc is not None else "", models=tuple(args.models),
+                      retainer_fitted=args.retainer, tire_unloaded_radius_m=args.tire_radius,
+                      tire_vertical_stiffness_n_m=args.tire_vertical_stiffness)
     progress = None if args.no_progress else _PassBars()
     try:
         outcomes = run_batch_bags(args.bags, opts, args.out, workers=max(1, args.workers),
@@ -111,11 +120,15 @@ def main(argv: list[str] | None = None) -> int:
             print(f"fit: skipped {o.bag}: {o.error}", file=sys.stderr)
     report = build_report(outcomes, opts, args.out, rules, make_plots=not args.no_plots)
     ok = sum(o.ok for o in outcomes)
-    print(f"fit: {ok}/{len(outcomes)} bags, {len(report['tests'])} tests, {len(report['combined'])} combined fits "
-          f"-> {args.out / 'report.json'}, {args.out / 'report.html'}; verdict {report['verdicts']['overall']}")
+    v = report["verdicts"]
+    print(f"fit: {ok}/{len(outcomes)} bags, {len(report['tests'])} tests ({v['judged_tests']} judged), "
+          f"{len(report['combined'])} combined fits -> {args.out / 'report.json'}, {args.out / 'report.html'}; "
+          f"verdict {v['overall']} ({v['overall_reason']})")
     if ok == 0:
         return 1
-    return 0 if ok == len(outcomes) else 3
+    if ok != len(outcomes):
+        return 3
+    return 0 if v["judged_tests"] > 0 else EXIT_NOTHING_JUDGED
 
 
 if __name__ == "__main__":
