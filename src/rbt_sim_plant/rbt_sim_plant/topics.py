@@ -74,21 +74,21 @@ def block_messages(block: SampleBlock, params: PlantParams, time_offset_ns: int,
     if len(block) == 0:
         return []
     ns = time_offset_ns + round(float(block.t_s[0]) * 1e9)
-    T = params.sensors.sample_period_s
-    se = params.sensors
-    lc = se.load_cell
+    T = params.sample_period_s
+    c = params.cell
     out: list[tuple[str, int, dict[str, Any]]] = [
         (ROLLER_SPEED, ns, {
             "header": header(ns, "roller"), "first_index": block.first_index, "sample_period": T,
             "angular_velocity": block.roller_omega_meas_rad_s, "count": block.roller_count,
-            "counts_per_revolution": se.roller_encoder.counts_per_rev}),
+            "counts_per_revolution": c.roller_encoder_counts_per_rev}),
         (IDLER_SPEED, ns, {
             "header": header(ns, "idler"), "first_index": block.first_index, "sample_period": T,
             "angular_velocity": block.idler_omega_meas_rad_s, "count": block.idler_count,
-            "counts_per_revolution": se.idler_encoder.counts_per_rev}),
+            "counts_per_revolution": c.idler_encoder_counts_per_rev}),
         (LOAD_CELL, ns, {
             "header": header(ns, "load_cell"), "first_index": block.first_index, "sample_period": T,
-            "force": block.load_cell_force_meas_n, "range_min": lc.range_min_n, "range_max": lc.range_max_n}),
+            "force": block.load_cell_force_meas_n, "range_min": c.load_cell_range_min_n,
+            "range_max": c.load_cell_range_max_n}),
     ]
     for sns, present in switch.events(block, time_offset_ns):
         out.append((WHEEL_PRESENT, sns, {"header": header(sns, "wheel_switch"), "present": present}))

@@ -1,42 +1,104 @@
-"""Plant parameters: frozen, validated dataclasses read from a ROS parameter YAML file.
+"""The simulator's parameters: the cell configuration plus the plant model.
 
-File layout (``/**: ros__parameters:`` with nested keys; the estimator reads the same file)::
+Two files, two owners:
+
+* the **cell configuration** (:class:`rbt_common.cell.CellConfig`, section ``cell:``): geometry,
+  sensors and wheel load, what a commissioning engineer knows; every node reads it;
+* the **plant model** (this module, section ``plant:``): what only the simulator knows, the
+  physics the estimator has to identify from measured data. Files: ``config/plant/*.yaml``.
+
+Plant-model file (a ROS parameter file; every key required unless marked)::
 
     /**:
       ros__parameters:
-        tester:   {roller_radius_m, idler_radius_m, lever_arm_m, beta_rad | roller_centre_distance_m,
-                   gear_ratio, motor... }
-        vehicle:  {wheel_load_n, tire_radius_m, wheel_inertia_kg_m2, rolling_resistance_coeff}
-        motor:    {model: paper | kloss, inertia_kg_m2, paper: {...}, kloss: {...}}
-        tire:     {model: julien | magic_formula | brush | burckhardt, relaxation_length_m, <model>: {...}}
-        sensors:  {sample_rate_hz, block_size, roller_encoder: {...}, idler_encoder: {...},
-                   load_cell: {...}, wheel_switch: {...}}
-        integrator: {substeps, method, slip_speed_floor_m_s}
+        plant:
+          tester:                       # the tester's mechanics beyond its geometry
+            roller_inertia_kg_m2        # J_r, each roller
+            ring_gear_inertia_kg_m2     # J_ring
+            idler_inertia_kg_m2         # J_id
+            drivetrain_viscous_nm_s_rad # bearing loss at the roller axis
+          vehicle:
+            wheel_load_n                # the TRUE wheel load (cell.wheel_load_n is what the tester is told)
+            tire_radius_m               # r_w
+            wheel_inertia_kg_m2         # J_w
+            rolling_resistance_coeff    # f_r
+          motor:
+            model: paper | kloss
+            inertia_kg_m2               # Jm
+            paper: {torque_nm, viscous_nm_s_rad}                    # required when model is paper
+            kloss: {rated_power_w, rated_speed_rad_s, synchronous_speed_rad_s,
+                    breakdown_torque_ratio, breakdown_slip}         # required when model is kloss
+          tire:
+            model: julien | magic_formula | brush | burckhardt
+            relaxation_length_m         # 0: the force follows the slip instantly
+            <model>: {...}              # rbt_common.tire parameters of the selected model
+          sensors:
+            roller_encoder: {timing_jitter_s}
+            idler_encoder: {timing_jitter_s}
+            load_cell: {noise_sigma_n, bias_n, lowpass_cutoff_hz}
+            wheel_switch: {delay_s, publish_period_s}
+          integrator: {substeps, method: bdf2 | euler, slip_speed_floor_m_s}
 
-Every value is validated at construction; a bad value raises
-:class:`~rbt_sim_plant.core.errors.ParameterError` naming the dotted field, the value and the
-allowed range. Unknown keys are errors too (a typo must not silently fall back to a default).
+Strict: an unknown key, a missing key, a value of the wrong type or out of range raises
+:class:`~rbt_common.errors.ConfigError` (:class:`~rbt_common.errors.ParameterError` for one
+value) naming the dotted key; a key of the cell configuration (geometry, encoder resolution,
+load-cell range and resolution, DAQ rate, block size) is refused as such. Nothing falls back to
+the paper's values. The documented defaults, all "feature absent" values:
+
+* the section of the motor law or tire model that is not selected may be given (it is
+  validated, then unused) or left out;
+* Magic Formula: only ``FNOMIN``, ``PCX1``, ``PDX1``, ``PEX1`` and ``PKX1`` are required; an
+  absent coefficient takes its neutral value as in a .tir file (0 for the load, camber and shift
+  coefficients, 1 for the scaling factors ``L*``).
+
+:func:`load_params` reads a cell file and a plant file; :func:`params_from_dict` the combined
+tree ``{cell: {...}, plant: {...}}`` (what :func:`params_to_tree` writes); the two records a bag
+stores (``rbt.cell_yaml``, ``rbt.plant_yaml``) give the parameters back through
+:func:`params_from_records`.
 """
 
 from __future__ import annotations
 
+import copy
 import math
-from dataclasses import dataclass, field, fields
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, fields, is_dataclass
 from pathlib import Path
 from typing import Any
 
 import yaml
-from rbt_common.tire import JulienParams, TireModelParams, tire_params_from_dict
+from rbt_common.cell import SECTION as CELL_SECTION
+from rbt_common.cell import CellConfig, cell_from_tree, load_cell
+from rbt_common.errors import ConfigError, ParameterError
+from rbt_common.fields import read_yaml_tree, spec, unwrap, validate
+from rbt_common.tire import (
+    BrushParams,
+    BurckhardtParams,
+    JulienParams,
+    MagicFormulaParams,
+    TireModelParams,
+    tire_params_from_dict,
+)
 
-from rbt_sim_plant.core.errors import ParameterError
+#: the section of a parameter file that holds the plant model
+SECTION = "plant"
 
-#: libyaml's safe loader when PyYAML was built with it (same safe constructors, ~10x faster)
-_YAML_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
-
-#: given beta and beta from the roller geometry must agree this well (~0.06 deg) [rad]
-BETA_CONSISTENCY_RAD = 1e-3
+MOTOR_MODELS = ("kloss", "paper")
+TIRE_MODELS: dict[str, type[Any]] = {
+    "julien": JulienParams,
+    "magic_formula": MagicFormulaParams,
+    "brush": BrushParams,
+    "burckhardt": BurckhardtParams,
+}
+INTEGRATOR_METHODS = ("bdf2", "euler")
+#: Magic Formula coefficients a plant model must give (the others default to their neutral value)
+MAGIC_FORMULA_REQUIRED = ("FNOMIN", "PCX1", "PDX1", "PEX1", "PKX1")
 
 __all__ = [
+    "MAGIC_FORMULA_REQUIRED",
+    "PAPER_CELL",
+    "PAPER_PLANT",
+    "SECTION",
     "EncoderParams",
     "IntegratorParams",
     "KlossMotorParams",
@@ -50,105 +112,87 @@ __all__ = [
     "VehicleParams",
     "WheelSwitchParams",
     "load_params",
+    "load_plant",
     "params_from_dict",
+    "params_from_records",
+    "params_to_tree",
+    "plant_from_section",
+    "plant_from_tree",
+    "plant_to_yaml",
+    "plant_tree",
+    "shipped_cell_file",
+    "shipped_plant_file",
+    "with_plant",
 ]
 
-
-def _num(field_name: str, value: object, lo: float, hi: float, *, lo_open: bool = False,
-         hi_open: bool = False) -> None:
-    ok = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(float(value))
-    if ok:
-        v = float(value)  # type: ignore[arg-type]
-        ok = (v > lo if lo_open else v >= lo) and (v < hi if hi_open else v <= hi)
-    if not ok:
-        lb = "(" if lo_open else "["
-        rb = ")" if hi_open else "]"
-        raise ParameterError(field_name, value, f"allowed range {lb}{lo:g}, {hi:g}{rb}")
+_P = SECTION + "."
 
 
+# ---------------------------------------------------------------------------------------------
+# the plant model's sections
+# ---------------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class TesterParams:
-    """The tester's mechanics (paper Table 1 with the readings of docs/model.md)."""
+    """The tester's mechanics beyond the geometry of the cell configuration."""
 
-    roller_radius_m: float = 0.12
-    idler_radius_m: float = 0.09125  # docs/model.md E2: r_id = 0.25 r_w
-    lever_arm_m: float = 0.5
-    beta_rad: float = math.radians(58.2)
-    roller_centre_distance_m: float = 0.0  # 0: not given (beta_rad given directly)
-    gear_ratio: float = 24.67  # G = r_ring / r_pin
-    roller_inertia_kg_m2: float = 1.8  # J_r = 2 J_w, each roller
-    ring_gear_inertia_kg_m2: float = 0.225  # J_ring = 0.25 J_w
-    idler_inertia_kg_m2: float = 0.225  # J_id = 0.25 J_w
-    drivetrain_viscous_nm_s_rad: float = 0.0  # extra bearing loss at the roller axis (not in the paper)
+    roller_inertia_kg_m2: float = spec("kg m^2", "J_r, each of the two rollers", 1e-3, 1e3)
+    ring_gear_inertia_kg_m2: float = spec("kg m^2", "J_ring, ring gear on the roller axis", 0.0, 1e3)
+    idler_inertia_kg_m2: float = spec("kg m^2", "J_id, idler (sensing roller)", 0.0, 1e2)
+    drivetrain_viscous_nm_s_rad: float = spec("N m s/rad", "bearing loss c_d at the roller axis", 0.0, 1e4)
 
     def __post_init__(self) -> None:
-        p = "tester."
-        _num(p + "roller_radius_m", self.roller_radius_m, 0.01, 1.0)
-        _num(p + "idler_radius_m", self.idler_radius_m, 0.005, 1.0)
-        _num(p + "lever_arm_m", self.lever_arm_m, 0.01, 5.0)
-        _num(p + "beta_rad", self.beta_rad, 0.0, math.pi, hi_open=True)
-        _num(p + "roller_centre_distance_m", self.roller_centre_distance_m, 0.0, 5.0)
-        _num(p + "gear_ratio", self.gear_ratio, 1.0, 1000.0)
-        _num(p + "roller_inertia_kg_m2", self.roller_inertia_kg_m2, 0.0, 1000.0, lo_open=True)
-        _num(p + "ring_gear_inertia_kg_m2", self.ring_gear_inertia_kg_m2, 0.0, 1000.0)
-        _num(p + "idler_inertia_kg_m2", self.idler_inertia_kg_m2, 0.0, 100.0)
-        _num(p + "drivetrain_viscous_nm_s_rad", self.drivetrain_viscous_nm_s_rad, 0.0, 1e4)
+        validate(self, _P + "tester.")
 
     @property
     def inertia_jc_kg_m2(self) -> float:
-        """Jc = J_ring + 2 J_r (Eq. 43)."""
+        """Jc = J_ring + 2 J_r (paper Eq. 43)."""
         return self.ring_gear_inertia_kg_m2 + 2.0 * self.roller_inertia_kg_m2
 
 
 @dataclass(frozen=True)
 class VehicleParams:
-    wheel_load_n: float = 4675.0
-    tire_radius_m: float = 0.365
-    wheel_inertia_kg_m2: float = 0.9
-    rolling_resistance_coeff: float = 0.02
+    """The wheel on the rollers. ``wheel_load_n`` is the true load (not what the tester is told)."""
+
+    wheel_load_n: float = spec("N", "true static wheel load W", 1.0, 1e6)
+    tire_radius_m: float = spec("m", "rolling radius r_w", 0.05, 2.0)
+    wheel_inertia_kg_m2: float = spec("kg m^2", "J_w, wheel with tire and brake disc", 1e-3, 1e3)
+    rolling_resistance_coeff: float = spec("-", "f_r (T_rr = f_r W r_w)", 0.0, 0.5)
 
     def __post_init__(self) -> None:
-        p = "vehicle."
-        _num(p + "wheel_load_n", self.wheel_load_n, 0.0, 1e6, lo_open=True)
-        _num(p + "tire_radius_m", self.tire_radius_m, 0.05, 2.0)
-        _num(p + "wheel_inertia_kg_m2", self.wheel_inertia_kg_m2, 0.0, 1000.0, lo_open=True)
-        _num(p + "rolling_resistance_coeff", self.rolling_resistance_coeff, 0.0, 0.5)
+        validate(self, _P + "vehicle.")
 
 
 @dataclass(frozen=True)
 class PaperMotorParams:
     """The paper's motor, Eq. 1: T = Tm - Cm * omega_m (Tm constant)."""
 
-    torque_nm: float = 35.7
-    viscous_nm_s_rad: float = 0.1137
+    torque_nm: float = spec("N m", "Tm, torque at standstill", 1e-3, 1e5)
+    viscous_nm_s_rad: float = spec("N m s/rad", "Cm, torque-speed slope", 1e-6, 1e3)
 
     def __post_init__(self) -> None:
-        _num("motor.paper.torque_nm", self.torque_nm, 0.0, 1e5, lo_open=True)
-        _num("motor.paper.viscous_nm_s_rad", self.viscous_nm_s_rad, 0.0, 1e3, lo_open=True)
+        validate(self, _P + "motor.paper.")
 
 
 @dataclass(frozen=True)
 class KlossMotorParams:
     """Induction motor, Kloss formula T = 2 T_b / (s/s_b + s_b/s), s = (w_sync - w)/w_sync.
 
-    The breakdown slip is derived from the rated point unless given (> 0):
+    The breakdown slip is derived from the rated point when ``breakdown_slip`` is 0:
     s_b = s_r (k + sqrt(k^2 - 1)) with k = T_b / T_rated and T_rated = P_rated / w_rated.
     """
 
-    rated_power_w: float = 11000.0
-    rated_speed_rad_s: float = 2945.0 * 2.0 * math.pi / 60.0  # 308.4 rad/s (docs/model.md E5)
-    synchronous_speed_rad_s: float = 3000.0 * 2.0 * math.pi / 60.0
-    breakdown_torque_ratio: float = 2.5
-    breakdown_slip: float = 0.0  # 0: derived from the rated point
+    rated_power_w: float = spec("W", "rated mechanical power", 1.0, 1e7)
+    rated_speed_rad_s: float = spec("rad/s", "rated speed (below synchronous)", 1e-3, 1e4)
+    synchronous_speed_rad_s: float = spec("rad/s", "synchronous speed", 1.0, 1e4)
+    breakdown_torque_ratio: float = spec("-", "T_breakdown / T_rated", 1.0, 10.0)
+    breakdown_slip: float = spec("-", "s_b (0: derived from the rated point)", 0.0, 1.0)
 
     def __post_init__(self) -> None:
-        p = "motor.kloss."
-        _num(p + "rated_power_w", self.rated_power_w, 0.0, 1e7, lo_open=True)
-        _num(p + "synchronous_speed_rad_s", self.synchronous_speed_rad_s, 1.0, 1e4)
-        _num(p + "rated_speed_rad_s", self.rated_speed_rad_s, 0.0, self.synchronous_speed_rad_s,
-             lo_open=True, hi_open=True)
-        _num(p + "breakdown_torque_ratio", self.breakdown_torque_ratio, 1.0, 10.0, lo_open=True)
-        _num(p + "breakdown_slip", self.breakdown_slip, 0.0, 1.0)
+        validate(self, _P + "motor.kloss.")
+        if self.rated_speed_rad_s >= self.synchronous_speed_rad_s:
+            raise ParameterError(_P + "motor.kloss.rated_speed_rad_s", self.rated_speed_rad_s,
+                                 f"must be below plant.motor.kloss.synchronous_speed_rad_s = "
+                                 f"{self.synchronous_speed_rad_s!r} rad/s (an induction motor slips)")
 
     @property
     def rated_torque_nm(self) -> float:
@@ -169,89 +213,74 @@ class KlossMotorParams:
 
 @dataclass(frozen=True)
 class MotorParams:
-    model: str = "paper"  # "paper" | "kloss"
-    inertia_kg_m2: float = 0.01  # docs/model.md E1
-    paper: PaperMotorParams = field(default_factory=PaperMotorParams)
-    kloss: KlossMotorParams = field(default_factory=KlossMotorParams)
+    """Motor inertia and law; exactly the selected law's parameters are held."""
+
+    model: str
+    inertia_kg_m2: float = spec("kg m^2", "Jm, motor rotor", 0.0, 100.0)
+    paper: PaperMotorParams | None = None
+    kloss: KlossMotorParams | None = None
 
     def __post_init__(self) -> None:
-        if self.model not in ("paper", "kloss"):
-            raise ParameterError("motor.model", self.model, "one of ['kloss', 'paper']")
-        _num("motor.inertia_kg_m2", self.inertia_kg_m2, 0.0, 100.0)
+        if self.model not in MOTOR_MODELS:
+            raise ParameterError(_P + "motor.model", self.model, f"must be one of {list(MOTOR_MODELS)}")
+        validate(self, _P + "motor.")
+        if getattr(self, self.model) is None:
+            raise ConfigError(f"{_P}motor.{self.model}: missing (the parameters of the selected "
+                              f"plant.motor.model = {self.model!r})")
 
 
 @dataclass(frozen=True)
 class TireParams:
-    model: str = "julien"
-    relaxation_length_m: float = 0.0  # 0: no relaxation (force follows slip instantly)
-    curve: TireModelParams = field(default_factory=JulienParams)
+    model: str
+    curve: TireModelParams
+    relaxation_length_m: float = spec("m", "relaxation length sigma (0: the force follows the slip)", 0.0, 5.0)
 
     def __post_init__(self) -> None:
-        _num("tire.relaxation_length_m", self.relaxation_length_m, 0.0, 5.0)
+        cls = TIRE_MODELS.get(self.model)
+        if cls is None:
+            raise ParameterError(_P + "tire.model", self.model, f"must be one of {sorted(TIRE_MODELS)}")
+        validate(self, _P + "tire.")
+        if not isinstance(self.curve, cls):
+            raise ConfigError(f"{_P}tire.model = {self.model!r} but the curve is {type(self.curve).__name__}")
 
 
 @dataclass(frozen=True)
 class EncoderParams:
-    counts_per_rev: int = 4096
-    timing_jitter_s: float = 0.0  # 1-sigma sampling-instant jitter
+    """What the encoder adds to the ideal count (its resolution is the cell's)."""
+
+    timing_jitter_s: float = spec("s", "1-sigma jitter of the sampling instant", 0.0, 1e-3)
 
     def __post_init__(self) -> None:
-        if isinstance(self.counts_per_rev, bool) or not isinstance(self.counts_per_rev, int) or not (
-            1 <= self.counts_per_rev <= 2**24
-        ):
-            raise ParameterError("sensors.*_encoder.counts_per_rev", self.counts_per_rev,
-                                 "integer in [1, 16777216]")
-        _num("sensors.*_encoder.timing_jitter_s", self.timing_jitter_s, 0.0, 1e-3)
+        validate(self, _P + "sensors.*_encoder.")
 
 
 @dataclass(frozen=True)
 class LoadCellParams:
-    noise_sigma_n: float = 5.0
-    bias_n: float = 0.0
-    resolution_n: float = 0.1  # ADC step (LSB) [N]; 0: no quantisation
-    range_min_n: float = -2500.0
-    range_max_n: float = 2500.0
-    lowpass_cutoff_hz: float = 0.0  # first-order sensor bandwidth; 0: none
+    """What the load cell adds to the true force (its range and ADC step are the cell's)."""
+
+    noise_sigma_n: float = spec("N", "1-sigma Gaussian noise", 0.0, 1e4)
+    bias_n: float = spec("N", "constant offset", -1e5, 1e5)
+    lowpass_cutoff_hz: float = spec("Hz", "first-order sensor bandwidth (0: none)", 0.0, 1e5)
 
     def __post_init__(self) -> None:
-        p = "sensors.load_cell."
-        _num(p + "noise_sigma_n", self.noise_sigma_n, 0.0, 1e4)
-        _num(p + "bias_n", self.bias_n, -1e5, 1e5)
-        _num(p + "resolution_n", self.resolution_n, 0.0, 1e3)
-        _num(p + "range_min_n", self.range_min_n, -1e6, 1e6)
-        _num(p + "range_max_n", self.range_max_n, self.range_min_n, 1e6, lo_open=True)
-        _num(p + "lowpass_cutoff_hz", self.lowpass_cutoff_hz, 0.0, 1e5)
+        validate(self, _P + "sensors.load_cell.")
 
 
 @dataclass(frozen=True)
 class WheelSwitchParams:
-    delay_s: float = 0.0  # switch closes/opens this long after the wheel arrives/leaves
-    publish_period_s: float = 0.1  # live node: periodic re-publication of the state
+    delay_s: float = spec("s", "the switch changes this long after the wheel arrives/leaves", 0.0, 10.0)
+    publish_period_s: float = spec("s", "live node: periodic re-publication of the state", 1e-3, 60.0)
 
     def __post_init__(self) -> None:
-        _num("sensors.wheel_switch.delay_s", self.delay_s, 0.0, 10.0)
-        _num("sensors.wheel_switch.publish_period_s", self.publish_period_s, 0.0, 60.0, lo_open=True)
+        validate(self, _P + "sensors.wheel_switch.")
 
 
 @dataclass(frozen=True)
 class SensorParams:
-    sample_rate_hz: float = 1000.0
-    block_size: int = 10
-    roller_encoder: EncoderParams = field(default_factory=EncoderParams)
-    idler_encoder: EncoderParams = field(default_factory=EncoderParams)
-    load_cell: LoadCellParams = field(default_factory=LoadCellParams)
-    wheel_switch: WheelSwitchParams = field(default_factory=WheelSwitchParams)
-
-    def __post_init__(self) -> None:
-        _num("sensors.sample_rate_hz", self.sample_rate_hz, 1.0, 1e5)
-        if isinstance(self.block_size, bool) or not isinstance(self.block_size, int) or not (
-            1 <= self.block_size <= 100000
-        ):
-            raise ParameterError("sensors.block_size", self.block_size, "integer in [1, 100000]")
-
-    @property
-    def sample_period_s(self) -> float:
-        return 1.0 / self.sample_rate_hz
+    roller_encoder: EncoderParams
+    idler_encoder: EncoderParams
+    load_cell: LoadCellParams
+    wheel_switch: WheelSwitchParams
 
 
 @dataclass(frozen=True)
@@ -263,69 +292,49 @@ class IntegratorParams:
     slip_speed_floor_m_s: denominator floor of the slip near standstill.
     """
 
-    substeps: int = 1
-    method: str = "bdf2"
-    slip_speed_floor_m_s: float = 0.05
+    method: str
+    substeps: int = spec("-", "internal steps per DAQ sample", 1, 1000, integer=True)
+    slip_speed_floor_m_s: float = spec("m/s", "denominator floor of the slip", 1e-4, 5.0)
 
     def __post_init__(self) -> None:
-        if isinstance(self.substeps, bool) or not isinstance(self.substeps, int) or not (
-            1 <= self.substeps <= 1000
-        ):
-            raise ParameterError("integrator.substeps", self.substeps, "integer in [1, 1000]")
-        if self.method not in ("bdf2", "euler"):
-            raise ParameterError("integrator.method", self.method, "one of ['bdf2', 'euler']")
-        _num("integrator.slip_speed_floor_m_s", self.slip_speed_floor_m_s, 0.0, 5.0, lo_open=True)
+        if self.method not in INTEGRATOR_METHODS:
+            raise ParameterError(_P + "integrator.method", self.method, f"must be one of {list(INTEGRATOR_METHODS)}")
+        validate(self, _P + "integrator.")
 
 
 @dataclass(frozen=True)
 class PlantParams:
-    """Everything the plant needs. Derived quantities as properties (estimator uses the same)."""
+    """Everything the simulator needs: the cell configuration and the plant model.
 
-    tester: TesterParams = field(default_factory=TesterParams)
-    vehicle: VehicleParams = field(default_factory=VehicleParams)
-    motor: MotorParams = field(default_factory=MotorParams)
-    tire: TireParams = field(default_factory=TireParams)
-    sensors: SensorParams = field(default_factory=SensorParams)
-    integrator: IntegratorParams = field(default_factory=IntegratorParams)
+    Geometry, sensor resolution, DAQ rate and block size come from ``cell``; the rest is the plant
+    model. Derived quantities are properties.
+    """
+
+    cell: CellConfig
+    tester: TesterParams
+    vehicle: VehicleParams
+    motor: MotorParams
+    tire: TireParams
+    sensors: SensorParams
+    integrator: IntegratorParams
 
     def __post_init__(self) -> None:
-        t, v = self.tester, self.vehicle
-        if t.roller_centre_distance_m > 0.0:
-            s = t.roller_centre_distance_m / (2.0 * (t.roller_radius_m + v.tire_radius_m))
-            if s >= 1.0:
-                raise ParameterError(
-                    "tester.roller_centre_distance_m", t.roller_centre_distance_m,
-                    f"must be < 2 (r_r + r_w) = {2.0 * (t.roller_radius_m + v.tire_radius_m):g} m "
-                    "(the wheel would fall between the rollers)")
-        if t.beta_rad <= 0.0 and t.roller_centre_distance_m <= 0.0:
-            raise ParameterError("tester.beta_rad", t.beta_rad,
-                                 "must be > 0 (or give tester.roller_centre_distance_m > 0)")
-        if t.beta_rad > 0.0 and t.roller_centre_distance_m > 0.0:
-            geo = self.beta_from_geometry_rad
-            if abs(geo - t.beta_rad) > BETA_CONSISTENCY_RAD:
-                raise ParameterError(
-                    "tester.beta_rad", t.beta_rad,
-                    f"given together with tester.roller_centre_distance_m it must agree with the geometry "
-                    f"beta = {geo:.6f} rad within {BETA_CONSISTENCY_RAD} rad (or give only one of them)")
+        if not isinstance(self.cell, CellConfig):
+            raise ConfigError(f"PlantParams.cell must be a CellConfig, not {type(self.cell).__name__}")
 
     # --- derived quantities -------------------------------------------------------------------
     @property
     def beta_rad(self) -> float:
-        """beta: the given tester.beta_rad, else 2 asin(d / (2 (r_r + r_w))) from the geometry."""
-        t = self.tester
-        return t.beta_rad if t.beta_rad > 0.0 else self.beta_from_geometry_rad
+        """beta, the angle between the two roller contact normals (cell configuration)."""
+        return self.cell.beta_rad
 
     @property
-    def beta_from_geometry_rad(self) -> float:
-        """beta computed from the roller centre distance (NaN if that distance is not given)."""
-        t = self.tester
-        if t.roller_centre_distance_m <= 0.0:
-            return math.nan
-        return 2.0 * math.asin(t.roller_centre_distance_m / (2.0 * (t.roller_radius_m + self.vehicle.tire_radius_m)))
+    def sample_period_s(self) -> float:
+        return self.cell.sample_period_s
 
     @property
     def normal_force_n(self) -> float:
-        """N = W / cos(beta / 2) (Eq. 15)."""
+        """The true tire normal load N = W / cos(beta / 2) (paper Eq. 15) of the true W."""
         return self.vehicle.wheel_load_n / math.cos(self.beta_rad / 2.0)
 
     @property
@@ -336,12 +345,12 @@ class PlantParams:
     @property
     def roller_frame_inertia_kg_m2(self) -> float:
         """Jm G^2 + Jc: motor reflected through the gear plus ring gear and rollers."""
-        return self.motor.inertia_kg_m2 * self.tester.gear_ratio**2 + self.inertia_jc_kg_m2
+        return self.motor.inertia_kg_m2 * self.cell.gear_ratio**2 + self.inertia_jc_kg_m2
 
     @property
     def wheel_frame_inertia_kg_m2(self) -> float:
         """J_w + J_id (r_w / r_id)^2: the idler rolls on the tire without slip."""
-        ratio = self.vehicle.tire_radius_m / self.tester.idler_radius_m
+        ratio = self.vehicle.tire_radius_m / self.cell.idler_radius_m
         return self.vehicle.wheel_inertia_kg_m2 + self.tester.idler_inertia_kg_m2 * ratio**2
 
     @property
@@ -366,109 +375,325 @@ class PlantParams:
 
 
 # ---------------------------------------------------------------------------------------------
-# building from dicts / YAML
+# reading the plant-model tree (strict)
 # ---------------------------------------------------------------------------------------------
-def _build(cls: type[Any], values: object, prefix: str) -> Any:
-    if values is None:
-        values = {}
-    if not isinstance(values, dict):
-        raise ParameterError(prefix, values, "must be a mapping")
-    known = {f.name: f for f in fields(cls)}
-    kwargs: dict[str, Any] = {}
-    for key, value in values.items():
-        if key not in known:
-            raise ParameterError(f"{prefix}.{key}", value, f"unknown key; known: {sorted(known)}")
-        default = getattr(cls(), key)
-        name = f"{prefix}.{key}"
-        if isinstance(default, bool):
-            if not isinstance(value, bool):
-                raise ParameterError(name, value, "must be true or false")
-            kwargs[key] = value
-        elif isinstance(default, int):
-            if isinstance(value, bool) or not isinstance(value, int):
-                raise ParameterError(name, value, "must be an integer")
-            kwargs[key] = value
-        elif isinstance(default, float):
-            if isinstance(value, bool) or not isinstance(value, int | float):
-                raise ParameterError(name, value, "must be a number")
-            kwargs[key] = float(value)
-        elif isinstance(default, str):
-            if not isinstance(value, str):
-                raise ParameterError(name, value, "must be a string")
-            kwargs[key] = value
-        else:
-            kwargs[key] = _build(type(default), value, name)
-    return cls(**kwargs)
+#: keys of the old combined layout that are the cell configuration's (plant-relative -> cell key)
+_LEGACY_CELL_KEYS = {
+    "tester.roller_radius_m": "roller_radius_m",
+    "tester.idler_radius_m": "idler_radius_m",
+    "tester.lever_arm_m": "lever_arm_m",
+    "tester.beta_rad": "beta_rad",
+    "tester.roller_centre_distance_m": "beta_rad",
+    "tester.gear_ratio": "gear_ratio",
+    "sensors.sample_rate_hz": "sample_rate_hz",
+    "sensors.block_size": "block_size",
+    "sensors.roller_encoder.counts_per_rev": "roller_encoder_counts_per_rev",
+    "sensors.idler_encoder.counts_per_rev": "idler_encoder_counts_per_rev",
+    "sensors.load_cell.range_min_n": "load_cell_range_min_n",
+    "sensors.load_cell.range_max_n": "load_cell_range_max_n",
+    "sensors.load_cell.resolution_n": "load_cell_resolution_n",
+}
+_CELL_FIELDS = frozenset(f.name for f in fields(CellConfig))
+#: the one plant key that shares a name with a cell key: the true load against the tester's input
+_NOT_CELL_KEYS = frozenset({"vehicle.wheel_load_n"})
 
 
-#: Top-level sections of the shared parameter file that belong to other nodes (not checked here).
-OTHER_NODES_SECTIONS = frozenset({"estimator", "driver", "recorder"})
+def _refuse_key(rel: str, value: object) -> ConfigError:
+    """The error for an unknown key ``plant.<rel>``: a cell key, the cell section, or a typo."""
+    key = rel.rsplit(".", 1)[-1]
+    cell_key = _LEGACY_CELL_KEYS.get(rel) or (key if key in _CELL_FIELDS and rel not in _NOT_CELL_KEYS else None)
+    if cell_key is not None:
+        return ConfigError(f"{_P}{rel}: a cell key, not part of the plant model (geometry, sensor resolution and "
+                           "ranges, DAQ rate, block size and the wheel load the tester is told are the cell "
+                           f"configuration: {CELL_SECTION}.{cell_key} in the cell file)")
+    if key == CELL_SECTION:
+        return ConfigError(f"{_P}{rel}: the cell configuration is not part of the plant model (pass the cell file "
+                           "separately)")
+    return ConfigError(f"{_P}{rel} = {value!r}: unknown key")
 
 
-def params_from_dict(d: dict[str, Any]) -> PlantParams:
-    """Build :class:`PlantParams` from the nested mapping under ``ros__parameters``.
+def _mapping(raw: object, rel: str) -> Mapping[str, Any]:
+    if not isinstance(raw, Mapping):
+        raise ConfigError(f"{_P}{rel} = {raw!r}: must be a mapping")
+    return raw
 
-    The sections of other nodes (`OTHER_NODES_SECTIONS`) are ignored; any other unknown
-    section, and any unknown key inside this package's sections, is an error (a typo)."""
-    d = {k: v for k, v in d.items() if k not in OTHER_NODES_SECTIONS}
-    known = {"tester", "vehicle", "motor", "tire", "sensors", "integrator"}
-    for key in d:
-        if key not in known:
-            raise ParameterError(key, d[key], f"unknown section; known: {sorted(known)} "
-                                 f"(ignored: {sorted(OTHER_NODES_SECTIONS)})")
-    tire_d = dict(d.pop("tire", None) or {})
-    model = tire_d.pop("model", "julien")
-    if not isinstance(model, str):
-        raise ParameterError("tire.model", model, "must be a string")
-    relax = tire_d.pop("relaxation_length_m", 0.0)
-    if isinstance(relax, bool) or not isinstance(relax, int | float):
-        raise ParameterError("tire.relaxation_length_m", relax, "must be a number")
-    model_values = tire_d.pop(model, None) or {}
-    for key, value in tire_d.items():
-        if key not in ("julien", "magic_formula", "brush", "burckhardt"):
-            raise ParameterError(f"tire.{key}", value, "unknown key; known: model, relaxation_length_m, "
-                                 "julien, magic_formula, brush, burckhardt")
-    curve = tire_params_from_dict(model, dict(model_values))
-    tire = TireParams(model=model, relaxation_length_m=float(relax), curve=curve)
-    tester_d = d.get("tester")
-    if isinstance(tester_d, dict) and "roller_centre_distance_m" in tester_d and "beta_rad" not in tester_d:
-        tester_d = {**tester_d, "beta_rad": 0.0}  # beta from the geometry
+
+def _scalar(cls: type[Any], name: str, value: object, key: str) -> Any:
+    """Type check of one value against the field ``name`` of ``cls`` (ranges: __post_init__)."""
+    s = next(f for f in fields(cls) if f.name == name).metadata.get("spec")
+    if s is None:  # a string choice (model, method)
+        if not isinstance(value, str):
+            raise ParameterError(key, value, "must be a string")
+        return value
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ParameterError(key, value, "must be " + ("an integer" if s.integer else "a number"))
+    if s.integer:
+        if not isinstance(value, int):
+            raise ParameterError(key, value, "must be an integer")
+        return value
+    return float(value)
+
+
+def _section(cls: type[Any], raw: object, rel: str, *, skip: tuple[str, ...] = ()) -> dict[str, Any]:
+    """The scalar keys of one section, every one required, unknown ones refused."""
+    d = _mapping(raw, rel)
+    names = [f.name for f in fields(cls) if f.name not in skip]
+    for k, v in d.items():
+        if k not in names and k not in skip:
+            known = ", ".join(sorted([*names, *skip]))
+            raise ConfigError(f"{_refuse_key(f'{rel}.{k}', v)} (known in {_P}{rel}: {known})")
+    missing = [n for n in names if n not in d]
+    if missing:
+        raise ConfigError(f"{_P}{rel}: missing " + ", ".join(f"{_P}{rel}.{m}" for m in missing)
+                          + " (every plant-model key is required)")
+    return {n: _scalar(cls, n, d[n], f"{_P}{rel}.{n}") for n in names}
+
+
+def _motor(raw: object) -> MotorParams:
+    d = _mapping(raw, "motor")
+    values = _section(MotorParams, {k: v for k, v in d.items() if k in ("model", "inertia_kg_m2")}, "motor",
+                      skip=MOTOR_MODELS)
+    for k, v in d.items():
+        if k not in ("model", "inertia_kg_m2", *MOTOR_MODELS):
+            raise ConfigError(f"{_refuse_key(f'motor.{k}', v)} (known in {_P}motor: inertia_kg_m2, kloss, "
+                              "model, paper)")
+    model = values["model"]
+    if model not in MOTOR_MODELS:
+        raise ParameterError(_P + "motor.model", model, f"must be one of {list(MOTOR_MODELS)}")
+    laws: dict[str, Any] = {}
+    for name, cls in (("paper", PaperMotorParams), ("kloss", KlossMotorParams)):
+        if name in d:
+            law = cls(**_section(cls, d[name], f"motor.{name}"))  # an unused law is validated too
+            if name == model:
+                laws[name] = law
+        elif name == model:
+            raise ConfigError(f"{_P}motor.{name}: missing (the parameters of the selected plant.motor.model = "
+                              f"{model!r})")
+    return MotorParams(model=model, inertia_kg_m2=values["inertia_kg_m2"], **laws)
+
+
+def _tire_curve(model: str, raw: object) -> TireModelParams:
+    rel = f"tire.{model}"
+    d = dict(_mapping(raw, rel))
+    cls = TIRE_MODELS[model]
+    required = MAGIC_FORMULA_REQUIRED if cls is MagicFormulaParams else tuple(f.name for f in fields(cls))
+    missing = [n for n in required if n not in d]
+    if missing:
+        raise ConfigError(f"{_P}{rel}: missing " + ", ".join(f"{_P}{rel}.{m}" for m in missing)
+                          + (" (the other Magic Formula coefficients default to their neutral value)"
+                             if cls is MagicFormulaParams else " (every tire parameter is required)"))
+    return tire_params_from_dict(model, d, prefix=_P + "tire")
+
+
+def _tire(raw: object) -> TireParams:
+    d = _mapping(raw, "tire")
+    head = {k: v for k, v in d.items() if k in ("model", "relaxation_length_m")}
+    values = _section(TireParams, head, "tire", skip=("curve",))
+    for k, v in d.items():
+        if k not in ("model", "relaxation_length_m", *TIRE_MODELS):
+            raise ConfigError(f"{_refuse_key(f'tire.{k}', v)} (known in {_P}tire: model, relaxation_length_m, "
+                              + ", ".join(sorted(TIRE_MODELS)) + ")")
+    model = values["model"]
+    if model not in TIRE_MODELS:
+        raise ParameterError(_P + "tire.model", model, f"must be one of {sorted(TIRE_MODELS)}")
+    if model not in d:
+        raise ConfigError(f"{_P}tire.{model}: missing (the parameters of the selected plant.tire.model = {model!r})")
+    curve: TireModelParams | None = None
+    for name in TIRE_MODELS:
+        if name in d:
+            c = _tire_curve(name, d[name])  # an unused model is validated too
+            if name == model:
+                curve = c
+    assert curve is not None
+    return TireParams(model=model, relaxation_length_m=values["relaxation_length_m"], curve=curve)
+
+
+def _sensors(raw: object) -> SensorParams:
+    d = _mapping(raw, "sensors")
+    parts = {"roller_encoder": EncoderParams, "idler_encoder": EncoderParams, "load_cell": LoadCellParams,
+             "wheel_switch": WheelSwitchParams}
+    for k, v in d.items():
+        if k not in parts:
+            raise ConfigError(f"{_refuse_key(f'sensors.{k}', v)} (known in {_P}sensors: "
+                              + ", ".join(sorted(parts)) + ")")
+    missing = [k for k in parts if k not in d]
+    if missing:
+        raise ConfigError(f"{_P}sensors: missing " + ", ".join(f"{_P}sensors.{m}" for m in missing))
+    built = {k: cls(**_section(cls, d[k], f"sensors.{k}")) for k, cls in parts.items()}
+    return SensorParams(**built)
+
+
+_SECTIONS = ("tester", "vehicle", "motor", "tire", "sensors", "integrator")
+
+
+def plant_from_section(cell: CellConfig, raw: object) -> PlantParams:
+    """:class:`PlantParams` from a cell configuration and the content of a ``plant:`` section."""
+    d = _mapping(raw, "")  # message: "plant. = ...: must be a mapping"
+    for k, v in d.items():
+        if k not in _SECTIONS:
+            raise ConfigError(f"{_refuse_key(k, v)} (known in {SECTION}: {', '.join(_SECTIONS)})")
+    missing = [k for k in _SECTIONS if k not in d]
+    if missing:
+        raise ConfigError(f"{SECTION}: missing " + ", ".join(f"{_P}{m}" for m in missing)
+                          + " (every plant-model section is required)")
     return PlantParams(
-        tester=_build(TesterParams, tester_d, "tester"),
-        vehicle=_build(VehicleParams, d.get("vehicle"), "vehicle"),
-        motor=_build(MotorParams, d.get("motor"), "motor"),
-        tire=tire,
-        sensors=_build(SensorParams, d.get("sensors"), "sensors"),
-        integrator=_build(IntegratorParams, d.get("integrator"), "integrator"),
+        cell=cell,
+        tester=TesterParams(**_section(TesterParams, d["tester"], "tester")),
+        vehicle=VehicleParams(**_section(VehicleParams, d["vehicle"], "vehicle")),
+        motor=_motor(d["motor"]),
+        tire=_tire(d["tire"]),
+        sensors=_sensors(d["sensors"]),
+        integrator=IntegratorParams(**_section(IntegratorParams, d["integrator"], "integrator")),
     )
 
 
-def ros_parameters_section(doc: object, source: str = "<yaml>") -> dict[str, Any]:
-    """The ``ros__parameters`` mapping of a ROS parameter YAML document (``/**`` or one node key)."""
-    if not isinstance(doc, dict) or not doc:
-        raise ParameterError(source, doc, "must be a ROS parameter file: '/**: ros__parameters: {...}'")
-    key = "/**" if "/**" in doc else next(iter(doc))
-    node = doc[key]
-    if not isinstance(node, dict) or "ros__parameters" not in node:
-        raise ParameterError(f"{source}:{key}", node, "must contain 'ros__parameters'")
-    section = node["ros__parameters"]
-    if not isinstance(section, dict):
-        raise ParameterError(f"{source}:{key}.ros__parameters", section, "must be a mapping")
-    return section
+def plant_from_tree(cell: CellConfig, tree: Mapping[str, Any]) -> PlantParams:
+    """:class:`PlantParams` from a cell configuration and a plant-model parameter tree.
 
-
-def load_params(path: str | Path) -> PlantParams:
-    """Read and validate a ROS parameter YAML file (``/**: ros__parameters:`` nested keys).
-
-    Keys used by other packages are ignored only if they live outside the sections known here;
-    inside a known section every key must be known.
+    The tree (``/**: ros__parameters:`` wrapped or not) must hold the ``plant`` section and
+    nothing else: a ``cell`` section is refused (the cell configuration is its own file), and so
+    are the sections of the old combined layout (``tester``, ``vehicle``, ... at the top).
     """
-    p = Path(path)
+    t = unwrap(tree)
+    for k in t:
+        if k == SECTION:
+            continue
+        if k == CELL_SECTION:
+            raise ConfigError(f"{CELL_SECTION}: a plant-model file must not hold the cell configuration (give the "
+                              "cell file separately)")
+        if k in _SECTIONS:
+            raise ConfigError(f"{k}: a top-level section of the old combined layout; the plant model is now under "
+                              f"'{SECTION}:' (geometry and sensors are the cell configuration's)")
+        raise ConfigError(f"{k}: unknown section of a plant-model file (known: {SECTION})")
+    if SECTION not in t:
+        raise ConfigError(f"{SECTION}: section missing (a plant-model file holds '/**: ros__parameters: {SECTION}:')")
+    return plant_from_section(cell, t[SECTION])
+
+
+def load_plant(cell: CellConfig, path: str | Path) -> PlantParams:
+    """Read a plant-model file for the given cell configuration (see :func:`plant_from_tree`)."""
+    tree = read_yaml_tree(path)
     try:
-        doc = yaml.load(p.read_text(encoding="utf-8"), Loader=_YAML_LOADER)
-    except OSError as exc:
-        raise ParameterError("params_file", str(p), f"cannot be read ({exc.strerror})") from exc
-    section = ros_parameters_section(doc, str(p))
-    mine = {k: v for k, v in section.items()
-            if k in ("tester", "vehicle", "motor", "tire", "sensors", "integrator")}
-    return params_from_dict(mine)
+        return plant_from_tree(cell, tree)
+    except ConfigError as exc:
+        if isinstance(exc, ParameterError):
+            raise ParameterError(f"{path}: {exc.field}", exc.value, exc.allowed) from exc
+        raise ConfigError(f"{path}: {exc}") from exc
+
+
+def load_params(cell_path: str | Path, plant_path: str | Path) -> PlantParams:
+    """The simulator's parameters from a cell file (``cell:``) and a plant-model file (``plant:``)."""
+    return load_plant(load_cell(cell_path), plant_path)
+
+
+def params_from_dict(tree: Mapping[str, Any]) -> PlantParams:
+    """:class:`PlantParams` from the combined tree ``{cell: {...}, plant: {...}}`` (wrapped or not).
+
+    Both sections are required and nothing else may be there (what :func:`params_to_tree` writes).
+    """
+    t = unwrap(tree)
+    for k in t:
+        if k not in (CELL_SECTION, SECTION):
+            raise ConfigError(f"{k}: unknown section (the simulator's parameters are {CELL_SECTION} and {SECTION})")
+    if CELL_SECTION not in t:
+        raise ConfigError(f"{CELL_SECTION}: section missing (the cell configuration)")
+    if SECTION not in t:
+        raise ConfigError(f"{SECTION}: section missing (the plant model)")
+    return plant_from_section(cell_from_tree({CELL_SECTION: t[CELL_SECTION]}), t[SECTION])
+
+
+# ---------------------------------------------------------------------------------------------
+# the shipped files
+# ---------------------------------------------------------------------------------------------
+#: the paper's tester: cell configuration (rbt_common) and plant model (this package)
+PAPER_CELL = "paper_tester"
+PAPER_PLANT = "paper_plant"
+
+
+def _shipped(package: str, rel: str, source: Path) -> Path:
+    try:  # ament_index is not ROS middleware: allowed in core, optional
+        from ament_index_python.packages import get_package_share_directory
+
+        p = Path(get_package_share_directory(package)) / rel
+        if p.is_file():
+            return p
+    except Exception:  # not installed: the source tree
+        pass
+    return source / rel
+
+
+def shipped_cell_file(name: str = PAPER_CELL) -> Path:
+    """``config/cells/<name>.yaml`` of rbt_common (installed share directory, else the source tree)."""
+    return _shipped("rbt_common", f"config/cells/{name}.yaml", Path(__file__).resolve().parents[3] / "rbt_common")
+
+
+def shipped_plant_file(name: str = PAPER_PLANT) -> Path:
+    """``config/plant/<name>.yaml`` of this package (installed share directory, else the source tree)."""
+    return _shipped("rbt_sim_plant", f"config/plant/{name}.yaml", Path(__file__).resolve().parents[2])
+
+
+# ---------------------------------------------------------------------------------------------
+# writing (every field, floats exact: the records round-trip)
+# ---------------------------------------------------------------------------------------------
+def _plain(obj: Any) -> Any:
+    return asdict(obj) if is_dataclass(obj) and not isinstance(obj, type) else obj
+
+
+def plant_tree(params: PlantParams) -> dict[str, Any]:
+    """The content of the ``plant:`` section of ``params`` (nested plain dicts, every key)."""
+    m = params.motor
+    motor: dict[str, Any] = {"model": m.model, "inertia_kg_m2": m.inertia_kg_m2}
+    for name in MOTOR_MODELS:
+        law = getattr(m, name)
+        if law is not None:
+            motor[name] = _plain(law)
+    t = params.tire
+    return {
+        "tester": _plain(params.tester),
+        "vehicle": _plain(params.vehicle),
+        "motor": motor,
+        "tire": {"model": t.model, "relaxation_length_m": t.relaxation_length_m, t.model: _plain(t.curve)},
+        "sensors": _plain(params.sensors),
+        "integrator": _plain(params.integrator),
+    }
+
+
+def params_to_tree(params: PlantParams) -> dict[str, Any]:
+    """``{cell: {...}, plant: {...}}``: :func:`params_from_dict` gives ``params`` back."""
+    return {CELL_SECTION: params.cell.as_dict(), SECTION: plant_tree(params)}
+
+
+def plant_to_yaml(params: PlantParams) -> str:
+    """The plant model as a ROS parameter file (what bags record as ``rbt.plant_yaml``)."""
+    return str(yaml.safe_dump({"/**": {"ros__parameters": {SECTION: plant_tree(params)}}}, sort_keys=False))
+
+
+def params_from_records(cell_yaml: str, plant_yaml: str) -> PlantParams:
+    """The parameters back from the two texts a bag records (``rbt.cell_yaml``, ``rbt.plant_yaml``)."""
+    try:
+        cell_doc = yaml.safe_load(cell_yaml)
+        plant_doc = yaml.safe_load(plant_yaml)
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"parameter record is not valid YAML: {exc}") from exc
+    if not isinstance(cell_doc, Mapping) or not isinstance(plant_doc, Mapping):
+        raise ConfigError("parameter records must each hold a mapping")
+    return plant_from_tree(cell_from_tree(cell_doc), plant_doc)
+
+
+def _merge(base: dict[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:
+    out = copy.deepcopy(base)
+    for k, v in over.items():
+        if isinstance(v, Mapping) and isinstance(out.get(k), dict):
+            out[k] = _merge(out[k], v)
+        else:
+            out[k] = copy.deepcopy(v)
+    return out
+
+
+def with_plant(params: PlantParams, overrides: Mapping[str, Any]) -> PlantParams:
+    """``params`` with some plant-model keys changed (a nested mapping like the ``plant:`` section).
+
+    The result is validated like a file (e.g. ``{"sensors": {"load_cell": {"bias_n": 20.0}}}``;
+    ``{"tire": {"model": "brush", "brush": {...}}}`` switches the tire model).
+    """
+    return plant_from_section(params.cell, _merge(plant_tree(params), overrides))

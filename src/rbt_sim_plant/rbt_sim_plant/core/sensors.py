@@ -6,7 +6,8 @@
   sample, ``2 pi (c_k - c_{k-1}) / (cpr T)`` (a backward difference: the mean speed over the last
   period, i.e. delayed by T/2). The very first sample reports 0 rad/s.
 * Load cell: optional first-order low-pass (exact discretisation), + bias + Gaussian noise,
-  ADC quantisation to ``resolution_n``, saturation to [range_min_n, range_max_n].
+  ADC quantisation to the cell's ``load_cell_resolution_n``, saturation to its
+  [load_cell_range_min_n, load_cell_range_max_n].
 * Wheel switch: the true presence delayed by ``delay_s``.
 
 Random streams are drawn sample by sample in order, so results do not depend on the block size.
@@ -28,8 +29,10 @@ TWO_PI = 2.0 * math.pi
 
 
 class Encoder:
-    def __init__(self, p: EncoderParams, period_s: float, rng: np.random.Generator) -> None:
-        self._cpr = p.counts_per_rev
+    """An incremental encoder of ``counts_per_rev`` (cell configuration) with the plant's jitter."""
+
+    def __init__(self, counts_per_rev: int, p: EncoderParams, period_s: float, rng: np.random.Generator) -> None:
+        self._cpr = counts_per_rev
         self._jitter = p.timing_jitter_s
         self._period = period_s
         self._rng = rng
@@ -50,8 +53,13 @@ class Encoder:
 
 
 class LoadCell:
-    def __init__(self, p: LoadCellParams, period_s: float, rng: np.random.Generator) -> None:
+    """The load cell: range and ADC step of the cell configuration, noise/bias/low-pass of the plant."""
+
+    def __init__(self, p: LoadCellParams, range_n: tuple[float, float], resolution_n: float, period_s: float,
+                 rng: np.random.Generator) -> None:
         self._p = p
+        self._range_min_n, self._range_max_n = range_n
+        self._resolution_n = resolution_n
         self._rng = rng
         self._alpha = 1.0 - math.exp(-TWO_PI * p.lowpass_cutoff_hz * period_s) if p.lowpass_cutoff_hz > 0 else 1.0
         self._y: float | None = None
@@ -71,6 +79,7 @@ class LoadCell:
         out = x + p.bias_n
         if p.noise_sigma_n > 0.0:
             out = out + p.noise_sigma_n * self._rng.standard_normal(x.shape[0])
-        if p.resolution_n > 0.0:
-            out = np.round(out / p.resolution_n) * p.resolution_n
-        return np.clip(out, p.range_min_n, p.range_max_n)
+        res = self._resolution_n
+        if res > 0.0:
+            out = np.round(out / res) * res
+        return np.clip(out, self._range_min_n, self._range_max_n)

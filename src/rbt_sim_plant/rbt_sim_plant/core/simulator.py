@@ -54,7 +54,7 @@ from rbt_common.tire import TireModelParams, force_n
 
 from rbt_sim_plant.core.errors import SimulationError
 from rbt_sim_plant.core.params import PlantParams
-from rbt_sim_plant.core.scenario import Scenario
+from rbt_sim_plant.core.scenario import BrakeProfile, Scenario
 from rbt_sim_plant.core.sensors import Encoder, LoadCell
 
 __all__ = ["PlantSimulator", "SampleBlock", "SimResult", "concat_blocks", "simulate"]
@@ -150,16 +150,16 @@ def concat_blocks(blocks: list[SampleBlock], params: PlantParams) -> SimResult:
     for name in _ARRAY_FIELDS:
         parts = [getattr(b, name) for b in blocks]
         arrays[name] = np.concatenate(parts) if parts else np.zeros(0)
-    lc = params.sensors.load_cell
+    c = params.cell
     return SimResult(
         **arrays,
-        sample_period_s=params.sensors.sample_period_s,
+        sample_period_s=params.sample_period_s,
         wheel_load_n=params.vehicle.wheel_load_n,
         normal_force_n=params.normal_force_n,
         inertia_jc_kg_m2=params.inertia_jc_kg_m2,
-        roller_counts_per_rev=params.sensors.roller_encoder.counts_per_rev,
-        idler_counts_per_rev=params.sensors.idler_encoder.counts_per_rev,
-        load_cell_range_n=(lc.range_min_n, lc.range_max_n),
+        roller_counts_per_rev=c.roller_encoder_counts_per_rev,
+        idler_counts_per_rev=c.idler_encoder_counts_per_rev,
+        load_cell_range_n=(c.load_cell_range_min_n, c.load_cell_range_max_n),
     )
 
 
@@ -218,45 +218,53 @@ class PlantSimulator:
 
     The live node and :func:`simulate` both call :meth:`advance`. External inputs (the live
     node's ``motor/command`` and services) override the scenario timeline from the next sample on.
+
+    Brake (the simulated driver's foot): the scenario gives a brake profile and, optionally, its
+    start time. :meth:`set_brake_profile` selects another profile (and releases the brake),
+    :meth:`start_brake` applies the selected profile from a given time (profile time 0 there),
+    :meth:`release_brake` takes the foot off (brake torque 0 from the next sample on); the
+    profile stays selected for the next :meth:`start_brake`.
     """
 
     def __init__(self, params: PlantParams, scenario: Scenario, seed: int = 0) -> None:
         self.params = params
-        self.scenario = scenario
+        self._scenario = scenario
         p = params
-        self._T = p.sensors.sample_period_s
+        c = p.cell
+        self._T = p.sample_period_s
         self._sub = p.integrator.substeps
         self._h = self._T / self._sub
         self._bdf2 = p.integrator.method == "bdf2"
         self._vfloor = p.integrator.slip_speed_floor_m_s
-        t = p.tester
         m = p.motor
-        self._G = t.gear_ratio
-        self._rr = t.roller_radius_m
+        self._G = c.gear_ratio
+        self._rr = c.roller_radius_m
         self._rw = p.vehicle.tire_radius_m
-        self._rid = t.idler_radius_m
-        self._L = t.lever_arm_m
+        self._rid = c.idler_radius_m
+        self._L = c.lever_arm_m
         self._Jc = p.inertia_jc_kg_m2
         self._Jr = p.roller_frame_inertia_kg_m2
         self._Jw_present = p.wheel_frame_inertia_kg_m2
         self._Jw_absent = p.vehicle.wheel_inertia_kg_m2
-        self._cd = t.drivetrain_viscous_nm_s_rad
+        self._cd = p.tester.drivetrain_viscous_nm_s_rad
         self._Trr = p.rolling_resistance_torque_nm
         self._kloss = m.model == "kloss"
-        self._Tm = m.paper.torque_nm
-        self._Cm = m.paper.viscous_nm_s_rad
+        # the unused law's constants stay 0 (the Newton loop reads them only for its model)
+        self._Tm = m.paper.torque_nm if m.paper is not None else 0.0
+        self._Cm = m.paper.viscous_nm_s_rad if m.paper is not None else 0.0
         k = m.kloss
-        self._ws = k.synchronous_speed_rad_s
-        self._Tb_k = k.breakdown_torque_nm
-        self._sb = k.breakdown_slip_effective
+        self._ws = k.synchronous_speed_rad_s if k is not None else 1.0
+        self._Tb_k = k.breakdown_torque_nm if k is not None else 0.0
+        self._sb = k.breakdown_slip_effective if k is not None else 1.0
         self._sigma = p.tire.relaxation_length_m
         self._tire = _tire_table(p.tire.curve, p.normal_force_n)
         seq = np.random.SeedSequence(seed)
         r_roll, r_idl, r_lc = (np.random.default_rng(s) for s in seq.spawn(3))
         se = p.sensors
-        self._enc_r = Encoder(se.roller_encoder, self._T, r_roll)
-        self._enc_i = Encoder(se.idler_encoder, self._T, r_idl)
-        self._lc = LoadCell(se.load_cell, self._T, r_lc)
+        self._enc_r = Encoder(c.roller_encoder_counts_per_rev, se.roller_encoder, self._T, r_roll)
+        self._enc_i = Encoder(c.idler_encoder_counts_per_rev, se.idler_encoder, self._T, r_idl)
+        self._lc = LoadCell(se.load_cell, (c.load_cell_range_min_n, c.load_cell_range_max_n),
+                            c.load_cell_resolution_n, self._T, r_lc)
         self._switch_delay = se.wheel_switch.delay_s
         # state
         self._k = 0  # index of the next sample to record
@@ -271,8 +279,10 @@ class PlantSimulator:
         self._motor_on = scenario.motor_enabled_at_start
         self._present = scenario.wheel_present_at_start
         self._presence_log: list[tuple[float, bool]] = [(-math.inf, self._present)]
+        self._brake = scenario.brake
         self._brake_start = scenario.brake_start_s
         self._ctrl: _SlipHoldController | None = None
+        self._tb = 0.0  # brake torque of the last integration step (slip-hold controller output)
         self._reset_controller()
         self._motor_events = list(scenario.motor_events)
         self._wheel_events = list(scenario.wheel_events)
@@ -280,6 +290,11 @@ class PlantSimulator:
         self._last_fx = 0.0
 
     # ------------------------------------------------------------------ external inputs
+    @property
+    def scenario(self) -> Scenario:
+        """The scenario the simulator was built with (its brake profile may since have been replaced)."""
+        return self._scenario
+
     @property
     def sample_index(self) -> int:
         """Index of the next sample to be produced."""
@@ -323,13 +338,45 @@ class PlantSimulator:
             self._ww = omega_rad_s
         self._have_prev = False
 
+    @property
+    def brake_profile(self) -> BrakeProfile:
+        """The selected brake profile (the scenario's unless :meth:`set_brake_profile` replaced it)."""
+        return self._brake
+
+    @property
+    def brake_start_s(self) -> float | None:
+        """Profile time 0 of the applied brake [s from scenario start]; None while released."""
+        return self._brake_start
+
+    @property
+    def brake_applied(self) -> bool:
+        """True from the brake start on (the torque may still be 0, e.g. at a ramp's start)."""
+        return self._brake_start is not None and self._brake_start <= self.time_s
+
+    def set_brake_profile(self, profile: BrakeProfile) -> None:
+        """Select the profile the next :meth:`start_brake` applies; releases the brake."""
+        self._brake = profile
+        self.release_brake()
+
     def start_brake(self, t_s: float | None = None) -> None:
-        """Start the scenario's brake profile at ``t_s`` (default: the next sample), time-shifted."""
-        self._brake_start = self.time_s if t_s is None else t_s
+        """Apply the selected brake profile from ``t_s`` (default: the next sample), time-shifted.
+
+        A profile already applied restarts from its beginning (a slip-hold controller from rest).
+        """
+        t = self.time_s if t_s is None else float(t_s)
+        if not math.isfinite(t):
+            raise SimulationError(f"brake start time {t_s!r} must be finite (release_brake() releases)")
+        self._brake_start = t
         self._reset_controller()
 
+    def release_brake(self) -> None:
+        """Brake torque 0 from the next sample on, until the next :meth:`start_brake`."""
+        self._brake_start = None
+        self._reset_controller()
+        self._tb = 0.0
+
     def _reset_controller(self) -> None:
-        sh = self.scenario.brake.slip_hold
+        sh = self._brake.slip_hold
         self._ctrl = None if sh is None else _SlipHoldController(
             sh.target_slip, sh.approach_rate_nm_s, sh.kp_nm, sh.ki_nm_s, sh.max_torque_nm)
 
@@ -370,7 +417,7 @@ class PlantSimulator:
         t_rel = t - self._brake_start
         if self._ctrl is not None:
             return self._ctrl.torque(t_rel, self._last_slip, h)
-        return max(self.scenario.brake.open_loop_torque_nm(t_rel), 0.0)
+        return max(self._brake.open_loop_torque_nm(t_rel), 0.0)
 
     def _fx(self, wr: float, ww: float) -> tuple[float, float, float, float]:
         """Tire force, its partials d/dw_r, d/dw_w and the slip (zeros without a wheel)."""
@@ -597,8 +644,8 @@ class PlantSimulator:
         )
 
     def advance_block(self) -> SampleBlock:
-        """One block of ``sensors.block_size`` samples (fewer at the end of a finite scenario)."""
-        n = self.params.sensors.block_size
+        """One block of ``cell.block_size`` samples (fewer at the end of a finite scenario)."""
+        n = self.params.cell.block_size
         total = self.n_samples_total
         if total > 0:
             n = max(0, min(n, total - self._k))
@@ -609,8 +656,8 @@ class PlantSimulator:
         if self._brake_start is None or t < self._brake_start:
             return 0.0
         if self._ctrl is not None:
-            return getattr(self, "_tb", 0.0)
-        return max(self.scenario.brake.open_loop_torque_nm(t - self._brake_start), 0.0)
+            return self._tb
+        return max(self._brake.open_loop_torque_nm(t - self._brake_start), 0.0)
 
     def _switch(self, t: F64) -> B8:
         log = self._presence_log

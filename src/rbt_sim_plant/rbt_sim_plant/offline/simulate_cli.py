@@ -1,12 +1,18 @@
 """``simulate``: run a scenario offline and write the plant's topics into a rosbag2 MCAP bag.
 
-    simulate --params FILE --scenario NAME|FILE --out BAG [--seed N] [--namespace /rbt]
-             [--time-offset-ns NS] [--no-truth]
+    simulate [--cell FILE] [--plant FILE] --scenario NAME|FILE --out BAG [--seed N]
+             [--namespace /rbt] [--time-offset-ns NS] [--no-truth]
 
+``--cell``: the cell configuration (default: rbt_common's ``config/cells/paper_tester.yaml``);
+``--plant``: the plant model (default: this package's ``config/plant/paper_plant.yaml``).
 The bag holds exactly the live node's topics (``<namespace>/sensors/*``, ``<namespace>/sim/truth``)
 with the same content; message stamps and log times are ``time offset + sample time`` (see
-rbt_sim_plant/topics.py). Deterministic: the same parameters, scenario and seed give the same
-messages. Exit codes: 0 done, 2 bad parameters/scenario/arguments, 1 any other failure.
+rbt_sim_plant/topics.py). Its custom metadata records both configurations as resolved ROS
+parameter files, ``rbt.cell_yaml`` (section ``cell:``) and ``rbt.plant_yaml`` (section
+``plant:``; :func:`rbt_sim_plant.core.params.params_from_records` reads them back), plus
+``rbt.source``, ``rbt.scenario``, ``rbt.seed`` and ``rbt.time_offset_ns``. Deterministic: the
+same parameters, scenario and seed give the same messages. Exit codes: 0 done, 2 bad
+parameters/scenario/arguments, 1 any other failure.
 """
 
 from __future__ import annotations
@@ -17,8 +23,10 @@ import time
 from pathlib import Path
 from typing import Any
 
+from rbt_common.cell import cell_to_yaml
+
 from rbt_sim_plant.core.errors import ConfigError, PlantError, SimulationError
-from rbt_sim_plant.core.params import PlantParams, load_params
+from rbt_sim_plant.core.params import PlantParams, load_params, plant_to_yaml, shipped_cell_file, shipped_plant_file
 from rbt_sim_plant.core.scenario import Scenario, load_scenario
 from rbt_sim_plant.core.simulator import PlantSimulator, SampleBlock
 from rbt_sim_plant.topics import (
@@ -31,22 +39,6 @@ from rbt_sim_plant.topics import (
     WHEEL_PRESENT,
     SwitchState,
 )
-
-DEFAULT_PARAMS = "paper_table1.yaml"
-
-
-def default_params_file() -> Path:
-    """The shipped Table 1 file (share dir when installed, else the source tree)."""
-    try:
-        from ament_index_python.packages import get_package_share_directory
-
-        p = Path(get_package_share_directory("rbt_sim_plant")) / "config" / DEFAULT_PARAMS
-        if p.is_file():
-            return p
-    except Exception:
-        pass
-    return Path(__file__).resolve().parents[2] / "config" / DEFAULT_PARAMS
-
 
 #: samples simulated per PlantSimulator.advance() call of the bag writer (whole blocks; the
 #: samples do not depend on the split, test_simulator checks it). Larger chunks amortise the
@@ -70,11 +62,11 @@ class _MsgFactory:
         self.Force = t[MSGTYPES[LOAD_CELL]]
         self.Switch = t[MSGTYPES[WHEEL_PRESENT]]
         self.Truth = t[MSGTYPES[TRUTH]]
-        se = params.sensors
-        self.T = se.sample_period_s
-        self.cpr_r = se.roller_encoder.counts_per_rev
-        self.cpr_i = se.idler_encoder.counts_per_rev
-        self.lc_min, self.lc_max = se.load_cell.range_min_n, se.load_cell.range_max_n
+        c = params.cell
+        self.T = params.sample_period_s
+        self.cpr_r = c.roller_encoder_counts_per_rev
+        self.cpr_i = c.idler_encoder_counts_per_rev
+        self.lc_min, self.lc_max = c.load_cell_range_min_n, c.load_cell_range_max_n
         self.wheel_load = params.vehicle.wheel_load_n
         self.normal_force = params.normal_force_n
         self.jc = params.inertia_jc_kg_m2
@@ -119,21 +111,18 @@ class _MsgFactory:
         return self.Switch(header=self.header(ns, "wheel_switch"), present=present)
 
 
-#: custom-metadata key of the resolved plant parameters (ROS parameter YAML, see params_yaml)
-PARAMS_YAML_KEY = "rbt.params_yaml"
+#: custom-metadata key of the cell configuration (a ROS parameter file with section ``cell:``)
+CELL_YAML_KEY = "rbt.cell_yaml"
+#: custom-metadata key of the plant model (a ROS parameter file with section ``plant:``)
+PLANT_YAML_KEY = "rbt.plant_yaml"
 
 
-def params_yaml(params: PlantParams) -> str:
-    """The resolved parameters as a ROS parameter YAML document (every field, defaults filled in;
-    ``params_from_dict(ros_parameters_section(yaml.safe_load(text)))`` gives ``params`` back)."""
-    from dataclasses import asdict
+def parameter_records(params: PlantParams) -> dict[str, str]:
+    """The two configuration records of a bag: ``{rbt.cell_yaml: ..., rbt.plant_yaml: ...}``.
 
-    import yaml
-
-    d: dict[str, Any] = {k: asdict(getattr(params, k)) for k in ("tester", "vehicle", "motor", "sensors", "integrator")}
-    t = params.tire
-    d["tire"] = {"model": t.model, "relaxation_length_m": t.relaxation_length_m, t.model: asdict(t.curve)}
-    return str(yaml.safe_dump({"/**": {"ros__parameters": d}}, sort_keys=False))
+    Every key, floats exact; ``params_from_records(cell_yaml, plant_yaml)`` gives ``params`` back.
+    """
+    return {CELL_YAML_KEY: cell_to_yaml(params.cell), PLANT_YAML_KEY: plant_to_yaml(params)}
 
 
 def write_bag(params: PlantParams, scenario: Scenario, out: Path, seed: int = 0, *, namespace: str = "/rbt",
@@ -156,7 +145,7 @@ def write_bag(params: PlantParams, scenario: Scenario, out: Path, seed: int = 0,
             "durability": "transient_local"}]
     writer = BagWriter(out, custom_metadata={
         "rbt.source": "rbt_sim_plant simulate", "rbt.scenario": scenario.name, "rbt.seed": str(seed),
-        "rbt.time_offset_ns": str(offset), PARAMS_YAML_KEY: params_yaml(params)})
+        "rbt.time_offset_ns": str(offset), **parameter_records(params)})
     counts: dict[str, int] = {}
     try:
         names: dict[str, str] = {}
@@ -170,7 +159,7 @@ def write_bag(params: PlantParams, scenario: Scenario, out: Path, seed: int = 0,
         fac = _MsgFactory(ts, params)
         serialize = ts.serialize_cdr
         write = writer.write
-        bs = params.sensors.block_size
+        bs = params.cell.block_size
         chunk_n = max(bs, CHUNK_SAMPLES // bs * bs)
         total = sim.n_samples_total
         while not sim.done:
@@ -205,8 +194,11 @@ def write_bag(params: PlantParams, scenario: Scenario, out: Path, seed: int = 0,
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="simulate", description=__doc__.split("\n\n")[0])
-    ap.add_argument("--params", type=Path, default=None,
-                    help="ROS parameter YAML (default: the shipped config/paper_table1.yaml)")
+    ap.add_argument("--cell", type=Path, default=None, metavar="FILE",
+                    help="cell configuration, section cell: (default: rbt_common config/cells/paper_tester.yaml)")
+    ap.add_argument("--plant", type=Path, default=None, metavar="FILE",
+                    help="plant model, section plant: (default: rbt_sim_plant config/plant/paper_plant.yaml)")
+    ap.add_argument("--params", help=argparse.SUPPRESS)  # the old combined file: refused with a hint
     ap.add_argument("--scenario", required=True, help="scenario name (share dir) or path to a YAML file")
     ap.add_argument("--out", type=Path, required=True, help="bag directory to create (must not exist)")
     ap.add_argument("--seed", type=int, default=0, help="seed of the sensor noise (default 0)")
@@ -215,9 +207,13 @@ def main(argv: list[str] | None = None) -> int:
                     help="stamp of the scenario start in integer ns (default: the scenario's, 0)")
     ap.add_argument("--no-truth", action="store_true", help="leave out sim/truth")
     args = ap.parse_args(argv)
+    if args.params is not None:
+        print("simulate: --params was split into --cell FILE (cell configuration) and --plant FILE "
+              "(plant model)", file=sys.stderr)
+        return 2
     t0 = time.perf_counter()
     try:
-        params = load_params(args.params or default_params_file())
+        params = load_params(args.cell or shipped_cell_file(), args.plant or shipped_plant_file())
         scenario = load_scenario(args.scenario)
         if scenario.duration_s <= 0.0:
             print(f"simulate: scenario {scenario.name!r} is open-ended (duration_s = 0)", file=sys.stderr)

@@ -3,22 +3,44 @@
 Publishes (relative names) ``sensors/roller_speed``, ``sensors/idler_speed`` (SpeedSamples),
 ``sensors/load_cell`` (ForceSamples), ``sensors/wheel_present`` (PresenceSwitch) and ``sim/truth``
 (PlantTruth), reliable + transient local, keep last 100. Subscribes ``motor/command``
-(MotorCommand, reliable, transient local, depth 1). Services ``sim/set_wheel_present``
-(std_srvs/SetBool), ``sim/start_brake`` (std_srvs/Trigger: start the scenario's brake profile
-now, time-shifted) and ``sim/inject_fault`` (rbt_msgs/srv/InjectFault: make ``sensors/<sensor>``
-dead, frozen or saturated from the next block on; see core/faults.py; truth is never affected).
+(MotorCommand, reliable, transient local, depth 1).
 
-Parameters: ``params_file`` (default: the shipped paper_table1.yaml), ``scenario``
-(default ``paper_100``), ``seed`` (0), ``real_time_factor`` (1.0; > 1 runs faster than real time
-and publishes ``/clock``), ``duration_s`` (0: run until stopped, overriding the scenario's end;
-< 0: the scenario's duration), ``motor_enabled_at_start`` (true), ``use_scenario_brake`` (true:
-the scenario's brake start applies; false: the brake waits for ``sim/start_brake``).
+Services:
+
+* ``sim/set_wheel_present`` (std_srvs/SetBool): put the wheel on the rollers or take it off;
+* ``sim/start_brake`` (std_srvs/Trigger): apply the selected brake profile from the next sample on
+  (profile time 0 there; an applied profile restarts);
+* ``sim/release_brake`` (std_srvs/Trigger): brake torque 0 from the next sample on; the profile
+  stays selected for the next ``sim/start_brake``;
+* ``sim/inject_fault`` (rbt_msgs/srv/InjectFault): make ``sensors/<sensor>`` dead, frozen or
+  saturated from the next block on (core/faults.py; truth is never affected).
+
+The brake replies name the first sample concerned ("... from sample N ..."), so that a client can
+find the change in ``sim/truth`` (``first_index``).
+
+Parameters:
+
+* ``cell.<key>`` (read-only, every key of :class:`rbt_common.cell.CellConfig` required): the cell
+  configuration, from the cell file the other nodes read too (``--params-file <cell file>``);
+* ``plant_file`` (read-only, required): the plant-model file (``config/plant/*.yaml``);
+* ``scenario`` (default ``paper_100``), ``seed`` (0), ``real_time_factor`` (1.0; > 1 runs faster
+  than real time and publishes ``/clock``), ``duration_s`` (0: run until stopped, overriding the
+  scenario's end; < 0: the scenario's duration), ``motor_enabled_at_start`` (true),
+  ``use_scenario_brake`` (true: the scenario's brake start applies; false: the brake waits for
+  ``sim/start_brake``);
+* ``brake_scenario`` (settable at run time; default '' = the scenario's own profile): the
+  scenario (name or path) whose brake profile ``sim/start_brake`` applies. Setting it at run time
+  releases the brake (a profile change mid-test would jump the torque); an unknown scenario is
+  refused and changes nothing. At start it replaces the scenario's profile, keeping its start.
+
+Bad parameters (a missing cell key, a bad plant file) end the process with exit code 2 and a
+message naming the key (rbt_tools.node_runner).
 
 Timing: a wall timer at the block rate; on each tick the number of blocks due is computed from a
 monotonic clock (no drift; late ticks catch up). Stamps: real time mode uses the ROS clock at
 start as the epoch; faster than real time uses sim time from 0 (also published on /clock).
-The block timing jitter (tick lateness against the ideal block instants) is logged as p50/p99
-at shutdown and available from :meth:`SimPlantNode.timing_stats`.
+The block timing jitter (tick lateness against the ideal block instants) is printed as p50/p99
+at exit and available from :meth:`SimPlantNode.timing_stats`.
 """
 
 from __future__ import annotations
@@ -26,27 +48,35 @@ from __future__ import annotations
 import dataclasses
 import sys
 import time
+from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import rclpy
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
-from rclpy._rclpy_pybind11 import RCLError
-from rclpy.executors import ExternalShutdownException
+from rbt_common.cell import SECTION as CELL_SECTION
+from rbt_common.cell import CellConfig, cell_from_tree
+from rbt_common.errors import ConfigError
+from rbt_common.fields import FieldSpec
+from rbt_tools.node_runner import run_node
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from std_srvs.srv import SetBool, Trigger
 
 from rbt_msgs.msg import MotorCommand
 from rbt_msgs.srv import InjectFault
-from rbt_sim_plant.core.errors import FaultError
+from rbt_sim_plant.core.errors import FaultError, PlantError, ScenarioError
 from rbt_sim_plant.core.faults import SensorFaults
-from rbt_sim_plant.core.params import load_params
-from rbt_sim_plant.core.scenario import load_scenario
+from rbt_sim_plant.core.params import load_plant
+from rbt_sim_plant.core.scenario import BrakeProfile, load_scenario
 from rbt_sim_plant.core.simulator import PlantSimulator
-from rbt_sim_plant.offline.simulate_cli import default_params_file
 from rbt_sim_plant.ros.convert import MSG_CLASSES, to_msg
 from rbt_sim_plant.topics import MOTOR_COMMAND, SENSOR_QOS_DEPTH, SwitchState, block_messages
 
@@ -56,13 +86,47 @@ COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=R
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
 #: at most this many blocks are computed in one tick when catching up (keeps callbacks short)
 MAX_CATCH_UP_BLOCKS = 50
+BRAKE_SCENARIO = "brake_scenario"
+
+
+def _cell_descriptor(s: FieldSpec) -> ParameterDescriptor:
+    d = ParameterDescriptor(description=f"[{s.unit}] {s.description} (cell configuration)", read_only=True)
+    if s.integer:
+        d.integer_range = [IntegerRange(from_value=int(s.low), to_value=int(s.high), step=1)]
+    else:
+        d.floating_point_range = [FloatingPointRange(from_value=float(s.low), to_value=float(s.high))]
+    return d
+
+
+def declare_cell(node: Node) -> CellConfig:
+    """Declare ``cell.<key>`` for every CellConfig field (typed, read-only, no default) and read them.
+
+    A missing key is refused by name (the cell file must give every key); types and ranges are
+    checked by rclpy against the descriptors and again by CellConfig.
+    """
+    values: dict[str, Any] = {}
+    missing: list[str] = []
+    for f in fields(CellConfig):
+        s = f.metadata["spec"]
+        name = f"{CELL_SECTION}.{f.name}"
+        p = node.declare_parameter(name, Parameter.Type.INTEGER if s.integer else Parameter.Type.DOUBLE,
+                                   _cell_descriptor(s))
+        if p.type_ == Parameter.Type.NOT_SET:
+            missing.append(name)
+        else:
+            values[f.name] = p.value
+    if missing:
+        raise ConfigError("cell configuration incomplete: missing " + ", ".join(missing)
+                          + " (give the cell file: --ros-args --params-file <cell file>)")
+    return cell_from_tree({CELL_SECTION: values})
 
 
 class SimPlantNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("sim_plant", **kwargs)
         d = self.declare_parameter
-        d("params_file", "", ParameterDescriptor(description="ROS parameter YAML of the plant", read_only=True))
+        cell = declare_cell(self)
+        d("plant_file", "", ParameterDescriptor(description="plant-model file (section plant:)", read_only=True))
         d("scenario", "paper_100", ParameterDescriptor(description="scenario name or path", read_only=True))
         d("seed", 0, ParameterDescriptor(description="sensor noise seed", read_only=True))
         d("real_time_factor", 1.0, ParameterDescriptor(
@@ -72,28 +136,41 @@ class SimPlantNode(Node):
             description="[s] 0: run until stopped; < 0: the scenario's duration", read_only=True))
         d("motor_enabled_at_start", True, ParameterDescriptor(description="motor on before any command"))
         d("use_scenario_brake", True, ParameterDescriptor(description="scenario's brake start applies"))
+        d(BRAKE_SCENARIO, "", ParameterDescriptor(
+            description="scenario whose brake profile sim/start_brake applies ('' = the node's scenario); "
+                        "setting it releases the brake"))
         g = self.get_parameter
-        pf = g("params_file").value or str(default_params_file())
-        self._params = load_params(Path(pf))
+        plant_file = str(g("plant_file").value)
+        if not plant_file:
+            raise ConfigError("plant_file: required (a plant-model file, e.g. rbt_sim_plant "
+                              "config/plant/paper_plant.yaml)")
+        self._params = load_plant(cell, Path(plant_file))
         sc = load_scenario(g("scenario").value)
+        self._own_brake = (sc.name, sc.brake)
         dur = float(g("duration_s").value)
         if dur >= 0.0:
             sc = dataclasses.replace(sc, duration_s=dur)
         sc = dataclasses.replace(sc, motor_enabled_at_start=bool(g("motor_enabled_at_start").value))
         if not g("use_scenario_brake").value:
             sc = dataclasses.replace(sc, brake_start_s=None)
+        self._brake_name, profile = self._profile_of(str(g(BRAKE_SCENARIO).value))
+        sc = dataclasses.replace(sc, brake=profile)
+        self._pending_brake: tuple[str, BrakeProfile] | None = None
         self._sim = PlantSimulator(self._params, sc, int(g("seed").value))
+        self.add_on_set_parameters_callback(self._check_params)
+        self.add_post_set_parameters_callback(self._apply_params)
         self._rtf = float(g("real_time_factor").value)
         self._pubs = {t: self.create_publisher(cls, t, SENSOR_QOS) for t, cls in MSG_CLASSES.items()}
         self._clock_pub = self.create_publisher(Clock, "/clock", 10) if self._rtf != 1.0 else None
         self.create_subscription(MotorCommand, MOTOR_COMMAND, self._on_motor, COMMAND_QOS)
         self.create_service(SetBool, "sim/set_wheel_present", self._on_wheel)
-        self.create_service(Trigger, "sim/start_brake", self._on_brake)
+        self.create_service(Trigger, "sim/start_brake", self._on_start_brake)
+        self.create_service(Trigger, "sim/release_brake", self._on_release_brake)
         self.create_service(InjectFault, "sim/inject_fault", self._on_fault)
-        se = self._params.sensors
-        self._faults = SensorFaults((se.load_cell.range_min_n, se.load_cell.range_max_n))
-        self._block_s = se.block_size * se.sample_period_s
-        self._switch = SwitchState(period_ns=round(se.wheel_switch.publish_period_s * 1e9))
+        c = self._params.cell
+        self._faults = SensorFaults((c.load_cell_range_min_n, c.load_cell_range_max_n))
+        self._block_s = c.block_size * c.sample_period_s
+        self._switch = SwitchState(period_ns=round(self._params.sensors.wheel_switch.publish_period_s * 1e9))
         self._offset_ns = self.get_clock().now().nanoseconds if self._rtf == 1.0 else 0
         self._t0 = time.monotonic()
         self._blocks = 0
@@ -101,8 +178,38 @@ class SimPlantNode(Node):
         self._finished = False
         self._timer = self.create_timer(self._block_s / self._rtf, self._on_tick)
         self.get_logger().info(
-            f"sim_plant: scenario {sc.name!r}, {1.0 / se.sample_period_s:g} Hz in blocks of {se.block_size}, "
-            f"real_time_factor {self._rtf:g}")
+            f"sim_plant: scenario {sc.name!r}, brake profile of {self._brake_name!r} ({profile.kind}), "
+            f"{c.sample_rate_hz:g} Hz in blocks of {c.block_size}, real_time_factor {self._rtf:g}; "
+            f"plant {plant_file}")
+
+    # --------------------------------------------------------------- brake profile selection
+    def _profile_of(self, name: str) -> tuple[str, BrakeProfile]:
+        """(scenario name, brake profile) of ``name``; '' is the node's own scenario."""
+        if not name:
+            return self._own_brake
+        sc = load_scenario(name)
+        return sc.name, sc.brake
+
+    def _check_params(self, params: list[Parameter]) -> SetParametersResult:
+        for p in params:
+            if p.name != BRAKE_SCENARIO:
+                continue
+            if p.type_ != Parameter.Type.STRING:
+                return SetParametersResult(successful=False, reason=f"{BRAKE_SCENARIO} must be a string")
+            try:
+                self._pending_brake = self._profile_of(str(p.value))
+            except ScenarioError as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    def _apply_params(self, params: list[Parameter]) -> None:
+        if self._pending_brake is None or not any(p.name == BRAKE_SCENARIO for p in params):
+            return
+        self._brake_name, profile = self._pending_brake
+        self._pending_brake = None
+        self._sim.set_brake_profile(profile)
+        self.get_logger().info(f"brake profile of {self._brake_name!r} ({profile.kind}) selected; brake released "
+                               f"from sample {self._sim.sample_index}")
 
     # --------------------------------------------------------------- callbacks
     def _on_motor(self, msg: MotorCommand) -> None:
@@ -114,10 +221,22 @@ class SimPlantNode(Node):
         res.success, res.message = True, f"wheel {'on' if req.data else 'off'} the rollers"
         return res
 
-    def _on_brake(self, req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
+    def _on_start_brake(self, req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
         del req
+        k = self._sim.sample_index
         self._sim.start_brake()
-        res.success, res.message = True, f"brake profile started at t = {self._sim.time_s:.3f} s"
+        res.success = True
+        res.message = (f"brake profile of {self._brake_name!r} ({self._sim.brake_profile.kind}) applied from "
+                       f"sample {k} (t = {self._sim.time_s:.3f} s)")
+        self.get_logger().info(res.message)
+        return res
+
+    def _on_release_brake(self, req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
+        del req
+        self._sim.release_brake()
+        res.success = True
+        res.message = f"brake released from sample {self._sim.sample_index} (t = {self._sim.time_s:.3f} s)"
+        self.get_logger().info(res.message)
         return res
 
     def _on_fault(self, req: InjectFault.Request, res: InjectFault.Response) -> InjectFault.Response:
@@ -147,10 +266,10 @@ class SimPlantNode(Node):
                 return
             block = self._faults.apply(self._sim.advance_block())
             self._blocks += 1
-            for topic, _ns, fields in block_messages(block, self._params, self._offset_ns, self._switch):
+            for topic, _ns, fields_ in block_messages(block, self._params, self._offset_ns, self._switch):
                 if topic.startswith("sensors/") and self._faults.dead(topic.removeprefix("sensors/")):
                     continue
-                self._pubs[topic].publish(to_msg(topic, fields))
+                self._pubs[topic].publish(to_msg(topic, fields_))
             if self._clock_pub is not None:
                 t_ns = round(self._sim.time_s * 1e9)
                 clk = Clock()
@@ -160,32 +279,23 @@ class SimPlantNode(Node):
     def timing_stats(self) -> dict[str, float]:
         """Block timing jitter: lateness of block computation against the ideal instants [s]."""
         if not self._lateness_s:
-            return {"blocks": 0.0, "p50_s": float("nan"), "p99_s": float("nan")}
+            return {"blocks": 0.0, "p50_s": float("nan"), "p99_s": float("nan"), "max_s": float("nan")}
         a = np.asarray(self._lateness_s)
         return {"blocks": float(a.size), "p50_s": float(np.percentile(a, 50)),
                 "p99_s": float(np.percentile(a, 99)), "max_s": float(a.max())}
 
 
+def _print_timing(node: SimPlantNode) -> None:
+    st = node.timing_stats()
+    # stderr, not the logger: after an external shutdown the context (and rosout) is gone
+    print(f"[sim_plant] block timing: {st['blocks']:.0f} blocks, lateness p50 {st['p50_s'] * 1e3:.3f} ms, "
+          f"p99 {st['p99_s'] * 1e3:.3f} ms, max {st['max_s'] * 1e3:.1f} ms", file=sys.stderr, flush=True)
+
+
 def main(args: list[str] | None = None) -> int:
-    rclpy.init(args=args)
-    node: SimPlantNode | None = None
-    try:
-        node = SimPlantNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except RCLError:
-        # SIGINT/SIGTERM can shut the context down while a timer callback is inside publish();
-        # that is a clean stop, anything else is a real error.
-        if rclpy.ok():
-            raise
-    finally:
-        if node is not None:
-            st = node.timing_stats()
-            # stderr, not the logger: after an external shutdown the context (and rosout) is gone
-            print(f"[sim_plant] block timing: {st['blocks']:.0f} blocks, lateness p50 "
-                  f"{st['p50_s'] * 1e3:.3f} ms, p99 {st['p99_s'] * 1e3:.3f} ms", file=sys.stderr)
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-    return 0
+    return run_node("sim_plant", SimPlantNode, args=args, on_exit=_print_timing,
+                    config_errors=(ConfigError, PlantError))
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

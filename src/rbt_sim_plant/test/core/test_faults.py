@@ -8,13 +8,12 @@ import numpy as np
 import pytest
 from rbt_sim_plant.core.errors import FaultError
 from rbt_sim_plant.core.faults import SENSORS, FaultMode, SensorFaults
-from rbt_sim_plant.core.params import load_params
+from rbt_sim_plant.core.params import load_params, shipped_cell_file, shipped_plant_file
 from rbt_sim_plant.core.scenario import load_scenario
 from rbt_sim_plant.core.simulator import PlantSimulator, SampleBlock
-from rbt_sim_plant.offline.simulate_cli import default_params_file
 
-P = load_params(default_params_file())
-LC_RANGE = (P.sensors.load_cell.range_min_n, P.sensors.load_cell.range_max_n)
+P = load_params(shipped_cell_file(), shipped_plant_file())
+LC_RANGE = (P.cell.load_cell_range_min_n, P.cell.load_cell_range_max_n)
 TRUTH_FIELDS = [f.name for f in dataclasses.fields(SampleBlock)
                 if f.name not in ("roller_count", "roller_omega_meas_rad_s", "idler_count",
                                   "idler_omega_meas_rad_s", "load_cell_force_meas_n", "wheel_present_meas")]

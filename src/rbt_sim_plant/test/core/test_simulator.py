@@ -9,13 +9,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 from rbt_common.tire import julien_force_n
-from rbt_sim_plant.core.params import IntegratorParams, PlantParams, load_params, params_from_dict
+from rbt_sim_plant.core.errors import SimulationError
+from rbt_sim_plant.core.params import PlantParams, load_params, shipped_cell_file, shipped_plant_file, with_plant
 from rbt_sim_plant.core.scenario import Scenario, load_scenario, scenario_from_dict
 from rbt_sim_plant.core.simulator import PlantSimulator, SimResult, concat_blocks, simulate
 from scipy.integrate import solve_ivp
 
-CONFIG = Path(__file__).resolve().parents[2] / "config" / "paper_table1.yaml"
-P = load_params(CONFIG)
+from rbt_common import tire
+
+P = load_params(shipped_cell_file(), shipped_plant_file())  # the paper's tester and plant
 KMH = 3.6 * 0.12  # roller surface speed [km/h] per rad/s
 
 
@@ -30,7 +32,7 @@ def run100() -> SimResult:
 
 
 def _with_substeps(p: PlantParams, n: int) -> PlantParams:
-    return dataclasses.replace(p, integrator=IntegratorParams(substeps=n, method=p.integrator.method))
+    return with_plant(p, {"integrator": {"substeps": n}})
 
 
 # ----------------------------------------------------------------------------- spin-up, no wheel
@@ -145,7 +147,7 @@ def test_energy_balance_session() -> None:
 
 def _check_energy(r: SimResult, p: PlantParams) -> None:
     """Motor input = kinetic energy change + slip, brake and rolling-resistance losses (0.5 %)."""
-    G, rr, rw = p.tester.gear_ratio, p.tester.roller_radius_m, p.vehicle.tire_radius_m
+    G, rr, rw = p.cell.gear_ratio, p.cell.roller_radius_m, p.vehicle.tire_radius_m
     t = r.t_s
     jw = np.where(r.wheel_present, p.wheel_frame_inertia_kg_m2, p.vehicle.wheel_inertia_kg_m2)
     ke = 0.5 * p.roller_frame_inertia_kg_m2 * r.roller_omega_rad_s**2 + 0.5 * jw * r.wheel_omega_rad_s**2
@@ -215,7 +217,7 @@ scenario:
   motor: {enabled_at_start: true, events: [{t_s: 0.6237, enabled: false}]}
   wheel: {present_at_start: false, events: [{t_s: 0.3033, present: true}, {t_s: 0.8071, present: false}]}
 """)
-    p = params_from_dict({"sensors": {"wheel_switch": {"delay_s": 0.0125}}})
+    p = with_plant(P, {"sensors": {"wheel_switch": {"delay_s": 0.0125}}})
     whole = simulate(p, sc, 3)
     sim = PlantSimulator(p, sc, 3)
     blocks = []
@@ -244,7 +246,7 @@ scenario:
   duration_s: 3.0
   wheel: {present_at_start: false, events: [{t_s: 1.0, present: true}, {t_s: 2.0, present: false}]}
 """)
-    p = params_from_dict({"sensors": {"wheel_switch": {"delay_s": 0.05}}})
+    p = with_plant(P, {"sensors": {"wheel_switch": {"delay_s": 0.05}}})
     r = simulate(p, sc, 0)
     t = r.t_s
     # before: no load; on arrival the wheel at rest slides (slip 1) and spins up within 0.1 s:
@@ -315,7 +317,7 @@ scenario:
     assert np.ptp(r.roller_omega_rad_s[off]) < 1e-9
     # Kloss motor: no-load speed = synchronous / G (T = 0 at zero motor slip); wheel test slows the
     # rollers far less than the paper's soft motor (docs/model.md E5)
-    pk = params_from_dict({"motor": {"model": "kloss"}})
+    pk = load_params(shipped_cell_file(), shipped_plant_file("paper_plant_kloss"))
     rk = simulate(pk, load_scenario("paper_spinup_no_wheel"), 0)
     assert rk.roller_omega_rad_s[-1] == pytest.approx(314.159265 / 24.67, rel=1e-4)
     r100 = simulate(pk, load_scenario("paper_100"), 0)
@@ -325,7 +327,11 @@ scenario:
 
 @pytest.mark.parametrize("model", ["magic_formula", "brush", "burckhardt"])
 def test_other_tire_models_run(model: str) -> None:
-    p = params_from_dict({"tire": {"model": model}})
+    # rbt_common's reference parameters of each model (MF and brush fitted to the paper's tire)
+    curve = {"magic_formula": tire.MagicFormulaParams(), "brush": tire.BrushParams(),
+             "burckhardt": tire.BurckhardtParams()}[model]
+    p = with_plant(P, {"tire": {"model": model, model: dataclasses.asdict(curve)}})
+    assert p.tire.curve == curve
     r = simulate(p, load_scenario("paper_100"), 0)
     assert np.all(np.isfinite(r.roller_omega_rad_s))
     peak_torque = p.peak_mu * p.normal_force_n * 0.365
@@ -339,7 +345,7 @@ def test_relaxation_length_runs_and_ends_in_the_same_lock() -> None:
     # Known limitation (README): the first-order relaxation model has only the damping v / sigma, so
     # the tire-wheel mode (~30 Hz) is lightly damped and rings; we only check it stays bounded and
     # reaches the same locked state (Fx = mu_s N).
-    p = params_from_dict({"tire": {"model": "julien", "relaxation_length_m": 0.2}})
+    p = with_plant(P, {"tire": {"relaxation_length_m": 0.2}})
     r = simulate(p, load_scenario("paper_100"), 0)
     assert np.all(np.isfinite(r.friction_force_n))
     assert np.max(np.abs(r.friction_force_n)) <= 0.7 * p.normal_force_n * (1 + 1e-9)
@@ -363,16 +369,16 @@ def test_sensors(run100: SimResult) -> None:
     assert abs(np.mean(res)) < 0.5  # 5 / sqrt(4000) = 0.08 N standard error
     assert np.allclose(r.load_cell_force_meas_n / 0.1, np.round(r.load_cell_force_meas_n / 0.1), atol=1e-6)
     # saturation
-    ps = params_from_dict({"sensors": {"load_cell": {"range_min_n": -100.0, "range_max_n": 300.0}}})
+    ps = dataclasses.replace(P, cell=P.cell.replace(load_cell_range_min_n=-100.0, load_cell_range_max_n=300.0))
     rs = simulate(ps, load_scenario("paper_100"), 1)
     assert rs.load_cell_force_meas_n.max() == 300.0 and rs.load_cell_force_meas_n.min() >= -100.0
     assert rs.load_cell_range_n == (-100.0, 300.0)
 
 
 def test_encoder_jitter_and_lowpass() -> None:
-    pj = params_from_dict({"sensors": {"roller_encoder": {"timing_jitter_s": 2e-5},
-                                       "load_cell": {"noise_sigma_n": 0.0, "resolution_n": 0.0,
-                                                     "lowpass_cutoff_hz": 20.0}}})
+    pj = with_plant(dataclasses.replace(P, cell=P.cell.replace(load_cell_resolution_n=0.0)),
+                    {"sensors": {"roller_encoder": {"timing_jitter_s": 2e-5},
+                                 "load_cell": {"noise_sigma_n": 0.0, "lowpass_cutoff_hz": 20.0}}})
     r = simulate(pj, load_scenario("paper_spinup_no_wheel"), 1)
     assert np.all(np.isfinite(r.roller_omega_meas_rad_s))
     # first-order low-pass at 20 Hz lags the truth by ~1/(2 pi 20) = 8 ms: while the spin-up force
@@ -395,3 +401,59 @@ def test_scenario_resolution_and_errors(tmp_path: Path) -> None:
         _sc("scenario: {duration_s: 1, brake: {profile: {type: abs}}}")
     with pytest.raises(ScenarioError, match="target_slip"):
         _sc("scenario: {duration_s: 1, brake: {profile: {type: slip_hold, target_slip: 1.5}}}")
+
+
+# ----------------------------------------------------------------------------- brake API
+def _run(sim: PlantSimulator, n: int) -> SimResult:
+    return concat_blocks([sim.advance(n)], sim.params)
+
+
+def test_external_brake_start_equals_the_scenarios_own_start(run100: SimResult) -> None:
+    # paper_100 starts its ramp at 2.0 s; the same profile started through start_brake() at the
+    # sample of t = 2.0 s must give the same run, bit for bit (the live node's sim/start_brake)
+    sc = dataclasses.replace(load_scenario("paper_100"), brake_start_s=None)
+    sim = PlantSimulator(P, sc, seed=1)
+    before = _run(sim, 2000)
+    assert not sim.brake_applied and np.all(before.brake_torque_nm == 0.0)
+    sim.start_brake()
+    assert sim.brake_start_s == 2.0 and sim.brake_applied
+    after = _run(sim, sim.n_samples_total - sim.sample_index)
+    for f in dataclasses.fields(SimResult):
+        ref = getattr(run100, f.name)
+        if isinstance(ref, np.ndarray):
+            whole = np.concatenate([getattr(before, f.name), getattr(after, f.name)])
+            assert np.array_equal(whole, ref), f.name
+
+
+def test_release_and_profile_selection() -> None:
+    sc = dataclasses.replace(load_scenario("paper_100"), brake_start_s=None, duration_s=0.0)
+    sim = PlantSimulator(P, sc, seed=0)
+    _run(sim, 1500)  # free rolling
+    sim.start_brake()
+    k0 = sim.sample_index
+    ramp = _run(sim, 300)
+    # the open-loop ramp 0 -> 1800 N m in 0.5 s from the start sample (profile time 0 there)
+    t_rel = ramp.t_s - k0 * P.sample_period_s
+    assert np.allclose(ramp.brake_torque_nm, 1800.0 * t_rel / 0.5, rtol=0, atol=1e-9)
+    sim.release_brake()
+    assert not sim.brake_applied and sim.brake_start_s is None
+    released = _run(sim, 500)
+    assert np.all(released.brake_torque_nm == 0.0)
+    # braked (1080 N m: slip > 1 %, 40x free rolling), released the wheel rolls freely again: slip
+    # T_rr / (r_w K_t) = 4.17e-4 (test_lock_and_release_cleanly), within 5 % after 0.5 s (the
+    # rollers are still re-accelerating, the last 0.1 s changed it by 3 %)
+    assert ramp.slip[-1] > 0.01
+    assert released.slip[-1] == pytest.approx(34.1275 / 0.365 / 224268.238, rel=0.05)
+    # another profile: the paper's 2.5 % slip hold, selected at run time (the brake stays released)
+    sim.start_brake()
+    sim.set_brake_profile(load_scenario("paper_2p5").brake)
+    assert sim.brake_start_s is None and sim.brake_profile.kind == "slip_hold"
+    assert np.all(_run(sim, 10).brake_torque_nm == 0.0)
+    sim.start_brake()
+    held = _run(sim, 1500)
+    # held like test_slip_held (2 % of the target) after the approach (the slip reaches 2.5 % within
+    # ~0.45 s in paper_2p5)
+    assert np.max(np.abs(held.slip[700:] - 0.025)) < 0.02 * 0.025
+    assert sim.scenario.brake.kind == "points"  # the scenario itself is unchanged
+    with pytest.raises(SimulationError, match="must be finite"):
+        sim.start_brake(math.inf)

@@ -6,10 +6,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from rbt_sim_plant.core.params import load_params
+from rbt_sim_plant.core.params import load_params, shipped_cell_file, shipped_plant_file, with_plant
 from rbt_sim_plant.core.scenario import load_scenario
 from rbt_sim_plant.core.simulator import simulate
-from rbt_sim_plant.offline.simulate_cli import default_params_file, main
+from rbt_sim_plant.offline.simulate_cli import main
 
 rbt_bag = pytest.importorskip("rbt_bag.reader")
 
@@ -37,7 +37,7 @@ def test_bag_topics_content_and_determinism(tmp_path: Path) -> None:
             assert ta == tb
             assert repr(ma) == repr(mb)
     # content equals the batch simulate() for the same seed
-    r = simulate(load_params(default_params_file()), load_scenario("paper_spinup_no_wheel"), seed=5)
+    r = simulate(load_params(shipped_cell_file(), shipped_plant_file()), load_scenario("paper_spinup_no_wheel"), seed=5)
     force = np.concatenate([m.force for _, m in da["/rbt/sensors/load_cell"]])
     assert np.array_equal(force, r.load_cell_force_meas_n)
     counts = np.concatenate([m.count for _, m in da["/rbt/sensors/roller_speed"]])
@@ -55,16 +55,23 @@ def test_cli_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["--scenario", "nope", "--out", str(tmp_path / "x")]) == 2
     assert "not found" in capsys.readouterr().err
     bad = tmp_path / "p.yaml"
-    bad.write_text("/**:\n  ros__parameters:\n    tester: {lever_arm_m: -1.0}\n", encoding="utf-8")
-    assert main(["--params", str(bad), "--scenario", "paper_100", "--out", str(tmp_path / "y")]) == 2
-    assert "tester.lever_arm_m" in capsys.readouterr().err
+    text = shipped_plant_file().read_text(encoding="utf-8")
+    text = text.replace("      tester:\n", "      tester:\n        lever_arm_m: 0.5\n")
+    bad.write_text(text, encoding="utf-8")
+    assert main(["--plant", str(bad), "--scenario", "paper_100", "--out", str(tmp_path / "y")]) == 2
+    assert "plant.tester.lever_arm_m: a cell key" in capsys.readouterr().err
+    # a plant file given as the cell file: its cell section is missing
+    assert main(["--cell", str(shipped_plant_file()), "--scenario", "paper_100", "--out", str(tmp_path / "z")]) == 2
+    assert "cell: section missing" in capsys.readouterr().err
+    # the old single file is refused with the way out
+    assert main(["--params", str(bad), "--scenario", "paper_100", "--out", str(tmp_path / "w")]) == 2
+    assert "--cell FILE" in capsys.readouterr().err and not (tmp_path / "w").exists()
 
 
 def test_bag_equals_the_live_node_mapping_block_by_block(tmp_path: Path) -> None:
     # The bag path builds messages from numpy slices of large chunks; the live node maps each
     # block through topics.block_messages. Both must give the same messages, stamps and order
     # (wheel events inside blocks exercise the switch schedule; time offset exercises stamps).
-    from rbt_sim_plant.core.params import params_from_dict
     from rbt_sim_plant.core.scenario import scenario_from_dict
     from rbt_sim_plant.core.simulator import PlantSimulator
     from rbt_sim_plant.offline.simulate_cli import write_bag
@@ -76,7 +83,8 @@ def test_bag_equals_the_live_node_mapping_block_by_block(tmp_path: Path) -> None
                                                         {"t_s": 0.9071, "present": False}]},
         "brake": {"start_s": 0.5, "profile": {"type": "ramp", "from_nm": 0.0, "to_nm": 900.0,
                                               "duration_s": 0.3}}}})
-    p = params_from_dict({"sensors": {"wheel_switch": {"delay_s": 0.0125}}})
+    p = with_plant(load_params(shipped_cell_file(), shipped_plant_file()),
+                   {"sensors": {"wheel_switch": {"delay_s": 0.0125}}})
     write_bag(p, sc, tmp_path / "bag", seed=11)
     got: list[tuple[str, int, object]] = []
     with rbt_bag.open_bag(tmp_path / "bag") as bag:

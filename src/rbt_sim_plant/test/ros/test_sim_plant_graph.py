@@ -21,8 +21,11 @@ pytestmark = pytest.mark.graph
 NS = "/rbt_plant_test"
 SENSORS = ("roller_speed", "idler_speed", "load_cell")
 BLOCK = 10
-PERIOD_S = 1e-3  # config/paper_table1.yaml: sample_rate_hz 1000, block_size 10
-LC_MAX_N = 2500.0  # config/paper_table1.yaml: load_cell.range_max_n
+PERIOD_S = 1e-3  # rbt_common config/cells/paper_tester.yaml: sample_rate_hz 1000, block_size 10
+LC_MAX_N = 2500.0  # paper_tester.yaml: load_cell_range_max_n
+REPO = Path(__file__).resolve().parents[4]
+CELL = REPO / "src/rbt_common/config/cells/paper_tester.yaml"
+PLANT = REPO / "src/rbt_sim_plant/config/plant/paper_plant.yaml"
 
 
 def _stamp_ns(msg: Any) -> int:
@@ -52,8 +55,9 @@ def test_live_plant_topics_commands_faults_and_sigint(workspace_built: Path, shm
     r = InjectFault.Request
     assert [int(m) for m in FaultMode] == [r.NONE, r.DEAD, r.FREEZE, r.SATURATE_HIGH, r.SATURATE_LOW]
 
-    plant = start_node("rbt_sim_plant", "sim_plant", log_dir=node_logs, namespace=NS,
-                       parameters={"seed": 3, "duration_s": 0.0, "use_scenario_brake": False})
+    plant = start_node("rbt_sim_plant", "sim_plant", log_dir=node_logs, namespace=NS, params_file=CELL,
+                       parameters={"plant_file": str(PLANT), "seed": 3, "duration_s": 0.0,
+                                   "use_scenario_brake": False})
     with running(plant):
         got: dict[str, list[Any]] = {
             s: probe.collect(f"{NS}/sensors/{s}", SpeedSamples if "speed" in s else ForceSamples) for s in SENSORS}
@@ -103,7 +107,7 @@ def test_live_plant_topics_commands_faults_and_sigint(workspace_built: Path, shm
         w = np.array([np.mean(m.roller_angular_velocity) for m in on])
         assert np.all(np.diff(w) > 0.0)  # spinning up again
 
-        # --- sim/set_wheel_present toggles the switch (delay 0 in Table 1's config)
+        # --- sim/set_wheel_present toggles the switch (delay 0 in the paper's plant)
         for present in (False, True):
             req = SetBool.Request()
             req.data = present
