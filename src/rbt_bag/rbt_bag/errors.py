@@ -51,3 +51,12 @@ class BagFormatError(BagError, ValueError):
 
 class QosError(BagError, ValueError):
     """A QoS profile description is malformed (unknown policy name or value)."""
+
+
+class SchemaError(BagError, ValueError):
+    """A topic's stored schema cannot decode its messages (foreign, empty or unparseable); the
+    message names the topic, the type and the problem. The bag itself is fine."""
+
+
+class SchemaWarning(UserWarning):
+    """A topic was skipped because its stored schema cannot decode it (names topic, type, problem)."""

@@ -1,45 +1,58 @@
-"""Read rosbag2 MCAP bags (a bag directory or a bare ``.mcap``) without ROS.
+"""Read rosbag2 MCAP bags (a bag directory or a bare ``.mcap``) without ROS, through rosbags.
 
-Messages come out raw (CDR bytes) in log-time order across all files of a split bag, with their
-topic, type, log and publish times. :meth:`Bag.deserialize` decodes them with types built from the
-schemas stored in the bag itself (rosbags' parser), so bags from other machines and versions decode
-without an installed type.
+``rosbags.rosbag2.Reader`` opens the bag (metadata.yaml up to version 9, the files of a split bag,
+topics, counts, offered QoS, the stored schemas) and yields the raw CDR messages in log-time order.
+Types are built *per topic* from the schema the bag stores, with rosbags' ``.msg`` and IDL parsers,
+so bags from other machines and versions decode without an installed type, and a topic whose schema
+cannot be used -- an IDL rosbags cannot parse, an empty schema (rosbag2 writes one when it found no
+definition), the ``.srv`` text stored for a service-event type ``pkg/srv/X_Event`` -- affects only
+that topic: :meth:`Bag.topics` lists it with its :attr:`TopicInfo.problem`, its raw messages can
+still be copied or replayed, and the decoding calls skip it with a :class:`SchemaWarning` naming
+the topic and the type.
 
-Damaged input never hangs and never leaks a library exception: CRCs are validated, and whatever
-goes wrong while opening, iterating or decoding (truncation, flipped bits, bad schema text) is
-raised as :class:`BagFormatError` naming the file; ``recover`` salvages the readable part.
+What the libraries do not give is added here: damage diagnosis (each file's header, footer and
+summary CRC are checked when the bag is opened, chunk CRCs while reading; whatever goes wrong while
+opening, iterating or decoding is raised as :class:`BagFormatError` naming the file and
+``recover``), the custom metadata of bare files, and :meth:`Bag.records`: the stored records with
+their publish times in file order, which a copy needs (rosbags does not read publish times).
 """
 
 from __future__ import annotations
 
+import contextlib
 import heapq
 import os
 import re
 import struct
-from collections.abc import Iterable, Iterator
+import warnings
+import zlib
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
-from typing import IO, Any, NamedTuple
+from typing import Any, NamedTuple
 
 import yaml
 from mcap.exceptions import McapError
-from mcap.reader import McapReader, make_reader
-from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+from mcap.reader import make_reader
+from rosbags.interfaces import Connection, ConnectionExtRosbag2, MessageDefinitionFormat
+from rosbags.rosbag2 import Reader
+from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
-from .errors import BagFormatError, TopicError
-from .qos import parse_offered_qos
+from .errors import BagFormatError, SchemaError, SchemaWarning, TopicError
+from .qos import dump_offered_qos, normalize_qos
 from .writer import CUSTOM_METADATA_RECORD, METADATA_FILENAME, ROSBAG2_METADATA_RECORD
 
 
 class BagMessage(NamedTuple):
-    """One stored message."""
+    """One stored message. ``publish_time_ns`` is None from :meth:`Bag.messages` (rosbags does not
+    read it) and the stored value from :meth:`Bag.records`."""
 
     topic: str
     msgtype: str
     log_time_ns: int
-    publish_time_ns: int
+    publish_time_ns: int | None
     data: bytes
 
 
@@ -50,14 +63,31 @@ class TopicInfo:
     name: str
     msgtype: str
     message_count: int
-    offered_qos_profiles: str
-    msgdef: str
+    offered_qos_profiles: str  # version-8 YAML string, whatever version the bag has
+    msgdef: str  # the stored schema text
     qos: list[dict[str, Any]] = field(default_factory=list)
+    #: encoding of ``msgdef`` as stored: 'ros2msg', 'ros2idl' (or 'omgidl'), '' = no definition
+    schema_encoding: str = "ros2msg"
+    type_description_hash: str = ""
+    #: why the stored schema cannot decode this topic ('' = it can)
+    problem: str = ""
+
+    @property
+    def readable(self) -> bool:
+        """Messages of this topic can be decoded with the bag's own schema."""
+        return not self.problem
 
 
 _SPLIT_INDEX = re.compile(r"_(\d+)\.mcap$")
+_MAGIC = b"\x89MCAP0\r\n"
+_FOOTER_BYTES = 1 + 8 + 8 + 8 + 4  # opcode, length, summary start, summary offset start, crc
+#: schema encodings rosbags reads (its MCAP reader refuses a file with any other)
+_ROSBAGS_ENCODINGS = {"ros2msg", "ros2idl", "omgidl", ""}
+_IDL_SEPARATOR = "=" * 80 + "\n"
+_FORMAT_NAMES = {MessageDefinitionFormat.MSG: "ros2msg", MessageDefinitionFormat.IDL: "ros2idl",
+                 MessageDefinitionFormat.NONE: ""}
 #: What the mcap/zstd/lz4/rosbags libraries raise on damaged bytes (no common base class exists;
-#: zstd and lz4 raise their own error types, rosbags SerdeError/TypesysError).
+#: zstd and lz4 raise their own error types, rosbags ReaderError/SerdeError/TypesysError).
 _DAMAGE = (McapError, EOFError, ValueError, OSError, struct.error, KeyError, IndexError, RuntimeError,
            AssertionError, TypeError, OverflowError, MemoryError)
 
@@ -70,15 +100,16 @@ def _damage_error(path: Path, what: str, exc: BaseException) -> BagFormatError:
 def _is_damage(exc: BaseException) -> bool:
     if isinstance(exc, _DAMAGE):
         return True
-    # zstandard.ZstdError, lz4's errors, rosbags SerdeError/TypesysError: match by module of the type
+    # zstd (backports.zstd / compression.zstd / zstandard), lz4, rosbags, mcap: match by module
     mod = type(exc).__module__ or ""
-    return mod.startswith(("zstandard", "lz4", "rosbags", "mcap"))
+    return mod.startswith(("zstandard", "backports", "compression", "_zstd", "lz4", "rosbags", "mcap"))
 
 
-def _mcap_files(path: Path) -> tuple[list[Path], dict[str, Any] | None]:
-    """MCAP files of a bag directory (metadata order, else split index) or the bare file."""
+def _mcap_files(path: Path) -> tuple[list[Path], dict[str, Any] | None, bool]:
+    """MCAP files of a bag directory (metadata order, else split index) or the bare file; the
+    metadata.yaml mapping; whether the files are the ones metadata.yaml lists."""
     if path.is_file():
-        return [path], None
+        return [path], None, False
     if not path.is_dir():
         raise BagFormatError(f"{path}: no such bag directory or .mcap file")
     meta: dict[str, Any] | None = None
@@ -87,16 +118,16 @@ def _mcap_files(path: Path) -> tuple[list[Path], dict[str, Any] | None]:
         try:
             loaded = yaml.safe_load(meta_path.read_text(encoding="utf-8"))
             meta = dict(loaded["rosbag2_bagfile_information"])
-        except (yaml.YAMLError, KeyError, TypeError) as exc:
+        except (yaml.YAMLError, KeyError, TypeError, ValueError) as exc:
             raise BagFormatError(f"{meta_path}: not a rosbag2 metadata file ({exc})") from None
         if meta.get("storage_identifier", "mcap") != "mcap":
             raise BagFormatError(f"{path}: storage {meta.get('storage_identifier')!r} is not mcap")
-        files = [path / p for p in meta.get("relative_file_paths", [])]
+        files = [path / Path(str(p)).name for p in meta.get("relative_file_paths") or []]
         missing = [str(f) for f in files if not f.is_file()]
         if missing:
             raise BagFormatError(f"{path}: files listed in metadata.yaml are missing: {missing}")
         if files:
-            return files, meta
+            return files, meta, True
 
     def key(p: Path) -> tuple[int, str]:
         m = _SPLIT_INDEX.search(p.name)
@@ -105,7 +136,165 @@ def _mcap_files(path: Path) -> tuple[list[Path], dict[str, Any] | None]:
     files = sorted(path.glob("*.mcap"), key=key)
     if not files:
         raise BagFormatError(f"{path}: no .mcap files in the bag directory")
-    return files, meta
+    return files, meta, False
+
+
+def _check_summary_crc(fpath: Path) -> None:
+    """The footer's summary CRC over the summary section (the mcap library does not check it)."""
+    with open(fpath, "rb") as f:
+        size = f.seek(0, os.SEEK_END)
+        if size < 8 + _FOOTER_BYTES + 8:
+            raise BagFormatError(f"{fpath}: {size} bytes is too short for an MCAP file; if it is an "
+                                 "unfinished recording, rebuild it with `recover`")
+        f.seek(size - 8 - _FOOTER_BYTES)
+        tail = f.read(8 + _FOOTER_BYTES)
+        opcode, length, summary_start, _offsets, crc = struct.unpack("<BQQQI", tail[:_FOOTER_BYTES])
+        if tail[-8:] != _MAGIC or opcode != 0x02 or length != 20:
+            raise BagFormatError(f"{fpath}: no MCAP footer (not closed, or cut); rebuild it with `recover`")
+        if not summary_start or not crc:
+            return
+        footer_start = size - 8 - _FOOTER_BYTES
+        if not 8 <= summary_start <= footer_start:
+            raise BagFormatError(f"{fpath}: summary offset {summary_start} outside the file; the bag is "
+                                 "damaged: rebuild its readable part with `recover`")
+        f.seek(summary_start)
+        summary = f.read(footer_start - summary_start)
+        if zlib.crc32(tail[: _FOOTER_BYTES - 4], zlib.crc32(summary)) != crc:
+            raise BagFormatError(f"{fpath}: summary CRC mismatch; the bag is damaged: rebuild its readable "
+                                 "part with `recover`")
+
+
+@dataclass
+class _FileFacts:
+    """What the mcap library tells about one file beyond rosbags: metadata records, channel hashes."""
+
+    custom: dict[str, str] = field(default_factory=dict)
+    rosbag2: dict[str, Any] | None = None
+    ros_distro: str | None = None
+    type_hashes: dict[str, str] = field(default_factory=dict)
+
+
+def _file_facts(fpath: Path) -> _FileFacts:
+    """Check one file's header, footer and summary (CRC), and collect its metadata records.
+
+    Raises:
+        BagFormatError: not a ros2-profile MCAP, unfinished, damaged, or a schema encoding rosbags
+            cannot read.
+    """
+    _check_summary_crc(fpath)
+    facts = _FileFacts()
+    with open(fpath, "rb") as stream:
+        reader = make_reader(stream, validate_crcs=True)
+        header = reader.get_header()
+        if header.profile != "ros2":
+            raise BagFormatError(f"{fpath}: MCAP profile {header.profile!r}, expected 'ros2'")
+        summary = reader.get_summary()
+        if summary is None:
+            raise BagFormatError(f"{fpath}: MCAP file has no summary (not closed); run `recover`")
+        for chan in summary.channels.values():
+            schema = summary.schemas.get(chan.schema_id)
+            if schema is not None and schema.encoding not in _ROSBAGS_ENCODINGS:
+                raise BagFormatError(f"{fpath}: topic {chan.topic!r} ({schema.name}) has schema encoding "
+                                     f"{schema.encoding!r}; rosbags reads only {sorted(_ROSBAGS_ENCODINGS)}")
+            if chan.metadata.get("topic_type_hash"):
+                facts.type_hashes[chan.topic] = chan.metadata["topic_type_hash"]
+        for rec in reader.iter_metadata():
+            if rec.name == CUSTOM_METADATA_RECORD:
+                facts.custom.update(rec.metadata)
+            elif rec.name == ROSBAG2_METADATA_RECORD:
+                facts.ros_distro = rec.metadata.get("ROS_DISTRO", facts.ros_distro)
+                if "serialized_metadata" in rec.metadata:
+                    try:
+                        loaded = yaml.safe_load(rec.metadata["serialized_metadata"])
+                    except yaml.YAMLError:
+                        loaded = None
+                    if isinstance(loaded, dict):
+                        facts.rosbag2 = loaded
+    return facts
+
+
+def _qos_dicts(conn: Connection) -> list[dict[str, Any]]:
+    """rosbags' parsed QoS of a connection as the version-8 profile dicts of :mod:`rbt_bag.qos`."""
+    ext = conn.ext
+    if not isinstance(ext, ConnectionExtRosbag2):
+        return []
+    out = []
+    for q in ext.offered_qos_profiles:
+        out.append(normalize_qos({
+            "history": q.history.value, "depth": int(q.depth), "reliability": q.reliability.value,
+            "durability": q.durability.value, "liveliness": q.liveliness.value,
+            "deadline": {"sec": q.deadline.sec, "nsec": q.deadline.nsec},
+            "lifespan": {"sec": q.lifespan.sec, "nsec": q.lifespan.nsec},
+            "liveliness_lease_duration": {"sec": q.liveliness_lease_duration.sec,
+                                          "nsec": q.liveliness_lease_duration.nsec},
+            "avoid_ros_namespace_conventions": bool(q.avoid_ros_namespace_conventions)}))
+    return out
+
+
+_NODE_NAME, _NODE_ARRAY, _NODE_SEQUENCE = 2, 3, 4
+
+
+def _missing_types(store: Typestore, msgtype: str) -> list[str]:
+    """Types ``msgtype`` refers to (transitively) that ``store`` has no definition of."""
+    missing: list[str] = []
+    seen = {msgtype}
+    todo = [msgtype]
+    while todo:
+        name = todo.pop()
+        if name not in store.fielddefs:
+            missing.append(name)
+            continue
+        for _field, desc in store.fielddefs[name][1]:
+            sub: str | None = None
+            if desc[0] == _NODE_NAME:
+                sub = str(desc[1])
+            elif desc[0] in (_NODE_ARRAY, _NODE_SEQUENCE):
+                inner: Any = desc[1]
+                (subkind, subname), _count = inner
+                if subkind == _NODE_NAME:
+                    sub = str(subname)
+            if sub is not None and sub not in seen:
+                seen.add(sub)
+                todo.append(sub)
+    return sorted(missing)
+
+
+def _is_service_text(text: str) -> bool:
+    """A ``.srv``/``.action`` text (sections split by ``---``) rather than one message definition."""
+    own = text.split("=" * 80, 1)[0]
+    return any(line.strip() == "---" for line in own.splitlines())
+
+
+def build_typestore(msgtype: str, encoding: str, text: str) -> tuple[Typestore | None, str]:
+    """Types of one stored schema, in a store of their own; ``(None, problem)`` when unusable."""
+    if not text.strip():
+        return None, "empty schema: the bag stores no definition of this type"
+    try:
+        if encoding == "ros2msg":
+            if _is_service_text(text):
+                kind = "action" if "/action/" in msgtype else "service"
+                return None, (f"the stored schema is {kind} text ('---' sections), not a message "
+                              "definition rosbags can build this type from")
+            types = get_types_from_msg(text, msgtype)
+        elif encoding in ("ros2idl", "omgidl"):
+            types = {}
+            if text.startswith(f"{_IDL_SEPARATOR}IDL: "):
+                for section in text.split(_IDL_SEPARATOR)[1:]:
+                    _hdr, idl = section.split("\n", 1)
+                    types.update(get_types_from_idl(idl))
+            else:
+                types.update(get_types_from_idl(text))
+        else:
+            return None, f"schema encoding {encoding!r} is not one rosbags parses"
+        store = get_typestore(Stores.EMPTY)
+        store.register(types)
+    except Exception as exc:  # rosbags' parsers raise TypesysError, but also lark/other errors
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        return None, f"{encoding} schema rosbags cannot parse ({type(exc).__name__}: {first})"
+    missing = _missing_types(store, msgtype)
+    if missing:
+        return None, f"{encoding} schema does not define {', '.join(missing)}"
+    return store, ""
 
 
 class Bag:
@@ -113,21 +302,23 @@ class Bag:
 
     def __init__(self, path: str | os.PathLike[str]) -> None:
         self.path = Path(path)
-        self.files, self.metadata_yaml = _mcap_files(self.path)
-        self._streams: list[IO[bytes]] = []
-        self._readers: list[McapReader] = []
+        self.files, self.metadata_yaml, listed = _mcap_files(self.path)
+        self._readers: list[Reader] = []
         self._topics: dict[str, TopicInfo] = {}
-        self._custom: dict[str, str] = {}
-        self._rosbag2_meta: dict[str, Any] | None = None
-        self._store: Typestore | None = None
-        self._schemas: dict[str, str] = {}
+        self._conns: dict[str, list[Connection]] = {}
+        self._stores: dict[str, Typestore] = {}  # topic -> store
+        self._type_stores: dict[str, Typestore] = {}  # msgtype -> store of its first readable topic
+        self._warned: set[str] = set()
         try:
-            for fpath in self.files:
-                stream = open(fpath, "rb")  # noqa: SIM115  (closed in close())
-                self._streams.append(stream)
-                reader = make_reader(stream, validate_crcs=True)
+            self._facts = [_file_facts(f) for f in self.files]
+            # a directory with metadata.yaml is one rosbags reader (split files merged by it); a bare
+            # file, or a directory without usable metadata (a recovered or copied set), one per file
+            units = [self.path] if listed else self.files
+            for unit in units:
+                reader = Reader(unit)
+                reader.open()
                 self._readers.append(reader)
-                self._scan(reader, fpath)
+            self._index_topics()
         except BagFormatError:
             self.close()
             raise
@@ -141,43 +332,47 @@ class Bag:
             self.close()
             raise
 
-    def _scan(self, reader: McapReader, fpath: Path) -> None:
-        header = reader.get_header()
-        if header.profile != "ros2":
-            raise BagFormatError(f"{fpath}: MCAP profile {header.profile!r}, expected 'ros2'")
-        summary = reader.get_summary()
-        if summary is None:
-            raise BagFormatError(f"{fpath}: MCAP file has no summary (not closed); run `recover`")
-        counts = summary.statistics.channel_message_counts if summary.statistics else {}
-        for cid, chan in summary.channels.items():
-            schema = summary.schemas.get(chan.schema_id)
-            if schema is None or schema.encoding != "ros2msg" or chan.message_encoding != "cdr":
-                raise BagFormatError(f"{fpath}: channel {chan.topic!r} is not ros2msg/cdr")
-            msgdef = schema.data.decode("utf-8")
-            self._schemas.setdefault(schema.name, msgdef)
-            qos_text = chan.metadata.get("offered_qos_profiles", "")
-            old = self._topics.get(chan.topic)
-            n = counts.get(cid, 0) + (old.message_count if old else 0)
-            if old is not None and old.msgtype != schema.name:
-                raise BagFormatError(f"{fpath}: topic {chan.topic!r} changes type "
-                                     f"{old.msgtype} -> {schema.name}")
-            self._topics[chan.topic] = TopicInfo(
-                name=chan.topic, msgtype=schema.name, message_count=n, offered_qos_profiles=qos_text,
-                msgdef=msgdef, qos=parse_offered_qos(qos_text))
-        for rec in reader.iter_metadata():
-            if rec.name == CUSTOM_METADATA_RECORD:
-                self._custom.update(rec.metadata)
-            elif rec.name == ROSBAG2_METADATA_RECORD and "serialized_metadata" in rec.metadata:
-                try:
-                    loaded = yaml.safe_load(rec.metadata["serialized_metadata"])
-                except yaml.YAMLError:
-                    loaded = None
-                if isinstance(loaded, dict):
-                    self._rosbag2_meta = loaded
+    def _index_topics(self) -> None:
+        hashes: dict[str, str] = {}
+        for facts in self._facts:
+            hashes.update(facts.type_hashes)
+        built: dict[tuple[str, str, str], tuple[Typestore | None, str]] = {}
+        for reader in self._readers:
+            for conn in reader.connections:
+                self._conns.setdefault(conn.topic, []).append(conn)
+        for name, conns in self._conns.items():
+            first = conns[0]
+            msgtypes = list(dict.fromkeys(c.msgtype for c in conns))
+            defs = list(dict.fromkeys((_FORMAT_NAMES.get(c.msgdef.format, ""), c.msgdef.data) for c in conns))
+            encoding, text = defs[0]
+            problem = ""
+            store: Typestore | None = None
+            if len(msgtypes) > 1:
+                problem = f"the topic changes type between files: {' -> '.join(msgtypes)}"
+            elif len(defs) > 1:
+                problem = "the files store different schemas of this type"
+            else:
+                key = (first.msgtype, encoding, text)
+                if key not in built:
+                    built[key] = build_typestore(*key)
+                store, problem = built[key]
+            qos = _qos_dicts(first)
+            self._topics[name] = TopicInfo(
+                name=name, msgtype=first.msgtype, message_count=sum(c.msgcount for c in conns),
+                offered_qos_profiles=dump_offered_qos(qos), msgdef=text, qos=qos, schema_encoding=encoding,
+                type_description_hash=first.digest or hashes.get(name, ""), problem=problem)
+            if store is not None:
+                self._stores[name] = store
+                self._type_stores.setdefault(first.msgtype, store)
 
     # --------------------------------------------------------------- queries
     def topics(self) -> dict[str, TopicInfo]:
+        """Every topic, decodable or not (see :attr:`TopicInfo.problem`)."""
         return dict(self._topics)
+
+    def unreadable_topics(self) -> dict[str, TopicInfo]:
+        """The topics whose stored schema cannot decode them."""
+        return {k: v for k, v in self._topics.items() if v.problem}
 
     @property
     def message_count(self) -> int:
@@ -186,27 +381,44 @@ class Bag:
     @property
     def custom_data(self) -> dict[str, str]:
         """rosbag2 ``custom_data`` (metadata.yaml, else the MCAP records)."""
-        for meta in (self.metadata_yaml, self._rosbag2_meta):
+        for meta in (self.metadata_yaml, *(f.rosbag2 for f in reversed(self._facts))):
             if meta and isinstance(meta.get("custom_data"), dict):
                 return {str(k): str(v) for k, v in meta["custom_data"].items()}
-        return dict(self._custom)
+        custom: dict[str, str] = {}
+        for f in self._facts:
+            custom.update(f.custom)
+        return custom
 
     @property
     def metadata(self) -> dict[str, Any] | None:
         """``rosbag2_bagfile_information`` from metadata.yaml, else from the last file's record."""
-        return self.metadata_yaml if self.metadata_yaml is not None else self._rosbag2_meta
+        if self.metadata_yaml is not None:
+            return self.metadata_yaml
+        return next((f.rosbag2 for f in reversed(self._facts) if f.rosbag2 is not None), None)
+
+    @property
+    def ros_distro(self) -> str | None:
+        """``ros_distro`` the bag records (metadata, else the MCAP ``rosbag2`` record); None if absent."""
+        meta = self.metadata
+        if meta is not None and meta.get("ros_distro") is not None:
+            return str(meta["ros_distro"])
+        return next((f.ros_distro for f in reversed(self._facts) if f.ros_distro is not None), None)
 
     def time_range_ns(self) -> tuple[int, int] | None:
         """(first, last) log time over all files, None for an empty bag."""
-        lo: int | None = None
-        hi: int | None = None
-        for reader in self._readers:
-            summary = reader.get_summary()
-            st = summary.statistics if summary else None
-            if st and st.message_count:
-                lo = st.message_start_time if lo is None else min(lo, st.message_start_time)
-                hi = st.message_end_time if hi is None else max(hi, st.message_end_time)
-        return None if lo is None or hi is None else (lo, hi)
+        spans = [(r.start_time, r.end_time - 1) for r in self._readers if r.message_count]
+        if not spans:
+            return None
+        return min(s[0] for s in spans), max(s[1] for s in spans)
+
+    def _check_topics(self, topics: Iterable[str] | None) -> list[str]:
+        if topics is None:
+            return list(self._topics)
+        wanted = list(dict.fromkeys(topics))
+        unknown = [t for t in wanted if t not in self._topics]
+        if unknown:
+            raise TopicError(f"topics {unknown} are not in {self.path}; it has {sorted(self._topics)}")
+        return wanted
 
     def messages(
         self,
@@ -214,23 +426,20 @@ class Bag:
         start_ns: int | None = None,
         end_ns: int | None = None,
     ) -> Iterator[BagMessage]:
-        """Messages in log-time order (all files merged); ``end_ns`` exclusive."""
-        wanted = None if topics is None else list(topics)
-        if wanted is not None:
-            unknown = [t for t in wanted if t not in self._topics]
-            if unknown:
-                raise TopicError(f"topics {unknown} are not in {self.path}; it has {sorted(self._topics)}")
+        """Raw messages through rosbags, in log-time order over all files; ``end_ns`` exclusive.
 
-        def one(reader: McapReader) -> Iterator[tuple[int, int, BagMessage]]:
-            for seq, (schema, chan, msg) in enumerate(reader.iter_messages(
-                    topics=wanted, starting_at=start_ns, ending_before=end_ns, log_time_order=True)):
-                assert schema is not None
-                yield msg.log_time, seq, BagMessage(chan.topic, schema.name, msg.log_time, msg.publish_time,
-                                                    msg.data)
-
+        Every requested topic is read, decodable or not; ``publish_time_ns`` is None.
+        """
+        wanted = set(self._check_topics(topics))
+        groups: list[Iterator[tuple[Connection, int, bytes]]] = []
+        for reader in self._readers:
+            conns = [c for c in reader.connections if c.topic in wanted]
+            if conns:  # rosbags reads every connection when given none
+                groups.append(reader.messages(connections=conns, start=start_ns, stop=end_ns))
+        merged = groups[0] if len(groups) == 1 else heapq.merge(*groups, key=lambda x: x[1])
         try:
-            for _t, _s, item in heapq.merge(*(one(r) for r in self._readers), key=lambda x: (x[0], x[1])):
-                yield item
+            for conn, log_ns, data in merged:
+                yield BagMessage(conn.topic, conn.msgtype, log_ns, None, data)
         except BagFormatError:
             raise
         except Exception as exc:
@@ -238,27 +447,96 @@ class Bag:
                 raise
             raise _damage_error(self.path, "read its messages", exc) from exc
 
-    def typestore(self) -> Typestore:
-        """Types built from the bag's own schemas."""
-        if self._store is None:
-            store = get_typestore(Stores.EMPTY)
-            for name, text in self._schemas.items():
-                try:
-                    store.register(get_types_from_msg(text, name))
-                except Exception as exc:
-                    if not _is_damage(exc):
-                        raise
-                    raise _damage_error(self.path, f"parse the stored schema of {name}", exc) from exc
-            self._store = store
-        return self._store
+    def records(self, topics: Iterable[str] | None = None) -> Iterator[BagMessage]:
+        """The stored message records with their publish times, file by file in file order (what a
+        faithful copy writes); through the mcap library, chunk CRCs checked."""
+        wanted = set(self._check_topics(topics))
+        try:
+            for fpath in self.files:
+                with open(fpath, "rb") as stream:
+                    reader = make_reader(stream, validate_crcs=True)
+                    for schema, chan, msg in reader.iter_messages(topics=wanted, log_time_order=False):
+                        msgtype = schema.name if schema is not None else self._topics[chan.topic].msgtype
+                        yield BagMessage(chan.topic, msgtype, msg.log_time, msg.publish_time, msg.data)
+        except BagFormatError:
+            raise
+        except Exception as exc:
+            if not _is_damage(exc):
+                raise
+            raise _damage_error(self.path, "read its messages", exc) from exc
 
-    def deserialize(self, data: bytes | memoryview, msgtype: str) -> Any:
-        """Decode CDR bytes of ``msgtype`` with the bag's own definitions (rosbags message object).
+    def _warn_unreadable(self, names: Iterable[str]) -> None:
+        for name in names:
+            info = self._topics[name]
+            if info.problem and name not in self._warned:
+                self._warned.add(name)
+                warnings.warn(f"{self.path}: topic {name} ({info.msgtype}) skipped: {info.problem}",
+                              SchemaWarning, stacklevel=3)
+
+    def readable(self, topics: Iterable[str] | None = None) -> list[str]:
+        """The requested topics (default all) that can be decoded; the others are skipped with a
+        :class:`SchemaWarning` naming topic, type and problem (once per topic and bag)."""
+        wanted = self._check_topics(topics)
+        self._warn_unreadable(wanted)
+        return [t for t in wanted if not self._topics[t].problem]
+
+    def decoded(
+        self,
+        topics: Iterable[str] | None = None,
+        start_ns: int | None = None,
+        end_ns: int | None = None,
+    ) -> Iterator[tuple[BagMessage, Any]]:
+        """``(raw message, decoded message)`` of the decodable requested topics in log-time order;
+        the others are skipped with a :class:`SchemaWarning` (see :meth:`readable`)."""
+        names = self.readable(topics)
+        if not names:
+            return
+        for m in self.messages(names, start_ns, end_ns):
+            yield m, self._deserialize(m.data, m.msgtype, self._stores[m.topic])
+
+    def typestore(self, topic: str | None = None) -> Typestore:
+        """Types built from the bag's stored schema of ``topic`` (default: of the first decodable
+        topic of each type, all in one store).
 
         Raises:
-            BagFormatError: the bytes or the stored schema are damaged.
+            SchemaError: the topic's schema cannot decode it.
         """
-        store = self.typestore()
+        if topic is not None:
+            return self._store(topic, None)
+        store = get_typestore(Stores.EMPTY)
+        for name in self._topics:
+            if name in self._stores:
+                store.register({k: v for k, v in self._stores[name].fielddefs.items() if k not in store.fielddefs})
+        return store
+
+    def _store(self, topic: str | None, msgtype: str | None) -> Typestore:
+        if topic is not None:
+            if topic not in self._topics:
+                raise TopicError(f"topic {topic!r} is not in {self.path}")
+            store = self._stores.get(topic)
+            if store is None:
+                info = self._topics[topic]
+                raise SchemaError(f"{self.path}: topic {topic} ({info.msgtype}) cannot be decoded: {info.problem}")
+            return store
+        assert msgtype is not None
+        store = self._type_stores.get(msgtype)
+        if store is None:
+            topics = [t for t, i in self._topics.items() if i.msgtype == msgtype]
+            why = "; ".join(f"{t}: {self._topics[t].problem}" for t in topics) or "no topic has this type"
+            raise SchemaError(f"{self.path}: {msgtype} cannot be decoded ({why})")
+        return store
+
+    def deserialize(self, data: bytes | memoryview, msgtype: str, topic: str | None = None) -> Any:
+        """Decode CDR bytes of ``msgtype`` with the bag's own definitions (rosbags message object);
+        ``topic`` picks that topic's schema (default: the first decodable topic of the type).
+
+        Raises:
+            SchemaError: no usable stored schema for the topic/type.
+            BagFormatError: the bytes are damaged.
+        """
+        return self._deserialize(data, msgtype, self._store(topic, msgtype))
+
+    def _deserialize(self, data: bytes | memoryview, msgtype: str, store: Typestore) -> Any:
         try:
             return store.deserialize_cdr(data, msgtype)
         except Exception as exc:
@@ -267,9 +545,9 @@ class Bag:
             raise _damage_error(self.path, f"decode a {msgtype} message", exc) from exc
 
     def close(self) -> None:
-        for s in self._streams:
-            s.close()
-        self._streams.clear()
+        for reader in self._readers:
+            with contextlib.suppress(Exception):  # closing a half-opened rosbags reader: nothing to keep
+                reader.close()
         self._readers.clear()
 
     def __enter__(self) -> Bag:
@@ -290,20 +568,20 @@ def open_bag(path: str | os.PathLike[str]) -> Bag:
 
 
 def list_topics(path: str | os.PathLike[str]) -> dict[str, TopicInfo]:
-    """Topics of a bag with type, message count and offered QoS."""
+    """Topics of a bag with type, message count, offered QoS and schema problem."""
     with open_bag(path) as bag:
         return bag.topics()
 
 
 def read_messages(path: str | os.PathLike[str], topics: Iterable[str] | None = None) -> Iterator[BagMessage]:
-    """Convenience: raw messages of a bag in log-time order."""
+    """Convenience: raw messages of a bag in log-time order (rosbags)."""
     with open_bag(path) as bag:
         yield from bag.messages(topics)
 
 
-def read_decoded(path: str | os.PathLike[str], topics: Iterable[str] | None = None
+def read_decoded(path: str | os.PathLike[str], topics: Sequence[str] | None = None
                  ) -> Iterator[tuple[BagMessage, Any]]:
-    """Convenience: ``(raw message, decoded message)`` pairs in log-time order."""
+    """Convenience: ``(raw message, decoded message)`` pairs in log-time order; topics whose stored
+    schema cannot decode them are skipped with a :class:`SchemaWarning`."""
     with open_bag(path) as bag:
-        for msg in bag.messages(topics):
-            yield msg, bag.deserialize(msg.data, msg.msgtype)
+        yield from bag.decoded(topics)

@@ -38,6 +38,40 @@ def make_force(i: int, rng: random.Random, block: int = 10) -> Any:
                     range_min=-5000.0, range_max=float("nan"))
 
 
+_ZERO = {"bool": False, "string": "", "wstring": ""}
+_DTYPES = {"bool": np.bool_, "byte": np.uint8, "char": np.uint8, "int8": np.int8, "uint8": np.uint8,
+           "int16": np.int16, "uint16": np.uint16, "int32": np.int32, "uint32": np.uint32, "int64": np.int64,
+           "uint64": np.uint64, "float32": np.float32, "float64": np.float64}
+
+
+def message(msgtype: str, **fields: Any) -> Any:
+    """A ``msgtype`` message of :func:`typestore` with ``fields`` set and every other field at its
+    zero value (0, '', False, empty sequence, zero-filled array, nested zero message), so a test that
+    sets the fields it checks keeps working when the interface gains fields."""
+    store = typestore()
+
+    def zero(desc: Any) -> Any:
+        kind, arg = desc
+        if kind == 1:  # BASE
+            name = arg[0]
+            return _ZERO.get(name, 0.0 if name.startswith("float") else 0)
+        if kind == 2:  # NAME
+            return build(str(arg), {})
+        (sub_kind, sub_arg), count = arg
+        if sub_kind == 1 and sub_arg[0] in _DTYPES:
+            return np.zeros(count if kind == 3 else 0, dtype=_DTYPES[sub_arg[0]])
+        return [zero((sub_kind, sub_arg)) for _ in range(count if kind == 3 else 0)]
+
+    def build(name: str, given: dict[str, Any]) -> Any:
+        values = {f: given[f] if f in given else zero(desc) for f, desc in store.fielddefs[name][1]}
+        unknown = set(given) - set(values)
+        if unknown:
+            raise KeyError(f"{name} has no fields {sorted(unknown)}")
+        return store.types[name](**values)
+
+    return build(msgtype, fields)
+
+
 def serialize(msg: Any, msgtype: str) -> bytes:
     return bytes(typestore().serialize_cdr(msg, msgtype))
 

@@ -4,7 +4,12 @@ A bag is a directory ``NAME/`` with ``metadata.yaml`` (rosbag2 version 8) and ``
 (``NAME_1.mcap``, ... after a split). Each MCAP file uses profile ``ros2``, ``ros2msg`` schemas
 with full dependency text, ``cdr`` channels carrying ``offered_qos_profiles`` and
 ``topic_type_hash``, zstd chunks with message indexes, statistics, summary offsets and a final
-``rosbag2`` metadata record holding ``serialized_metadata``, as rosbag2's MCAP plugin writes.
+``rosbag2`` metadata record holding ``serialized_metadata`` and ``ROS_DISTRO``, as rosbag2's MCAP
+plugin writes. The MCAP records are packed by :mod:`rbt_bag._mcap` (the mcap library's layout,
+about a microsecond per message).
+
+Provenance: ``ros_distro`` is the writing process's ``$ROS_DISTRO`` ('' when unset), and
+``custom_data['rbt.recorded_by']`` says which program wrote the bag, on a ROS graph or offline.
 
 Crash behaviour: records go straight to the file descriptor (no user-space buffer), chunks are
 closed by size (``chunk_size_bytes``) and by span of log time (``chunk_interval_s``), so a killed
@@ -18,16 +23,16 @@ from __future__ import annotations
 import contextlib
 import errno
 import os
+import sys
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
-from typing import IO, Any, Protocol, cast
+from typing import Any, NoReturn, Protocol
 
 import yaml
-from mcap.writer import CompressionType
-from mcap.writer import Writer as McapWriter
 
+from ._mcap import COMPRESSIONS, McapFileWriter
 from .errors import (
     BagClosedError,
     BagExistsError,
@@ -48,10 +53,12 @@ CUSTOM_METADATA_RECORD = "rbt_custom_data"
 #: Defaults: 32 KiB chunks lose at most ~0.4 s of the cell's nominal stream on a crash.
 DEFAULT_CHUNK_SIZE_BYTES = 32 * 1024
 DEFAULT_CHUNK_INTERVAL_S = 1.0
-ROS_DISTRO = "jazzy"
+#: custom_data key saying which program wrote the bag and whether it ran on a ROS graph
+RECORDED_BY_KEY = "rbt.recorded_by"
 _NS_PER_S = 1_000_000_000
-_COMPRESSIONS = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE,
-                 "": CompressionType.NONE}
+#: compression names of WriterConfig -> MCAP chunk compression
+_COMPRESSIONS = {"zstd": "zstd", "lz4": "lz4", "none": "", "": ""}
+assert set(_COMPRESSIONS.values()) <= set(COMPRESSIONS)
 _DISK_FULL_ERRNOS = (errno.ENOSPC, errno.EDQUOT)
 
 
@@ -64,6 +71,24 @@ class RawFile(Protocol):
 
 
 Opener = Callable[[Path], RawFile]
+
+
+def ros_distro() -> str:
+    """The ROS distribution of this process as rosbag2 records it: ``$ROS_DISTRO``, '' when unset."""
+    return os.environ.get("ROS_DISTRO", "").strip()
+
+
+def default_recorded_by() -> str:
+    """What the writer knows about the program writing: its name, and whether rclpy is initialised in
+    this process (``ROS node <prog>``) or not (``offline <prog>``). rclpy is looked up, never imported."""
+    argv0 = Path(sys.argv[0]) if sys.argv and sys.argv[0] else Path("python")
+    prog = argv0.parent.name if argv0.name == "__main__.py" else argv0.name  # python -m pkg: the package
+    rclpy = sys.modules.get("rclpy")
+    try:
+        on_graph = bool(rclpy is not None and rclpy.ok())
+    except Exception:  # a half-initialised rclpy: it is not a node writing
+        on_graph = False
+    return f"{'ROS node' if on_graph else 'offline'} {prog}"
 
 
 def _default_opener(path: Path) -> RawFile:
@@ -147,6 +172,7 @@ class _Topic:
     msgdef: str
     type_hash: str
     qos_text: str
+    schema_encoding: str = "ros2msg"
     channel_id: int = 0  # in the current file
     sequence: int = 0
 
@@ -170,6 +196,7 @@ class WriterConfig:
     split_duration_s: float | None = None
     chunk_interval_s: float | None = DEFAULT_CHUNK_INTERVAL_S
     custom_metadata: Mapping[str, str] = field(default_factory=dict)
+    recorded_by: str | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.chunk_size_bytes, int) or not 1 <= self.chunk_size_bytes <= 2**30:
@@ -187,6 +214,8 @@ class WriterConfig:
         for key, value in self.custom_metadata.items():
             if not isinstance(key, str) or not isinstance(value, str):
                 raise ValueError(f"custom_metadata[{key!r}]={value!r}: keys and values must be strings")
+        if self.recorded_by is not None and not isinstance(self.recorded_by, str):
+            raise ValueError(f"recorded_by={self.recorded_by!r}: expected a string or None")
 
 
 class BagWriter:
@@ -201,6 +230,11 @@ class BagWriter:
         custom_metadata: rosbag2 ``custom_data`` (str -> str), also stored in every MCAP file.
         chunk_interval_s: close a chunk once its messages span this much log time [s] (None: size only).
         opener: opens a new file for writing (tests inject failing files); default exclusive, unbuffered.
+        recorded_by: stored as ``custom_data['rbt.recorded_by']`` (e.g. ``'offline estimate'``); None:
+            :func:`default_recorded_by`; '': not stored. A value in ``custom_metadata`` wins.
+
+    ``ros_distro`` (metadata.yaml and the MCAP ``rosbag2`` record) is ``$ROS_DISTRO`` of the writing
+    process, '' when it is unset: an offline tool does not claim a ROS distribution it never used.
     """
 
     def __init__(
@@ -214,21 +248,26 @@ class BagWriter:
         custom_metadata: Mapping[str, str] | None = None,
         chunk_interval_s: float | None = DEFAULT_CHUNK_INTERVAL_S,
         opener: Opener | None = None,
+        recorded_by: str | None = None,
     ) -> None:
         self.config = WriterConfig(
             chunk_size_bytes=chunk_size_bytes, compression=compression, split_size_bytes=split_size_bytes,
             split_duration_s=split_duration_s, chunk_interval_s=chunk_interval_s,
-            custom_metadata=dict(custom_metadata or {}),
+            custom_metadata=dict(custom_metadata or {}), recorded_by=recorded_by,
         )
         self.path = Path(path)
         self._opener: Opener = opener or _default_opener
-        self._custom: dict[str, str] = dict(self.config.custom_metadata)
+        by = default_recorded_by() if recorded_by is None else recorded_by
+        self._custom: dict[str, str] = {RECORDED_BY_KEY: by} if by else {}
+        self._custom.update(self.config.custom_metadata)
+        self.ros_distro = ros_distro()
+        self._chunk_interval_ns = (None if chunk_interval_s is None else chunk_interval_s * _NS_PER_S)
         self._topics: dict[str, _Topic] = {}
         self._stats: dict[str, TopicStats] = {}
         self._files: list[_FileInfo] = []
-        self._mcap: McapWriter | None = None
+        self._mcap: McapFileWriter | None = None
         self._sink: _Sink | None = None
-        self._schema_ids: dict[str, int] = {}
+        self._schema_ids: dict[tuple[str, str, str], int] = {}
         self._chunk_first_ns: int | None = None
         self._closed = False
         self._failed: BaseException | None = None
@@ -273,6 +312,7 @@ class BagWriter:
         *,
         msgdef: str | None = None,
         type_description_hash: str | None = None,
+        schema_encoding: str = "ros2msg",
     ) -> None:
         """Declare a topic. Adding it again with the same type is a no-op.
 
@@ -282,6 +322,8 @@ class BagWriter:
             qos: offered QoS profiles: v8 YAML string, list of profile dicts, or None (unknown).
             msgdef: ``ros2msg`` schema text; default built by :func:`rbt_bag.types.msg_definition`.
             type_description_hash: ``RIHS01_...``; default computed from the type store.
+            schema_encoding: of ``msgdef``: ``'ros2msg'``, ``'ros2idl'`` or ``''`` (no definition, as
+                rosbag2 writes for a type it found no definition of); copies of other bags pass theirs.
 
         Raises:
             TopicError: the topic exists with a different type.
@@ -295,6 +337,9 @@ class BagWriter:
                 raise TopicError(f"topic {name!r} already recorded as {self._topics[name].msgtype}, "
                                  f"cannot add it as {msgtype}")
             return
+        if not isinstance(schema_encoding, str) or (schema_encoding == "" and msgdef):
+            raise ValueError(f"schema_encoding={schema_encoding!r} for {name!r}: expected a string, '' only "
+                             "with an empty msgdef")
         text = msgdef if msgdef is not None else msg_definition(msgtype)
         if type_description_hash is None:
             try:
@@ -304,7 +349,7 @@ class BagWriter:
                     raise
                 type_description_hash = ""
         topic = _Topic(name=name, msgtype=msgtype, msgdef=text, type_hash=type_description_hash,
-                       qos_text=offered_qos_text(qos))
+                       qos_text=offered_qos_text(qos), schema_encoding=schema_encoding)
         self._topics[name] = topic
         self._stats[name] = TopicStats(msgtype=msgtype, offered_qos_profiles=topic.qos_text)
         self._guard(self._register, topic)
@@ -319,44 +364,57 @@ class BagWriter:
             TopicError: topic not added.
             DiskFullError, BagWriteError: the file could not be written (the writer is then failed).
         """
-        self._check_open()
-        try:
-            top = self._topics[topic]
-        except KeyError:
-            raise TopicError(f"topic {topic!r} was not added (add_topic first)") from None
+        if self._closed or self._failed is not None:
+            self._check_open()
+        top = self._topics.get(topic)
+        if top is None:
+            raise TopicError(f"topic {topic!r} was not added (add_topic first)")
         current = self._files[-1]
-        if current.message_count and self._split_due(current, log_time_ns):
+        if self._splits and current.message_count and self._split_due(current, log_time_ns):
             self._guard(self._split)
             current = self._files[-1]
-        assert self._mcap is not None and self._sink is not None
-        before = self._sink.tell()
+        mcap = self._mcap
+        assert mcap is not None
+        if type(data) is not bytes:
+            data = bytes(data)
         top.sequence += 1
-        self._guard(self._mcap.add_message, top.channel_id, log_time_ns, bytes(data), publish_time_ns,
-                    top.sequence & 0xFFFFFFFF)
+        try:
+            chunk_written = mcap.add_message(top.channel_id, log_time_ns, data, publish_time_ns,
+                                             top.sequence & 0xFFFFFFFF)
+        except OSError as exc:
+            self._fail(exc)
         # bookkeeping
+        if current.message_count:
+            if log_time_ns < current.start_ns:  # type: ignore[operator]
+                current.start_ns = log_time_ns
+            elif log_time_ns > current.end_ns:  # type: ignore[operator]
+                current.end_ns = log_time_ns
+        else:
+            current.start_ns = current.end_ns = log_time_ns
         current.message_count += 1
-        current.start_ns = log_time_ns if current.start_ns is None else min(current.start_ns, log_time_ns)
-        current.end_ns = log_time_ns if current.end_ns is None else max(current.end_ns, log_time_ns)
         st = self._stats[topic]
+        if st.message_count:
+            if log_time_ns < st.first_log_time_ns:  # type: ignore[operator]
+                st.first_log_time_ns = log_time_ns
+            elif log_time_ns > st.last_log_time_ns:  # type: ignore[operator]
+                st.last_log_time_ns = log_time_ns
+        else:
+            st.first_log_time_ns = st.last_log_time_ns = log_time_ns
         st.message_count += 1
         st.byte_count += len(data)
-        st.first_log_time_ns = log_time_ns if st.first_log_time_ns is None else min(st.first_log_time_ns,
-                                                                                        log_time_ns)
-        st.last_log_time_ns = log_time_ns if st.last_log_time_ns is None else max(st.last_log_time_ns,
-                                                                                     log_time_ns)
-        if self._sink.tell() != before:  # mcap closed the chunk (size)
+        if chunk_written:  # the chunk was closed by size
             self._chunk_first_ns = None
         elif self._chunk_first_ns is None:
             self._chunk_first_ns = log_time_ns
-        elif (self.config.chunk_interval_s is not None
-              and log_time_ns - self._chunk_first_ns >= self.config.chunk_interval_s * _NS_PER_S):
+        elif self._chunk_interval_ns is not None and log_time_ns - self._chunk_first_ns >= self._chunk_interval_ns:
             self.flush()
 
     def flush(self, *, fsync: bool = False) -> None:
         """Close the open chunk (if any) and push it to the OS; ``fsync`` also to the disk."""
         self._check_open()
         assert self._mcap is not None and self._sink is not None
-        self._guard(self._mcap.flush)
+        self._guard(self._mcap.close_chunk)
+        self._guard(self._sink.flush)
         self._chunk_first_ns = None
         if fsync:
             self._guard(self._sink.fsync)
@@ -431,7 +489,7 @@ class BagWriter:
                 for f in self._files
             ],
             "custom_data": dict(self._custom) or None,
-            "ros_distro": ROS_DISTRO,
+            "ros_distro": self.ros_distro,
         }
 
     # ------------------------------------------------------------------ internals
@@ -447,11 +505,18 @@ class BagWriter:
         try:
             return fn(*args)
         except OSError as exc:
-            err = exc if isinstance(exc, BagWriteError | BagPathError) else _os_error(exc, "writing", self.path)
-            self._failed = err
-            if err is exc:
-                raise
-            raise err from exc
+            self._fail(exc)
+
+    def _fail(self, exc: OSError) -> NoReturn:
+        err = exc if isinstance(exc, BagWriteError | BagPathError) else _os_error(exc, "writing", self.path)
+        self._failed = err
+        if err is exc:
+            raise exc
+        raise err from exc
+
+    @property
+    def _splits(self) -> bool:
+        return self.config.split_size_bytes is not None or self.config.split_duration_s is not None
 
     def _split_due(self, current: _FileInfo, log_time_ns: int) -> bool:
         cfg = self.config
@@ -472,23 +537,21 @@ class BagWriter:
         self._files.append(_FileInfo(path=fpath))
         self._schema_ids = {}
         self._chunk_first_ns = None
-        self._mcap = McapWriter(
-            cast("IO[Any]", self._sink),  # duck-typed stream: write/tell/flush
-            chunk_size=self.config.chunk_size_bytes,
-            compression=_COMPRESSIONS[self.config.compression],
-        )
-        self._mcap.start(profile="ros2", library="rbt_bag (mcap python)")
+        self._mcap = McapFileWriter(self._sink, chunk_size=self.config.chunk_size_bytes,
+                                    compression=_COMPRESSIONS[self.config.compression])
+        self._guard(self._mcap.start, "ros2", "rbt_bag")
         if self._custom:
-            self._mcap.add_metadata(CUSTOM_METADATA_RECORD, dict(self._custom))
+            self._guard(self._mcap.add_metadata, CUSTOM_METADATA_RECORD, dict(self._custom))
         for topic in self._topics.values():
             self._register(topic)
 
     def _register(self, topic: _Topic) -> None:
         assert self._mcap is not None
-        schema_id = self._schema_ids.get(topic.msgtype)
+        key = (topic.msgtype, topic.schema_encoding, topic.msgdef)
+        schema_id = self._schema_ids.get(key)
         if schema_id is None:
-            schema_id = self._mcap.register_schema(topic.msgtype, "ros2msg", topic.msgdef.encode("utf-8"))
-            self._schema_ids[topic.msgtype] = schema_id
+            schema_id = self._mcap.register_schema(topic.msgtype, topic.schema_encoding, topic.msgdef.encode("utf-8"))
+            self._schema_ids[key] = schema_id
         meta = {"offered_qos_profiles": topic.qos_text}
         if topic.type_hash:
             meta["topic_type_hash"] = topic.type_hash
@@ -498,8 +561,8 @@ class BagWriter:
         assert self._mcap is not None and self._sink is not None
         serialized = yaml.safe_dump(self.metadata(), default_flow_style=False, sort_keys=False)
         self._mcap.add_metadata(ROSBAG2_METADATA_RECORD, {"serialized_metadata": serialized.strip(),
-                                                          "ROS_DISTRO": ROS_DISTRO})
-        self._mcap.finish()  # type: ignore[no-untyped-call]
+                                                          "ROS_DISTRO": self.ros_distro})
+        self._mcap.finish()
         self._sink.fsync()
         self._sink.close()
         self._files[-1].closed = True
@@ -532,4 +595,5 @@ class BagWriter:
             raise _os_error(exc, "writing", final) from exc
 
 
-__all__ = ["METADATA_VERSION", "BagWriter", "Opener", "RawFile", "TopicStats", "WriterConfig"]
+__all__ = ["METADATA_VERSION", "RECORDED_BY_KEY", "BagWriter", "Opener", "RawFile", "TopicStats", "WriterConfig",
+           "default_recorded_by", "ros_distro"]

@@ -12,7 +12,7 @@ import yaml
 from rbt_bag.qos import qos_profile
 from rbt_bag.reader import open_bag
 from rbt_bag.recording import Recording, TopicSelection, choose_qos, incompatible_with, stamp_reader
-from rbt_bag.testing import SPEED, make_speed, serialize
+from rbt_bag.testing import SPEED, make_speed, message, serialize
 from rbt_bag.types import typestore
 from rbt_bag.writer import BagWriter
 
@@ -75,7 +75,8 @@ def test_queue_overflow_is_counted_and_paused_messages_skipped(tmp_path: Path, r
         assert [m.log_time_ns for m in msgs] == [1000, 1001, 1002, 1003, 1004]
         stored = yaml.safe_load(b.custom_data["rbt_recorder_counts"])
         assert stored["/s"]["dropped"] == 5
-        assert msgs[0].publish_time_ns == 1_700_000_000_000_000_000  # header stamp of block 0
+        # publish times come from the stored records (rosbags' message stream does not carry them)
+        assert next(b.records()).publish_time_ns == 1_700_000_000_000_000_000  # header stamp of block 0
 
 
 class _StepClock:
@@ -154,10 +155,9 @@ def test_latest_calibration_goes_into_custom_data(tmp_path: Path) -> None:
     cal = "rbt_msgs/msg/InertiaCalibration"
 
     def calib(jc: float) -> bytes:
-        msg = T[cal](stamp=T["builtin_interfaces/msg/Time"](sec=7, nanosec=9), inertia_jc=jc,
-                     inertia_jc_stddev=0.25, sample_count=4000, residual_rms=1.5, method="integral-ls",
-                     valid=True, message="ok", data_source="live", tester_configuration="cell A",
-                     load_cell_offset=0.0, viscous_coefficient=0.0)
+        msg = message(cal, stamp=T["builtin_interfaces/msg/Time"](sec=7, nanosec=9), inertia_jc=jc,
+                      inertia_jc_stddev=0.25, sample_count=4000, residual_rms=1.5, method="integral-ls",
+                      valid=True, message="ok", data_source="live", tester_configuration="cell A")
         return serialize(msg, cal)
 
     rec = Recording(BagWriter(tmp_path / "c"))

@@ -88,7 +88,7 @@ def test_every_cut_offset_recovers_a_prefix(tmp_path: Path, complete_bag: tuple[
         assert report.messages >= previous  # more bytes never yield fewer messages
         previous = report.messages
         with open_bag(tmp_path / f"f{k}") as b:
-            firsts = [m.publish_time_ns for m in b.messages()]
+            firsts = [m.publish_time_ns for m in b.records()]
         assert firsts == list(range(len(firsts)))
 
 

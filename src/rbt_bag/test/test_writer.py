@@ -55,7 +55,11 @@ def test_layout_and_metadata_yaml(tmp_path: Path, rng: random.Random) -> None:
     qos = info["topics_with_message_count"][0]["topic_metadata"]["offered_qos_profiles"]
     assert isinstance(qos, str)  # version 8: a YAML string, not a list
     assert parse_offered_qos(qos)[0]["depth"] == 100
-    assert info["custom_data"] == {"test_id": "T-1", "licence": "CC-BY-4.0"}
+    custom = dict(info["custom_data"])
+    # provenance: no rclpy in this process, so the writer says it ran offline (and names the program)
+    assert custom.pop("rbt.recorded_by").startswith("offline ")
+    assert custom == {"test_id": "T-1", "licence": "CC-BY-4.0"}
+    assert info["ros_distro"] == os.environ.get("ROS_DISTRO", "")
 
 
 def test_mcap_reader_validates_crcs_and_sees_ros2_layout(tmp_path: Path, rng: random.Random) -> None:
@@ -101,11 +105,13 @@ def test_three_readers_decode_what_was_written(tmp_path: Path, rng: random.Rando
         values = d.ros_msg.angular_velocity if topic.endswith("speed") else d.ros_msg.force
         expected = msg.angular_velocity if topic.endswith("speed") else msg.force
         assert list(values) == list(expected)
-    # 3. our reader (publish times too)
+    # 3. our reader: rosbags' message stream, and the stored records with their publish times
     with open_bag(bag) as b:
         msgs = list(b.messages())
         assert [m.log_time_ns for m in msgs] == [s[2] for s in sent]
-        assert all(m.publish_time_ns == m.log_time_ns - 1 for m in msgs)
+        records = list(b.records())
+        assert [(r.topic, r.log_time_ns, r.data) for r in records] == [(m.topic, m.log_time_ns, m.data) for m in msgs]
+        assert all(r.publish_time_ns == r.log_time_ns - 1 for r in records)
         for m, (_, msg, _) in zip(msgs, sent, strict=True):
             assert_msg_equal(b.deserialize(m.data, m.msgtype), msg)
         assert b.custom_data["test_id"] == "T-1"

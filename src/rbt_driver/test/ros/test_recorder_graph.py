@@ -95,7 +95,7 @@ def test_records_everything_and_closes_on_sigterm(workspace_built: Path, shm_gua
         reader = make_reader(f, validate_crcs=True)
         assert sum(1 for _ in reader.iter_messages()) == sum(sent.values())
     with open_bag(bag) as b:  # publish time = header stamp, which the fake sets to its send time
-        for m in b.messages():
+        for m in b.records():  # the stored records (rosbags' message stream has no publish times)
             assert 0 <= m.log_time_ns - m.publish_time_ns < 2_000_000_000
 
 
@@ -134,7 +134,7 @@ def test_sigkill_then_recover_loses_at_most_the_last_chunk(workspace_built: Path
     assert per_chunk > 0
     # Blocks sent before the kill: stamps are send times; 50 ms covers DDS + queue transit.
     with open_bag(tmp_path / "fixed") as fixed:
-        last = max(m.publish_time_ns for m in fixed.messages())
+        last = max(m.publish_time_ns for m in fixed.records())
     rate_per_s = 4 * 100
     sent_before_kill = sum(counts.values()) + (kill_ns - last) * rate_per_s / 1e9
     lost = sent_before_kill - report.messages
@@ -236,7 +236,7 @@ def test_mixed_qos_subscribes_best_effort_and_warns(workspace_built: Path, shm_g
                 p.send_signal(signal.SIGINT)
                 p.wait(10)
     with open_bag(bag) as b:
-        stamps = [m.publish_time_ns for m in b.messages([topic])]
+        stamps = [m.publish_time_ns for m in b.records([topic])]
     # header stamps are the fakes' send times: these came from the best-effort publisher alone
     assert sum(s > rel_gone_ns for s in stamps) >= 10, (len(stamps), rel_gone_ns)
 

@@ -181,7 +181,7 @@ def write_output(in_path: str, out_path: str, blocks: list[EstimateBlock], recor
                 return b.stamp_ns + round((len(b) - 1) * b.sample_period_s * 1e9)
 
             count = 0
-            for m in bag.messages():
+            for m in bag.records():  # the stored records as they are (publish times too), file order
                 if first_ns is None:
                     first_ns = m.log_time_ns
                     cal = store.serialize_cdr(convert.calibration_msg(record, classes),

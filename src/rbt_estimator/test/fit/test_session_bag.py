@@ -41,7 +41,7 @@ def _with_cell_state(src: Path, out: Path, states: list[tuple[int, int, str, str
         w.add_topic("/rbt/cell/state", "rbt_msgs/msg/CellState",
                     qos=[qos_profile("reliable", "transient_local", "keep_last", 1)])
         pending = sorted(states)
-        for m in bag.messages():
+        for m in bag.records():  # the stored records: publish times too
             while pending and pending[0][0] <= m.log_time_ns:
                 ns, state, tid, reason = pending.pop(0)
                 hdr = T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=ns // S, nanosec=ns % S),
