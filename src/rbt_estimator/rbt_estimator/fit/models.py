@@ -453,10 +453,23 @@ PEAK_COVER_FACTOR = 1.5
 MIN_POINTS_PAST_PEAK = 10
 
 
-def peak_coverage(f: FitResult, slip: FloatArray) -> tuple[bool, str]:
-    """Do the data pass the fitted peak? (True, "") or (False, why not)."""
+#: the data past the fitted peak must not keep rising: the median mu of the upper half of the slip
+#: interval [slip at peak, max slip] may exceed that of the lower half by at most this (in mu; the
+#: medians of tens of points have a noise of ~0.001, and a curve still climbing towards a later peak
+#: rises by several hundredths there, as a saturating model fitted to a rising flank shows)
+MAX_RISE_PAST_PEAK = 0.01
+
+
+def peak_coverage(f: FitResult, slip: FloatArray, mu_tire: FloatArray | None = None) -> tuple[bool, str]:
+    """Do the data pass the fitted peak? (True, "") or (False, why not).
+
+    The data must reach PEAK_COVER_FACTOR x the fitted slip at the peak (and its 95 % upper bound)
+    with MIN_POINTS_PAST_PEAK points past it, and (given ``mu_tire``) must not still be rising there.
+    """
     s = np.asarray(slip, dtype=np.float64)
-    s = s[np.isfinite(s)]
+    y = np.asarray(mu_tire, dtype=np.float64) if mu_tire is not None else np.full(len(s), np.nan)
+    ok = np.isfinite(s)
+    s, y = s[ok], y[ok]
     if not len(s):
         return False, "no points"
     _pk, spk = f.peak()
@@ -465,17 +478,27 @@ def peak_coverage(f: FitResult, slip: FloatArray) -> tuple[bool, str]:
     if ci is not None and math.isfinite(ci[1][1]):
         need = max(need, ci[1][1])
     top = float(np.max(s))
-    past = int(np.count_nonzero(s > spk))
+    past = s > spk
     if top < need:
         return False, (f"the data end at slip {top:.4f}, before {need:.4f} "
                        f"(= max({PEAK_COVER_FACTOR:g} x the fitted slip at the peak {spk:.4f}, its 95 % upper bound)): "
                        "the peak is an extrapolation")
-    if past < MIN_POINTS_PAST_PEAK:
-        return False, f"{past} points past the fitted peak (slip {spk:.4f}), {MIN_POINTS_PAST_PEAK} needed"
+    if int(np.count_nonzero(past)) < MIN_POINTS_PAST_PEAK:
+        return False, (f"{int(np.count_nonzero(past))} points past the fitted peak (slip {spk:.4f}), "
+                       f"{MIN_POINTS_PAST_PEAK} needed")
+    mid = 0.5 * (spk + top)
+    lo = past & (s <= mid) & np.isfinite(y)
+    hi = (s > mid) & np.isfinite(y)
+    if np.count_nonzero(lo) >= 3 and np.count_nonzero(hi) >= 3:
+        rise = float(np.median(y[hi]) - np.median(y[lo]))
+        if rise > MAX_RISE_PAST_PEAK:
+            return False, (f"the data still rise past the fitted peak (slip {spk:.4f}): median mu_tire +{rise:.4f} "
+                           f"from slip {spk:.3f}-{mid:.3f} to {mid:.3f}-{top:.3f} (> {MAX_RISE_PAST_PEAK})")
     return True, ""
 
 
-def best_identified(fits: dict[str, FitResult], slip: FloatArray) -> tuple[str | None, dict[str, str]]:
+def best_identified(fits: dict[str, FitResult], slip: FloatArray, mu_tire: FloatArray | None = None
+                    ) -> tuple[str | None, dict[str, str]]:
     """The lowest-AIC fit whose variables are identified and whose peak the data pass, and for every
     other model why it was not taken."""
     why: dict[str, str] = {}
@@ -485,7 +508,7 @@ def best_identified(fits: dict[str, FitResult], slip: FloatArray) -> tuple[str |
         if issues:
             why[m] = "not identified: " + "; ".join(issues)
             continue
-        covered, reason = peak_coverage(f, slip)
+        covered, reason = peak_coverage(f, slip, mu_tire)
         if not covered:
             why[m] = "peak not reached: " + reason
             continue

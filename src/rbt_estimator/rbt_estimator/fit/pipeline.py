@@ -155,7 +155,7 @@ def calibration_dict(c: CalibrationRecord | None, source: str, kind: str = CAL_N
             "residual_rms_nm": _nan_to_none(c.residual_rms_nm), "message": c.message}
 
 
-def fit_to_dict(f: M.FitResult, slip: FloatArray, report_points: int = M.REPORT_CURVE_POINTS) -> dict[str, Any]:
+def fit_to_dict(f: M.FitResult, slip: FloatArray, y: FloatArray, report_points: int = M.REPORT_CURVE_POINTS) -> dict[str, Any]:
     """A fit in the report's shape: params, rms, curve, plus CIs, AIC/BIC, identification and the peak.
 
     ``peak_mu_tire`` / ``slip_at_peak`` are the curve's maximum; they are a measured peak only when
@@ -174,7 +174,7 @@ def fit_to_dict(f: M.FitResult, slip: FloatArray, report_points: int = M.REPORT_
         params["note"] = ("only K = k_t l_t lambda and l_t/lambda are identified; l_t is fixed to "
                           f"{M.REFERENCE_CONTACT_LENGTH_M} m")
     issues = f.identification_issues
-    covered, cover_why = M.peak_coverage(f, slip)
+    covered, cover_why = M.peak_coverage(f, slip, y)
     ci = f.peak_ci95()
     return {
         "params": params, "fitted_variables": f.variables,
@@ -255,11 +255,12 @@ def _fit_set(slip: FloatArray, y: FloatArray, n_force: float, o: FitOptions
     return M.fit_all(data, n_force, o.models, loss=o.loss, f_scale=o.f_scale)
 
 
-def fits_block(fits: dict[str, M.FitResult], errors: dict[str, str], slip: FloatArray) -> dict[str, Any]:
+def fits_block(fits: dict[str, M.FitResult], errors: dict[str, str], slip: FloatArray, y: FloatArray
+               ) -> dict[str, Any]:
     """Every fit, the best identified one (``best_fit``; None when no fit is identified and passes its
     peak, ``best_fit_reason`` says why) and the lowest-AIC one whatever its identification."""
-    best, why = M.best_identified(fits, slip)
-    return {"fits": {m: fit_to_dict(f, slip) for m, f in fits.items()}, "best_fit": best,
+    best, why = M.best_identified(fits, slip, y)
+    return {"fits": {m: fit_to_dict(f, slip, y) for m, f in fits.items()}, "best_fit": best,
             "best_fit_reason": ("lowest AIC among the identified fits whose peak the data pass" if best else
                                 ("no fit is identified with its peak reached: " + "; ".join(f"{m}: {w}" for m, w in why.items())
                                  if fits else "no fit")),
@@ -458,9 +459,9 @@ def completeness(s: Series, w: TestWindow, locked: bool, peak_passed: bool) -> t
     return "incomplete", f"{how} before lock-up or the peak"
 
 
-def _headline(fits: dict[str, M.FitResult], slip: FloatArray, w_over_n: float) -> dict[str, Any]:
+def _headline(fits: dict[str, M.FitResult], slip: FloatArray, y: FloatArray, w_over_n: float) -> dict[str, Any]:
     """The headline peak: the best identified fit whose peak the data pass (fit.models)."""
-    best, why = M.best_identified(fits, slip)
+    best, why = M.best_identified(fits, slip, y)
     if best is None:
         return {"source": None, "model": None, "mu_tire": None, "mu_tire_ci95": None, "slip": None,
                 "slip_ci95": None, "efficiency": None, "efficiency_ci95": None,
@@ -529,8 +530,8 @@ def _test(run: StationRun, w: TestWindow, o: FitOptions, cfg: EstimatorConfig) -
     run.fits_uncorrected[key] = fits_u
     ref_mu_tire = pts.mu_tire if corrected_ok else pts.mu_tire_uncorrected
     mu_sliding, sliding_source = sliding_friction(pts.slip, ref_mu_tire, dt)
-    head_c = _headline(fits_c, pts.slip, W / N)
-    head_u = _headline(fits_u, pts.slip, W / N)
+    head_c = _headline(fits_c, pts.slip, pts.mu_tire, W / N)
+    head_u = _headline(fits_u, pts.slip, pts.mu_tire_uncorrected, W / N)
     head = head_c if corrected_ok else head_u
     status, status_reason = completeness(s, w, mu_sliding is not None, head["source"] is not None)
     k_u, k_c = _peak_index(pts.mu), _peak_index(pts.mu_corrected)
@@ -550,6 +551,7 @@ def _test(run: StationRun, w: TestWindow, o: FitOptions, cfg: EstimatorConfig) -
         "key": key, "id": w.test_id, "bag": run.bag, "station": run.namespace, "side": run.side,
         "window": {"start_s": float(s.t_s[w.start]), "stop_s": float(s.t_s[w.stop - 1]), "source": w.source,
                    "end_reason": w.reason, "end_state": w.end_state},
+        "mode": w.mode or None,
         "status": status, "status_reason": status_reason,
         "wheel_load_n": W, "normal_force_n": N,
         "cell": {"source": run.cell.source if run.cell else None, "notes": run.cell_notes,
@@ -578,8 +580,8 @@ def _test(run: StationRun, w: TestWindow, o: FitOptions, cfg: EstimatorConfig) -
                                         run.calibration_bag),
         "drive": {"inertia_kg_m2": _nan_to_none(run.calibration.drive_inertia_kg_m2) if run.calibration else None,
                   "note": run.drive_note},
-        **fits_block(fits_c, err_c, pts.slip),
-        "uncorrected": fits_block(fits_u, err_u, pts.slip),
+        **fits_block(fits_c, err_c, pts.slip, pts.mu_tire),
+        "uncorrected": fits_block(fits_u, err_u, pts.slip, pts.mu_tire_uncorrected),
     }
     if run.truth is not None:
         t["truth"] = truth_block(run, w, pts, fits_c, fits_u, head)
@@ -727,7 +729,7 @@ def combined_fit(group: list[TestRef], o: FitOptions, index: int) -> tuple[dict[
     fits_c, err_c = _fit_set(slip, yc, N, o) if corrected_ok else ({}, {"all": "a test of the group has no Jc"})
     fits_u, err_u = _fit_set(slip, yu, N, o)
     basis = group_basis(group[0])
-    head = _headline(fits_c, slip, W / N) if corrected_ok else _headline(fits_u, slip, W / N)
+    head = _headline(fits_c, slip, yc, W / N) if corrected_ok else _headline(fits_u, slip, yu, W / N)
     out: dict[str, Any] = {"id": f"combined-{index}", "tests": [g.key for g in group], "side": group[0].side,
                            "wheel_load_n": W, "normal_force_n": N, "n_points": len(slip),
                            "basis": ("same recorded tire (" + str(basis[3])[:80] + ") and cell" if basis[0] == "tire"
@@ -735,7 +737,7 @@ def combined_fit(group: list[TestRef], o: FitOptions, index: int) -> tuple[dict[
                                           "recorded) and cell"),
                            "tire_identity": group[0].tire_identity,
                            "peak": head, "mu_tire_peak": head["mu_tire"], "slip_at_peak": head["slip"],
-                           **fits_block(fits_c, err_c, slip), "uncorrected": fits_block(fits_u, err_u, slip)}
+                           **fits_block(fits_c, err_c, slip, yc), "uncorrected": fits_block(fits_u, err_u, slip, yu)}
     tt = group[0].true_tire
     if all(g.has_truth for g in group) and tt is not None and all(g.true_tire == tt for g in group):
         tpk, tspk = true_peak(tt, N)

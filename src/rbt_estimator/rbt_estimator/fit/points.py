@@ -43,6 +43,8 @@ BAD_POINT_FLAGS = (STATUS_GAP | STATUS_INVALID_INPUT | STATUS_LOW_SPEED | STATUS
 _ = STATUS_NOT_CALIBRATED
 #: end reason of a test whose data end inside it (no stop transition, no release)
 END_OF_DATA = "end of data"
+#: the driver's test modes as its TESTING transition names them ("test T started (<mode> mode)")
+TEST_MODES = ("inspection", "tire-modelling")
 
 
 @dataclass(frozen=True)
@@ -116,6 +118,9 @@ class TestWindow:
     end_state: int | None = None
     #: unique key of the test in a report (set by the pipeline; test ids may repeat)
     key: str = ""
+    #: the driver's test mode from the TESTING transition's reason ("inspection", "tire-modelling";
+    #: "" unknown, e.g. a detected window)
+    mode: str = ""
 
 
 def _runs(mask: BoolArray) -> list[tuple[int, int]]:
@@ -137,8 +142,10 @@ def windows_from_states(series: Series, states: list[CellStateEvent], prefix: st
         b = int(np.searchsorted(t_ns, end_ns, side="left")) if math.isfinite(end_ns) else len(t_ns)
         reason = ev[i + 1].reason if i + 1 < len(ev) else END_OF_DATA
         end_state = ev[i + 1].state if i + 1 < len(ev) else None
+        mode = next((m for m in TEST_MODES if f"({m} mode)" in e.reason), "")
         if b > a:
-            out.append(TestWindow(e.test_id or f"{prefix}-{len(out) + 1}", a, b, "cell/state", reason, end_state))
+            out.append(TestWindow(e.test_id or f"{prefix}-{len(out) + 1}", a, b, "cell/state", reason, end_state,
+                                  mode=mode))
     return out
 
 

@@ -154,9 +154,17 @@ def judge_test(t: dict[str, Any], rules: RuleSet, retainer_fitted: bool = False)
     if eff is None:  # a test dict without the efficiency block: its headline peak
         key = "peak_mu_corrected" if rules.efficiency_quantity == "corrected" else "peak_mu"
         eff = {"value": t.get(key), "source": key}
+    peak_reached = bool((t.get("peak") or {}).get("mu_tire") is not None) if "peak" in t else True
+    if t.get("mode") == "tire-modelling" and not peak_reached:
+        return {**ident, "rule": rule, "value": None, "severity": NO_VERDICT, "judged": False,
+                "reason": "tire-modelling test whose data never passed the tire's peak: the brake was held below "
+                          "its limit (e.g. a slip hold), not a brake efficiency test"}
     v = efficiency_verdict(eff.get("value"), rules, eff.get("source"))
     if not v["judged"]:
         v["reason"] = eff.get("reason") or v["reason"]
+    elif not peak_reached:
+        v["note"] = ("the tire's peak was not reached: judged on what the brake delivered in this test "
+                     "(its sustained maximum)")
     co = t.get("climb_out") or {}
     if co.get("retainer_required"):
         if retainer_fitted:

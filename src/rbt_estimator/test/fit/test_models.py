@@ -124,3 +124,65 @@ def test_too_few_points_and_bad_inputs_raise() -> None:
         M.fit_model(_points(JulienParams()), "julien", -1.0)
     fits, errors = M.fit_all(d, N)
     assert not fits and set(errors) == set(M.MODEL_NAMES)
+
+
+def _range_points(params: object, slip_max: float, seed: int, n: int = 600) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    s = rng.uniform(0.0, slip_max, n)
+    return s, mu(s, params, N) + rng.normal(0.0, SIGMA, n)  # type: ignore[arg-type]
+
+
+# a Magic Formula tire unlike the paper's (peak 0.85 at ~9 % slip) and a flat-topped brush tire
+MF = MagicFormulaParams(FNOMIN=N, PCX1=1.5, PDX1=0.85, PEX1=0.1, PKX1=24.0)
+BRUSH = BrushParams(slip_stiffness_n=95000.0, mu=0.66)
+
+
+@pytest.mark.parametrize("tire", [MF, BRUSH], ids=["magic_formula", "brush"])
+def test_data_below_3_percent_slip_identify_no_peak(tire: object) -> None:
+    """Points only up to 3 % slip (both peaks lie above 8 %): no fit may report a peak; the models
+    that cannot be pinned down say why (a variable at a bound or an interval wider than the bounds)."""
+    s, y = _range_points(tire, 0.03, seed=11)
+    fits, _ = M.fit_all(M.make_data(s, y), N)
+    best, why = M.best_identified(fits, s, y)
+    assert best is None, (best, why)
+    assert set(why) == set(fits)
+    for m, f in fits.items():
+        covered, reason = M.peak_coverage(f, s, y)
+        assert not covered and reason, m
+    # at least one model is not identified, and the reason names a bound or an interval
+    assert any(fits[m].identification_issues for m in fits)
+    assert all(("bound" in x or "interval" in x or "not converged" in x)
+               for f in fits.values() for x in f.identification_issues)
+
+
+@pytest.mark.parametrize("tire", [MF, BRUSH], ids=["magic_formula", "brush"])
+def test_data_past_the_peak_identify_it(tire: object) -> None:
+    """Points to slip 0.6: the generating model is identified, its peak reached, and its peak and
+    slip at the peak are those of the true curve (noise 0.003 on 600 points: 0.5 % and 5 %)."""
+    s, y = _range_points(tire, 0.6, seed=12)
+    name = "magic_formula" if isinstance(tire, MagicFormulaParams) else "brush"
+    f = M.fit_model(M.make_data(s, y), name, N)
+    assert f.identified, f.identification_issues
+    assert M.peak_coverage(f, s, y) == (True, "")
+    tpk, tspk = M.curve_peak(tire, N)  # type: ignore[arg-type]
+    pk, spk = f.peak()
+    assert pk == pytest.approx(tpk, rel=5e-3) and spk == pytest.approx(tspk, rel=0.05)
+    ci = f.peak_ci95()
+    assert ci is not None and ci[0][0] < pk < ci[0][1] and ci[1][0] < spk < ci[1][1]
+
+
+def test_peak_is_not_quantised_to_the_grid() -> None:
+    """The refined peak of the paper's curve: slip at the peak F_xm/K = 9.145 % (docs/model.md) to
+    1e-5, finer than the 1e-4 grid step."""
+    pk, spk = M.curve_peak(JulienParams(), N)
+    assert spk == pytest.approx(0.7 * N / 40953.0, abs=1e-5)
+    assert pk == pytest.approx(0.7, abs=1e-9)
+
+
+def test_saturating_fit_to_a_rising_flank_has_not_passed_the_peak() -> None:
+    """A grippy Julien curve (mu_p 0.95: peak at slip 0.95 N / K = 12.4 %) seen up to slip 0.11: a
+    brush fit saturates at ~5 %, within the data's range, but the data still rise past it."""
+    s, y = _range_points(JulienParams(mu_peak=0.95, mu_sliding=0.75), 0.11, seed=13)
+    f = M.fit_model(M.make_data(s, y), "brush", N)
+    covered, why = M.peak_coverage(f, s, y)
+    assert not covered and "still rise" in why, (f.peak(), why)
