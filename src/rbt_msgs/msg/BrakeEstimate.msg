@@ -13,6 +13,7 @@ uint32 STATUS_SENSOR_TIMEOUT = 128     # a sensor stream stopped delivering
 uint32 STATUS_NEGATIVE_SPEED = 256     # a speed below zero (rollers turning backwards)
 uint32 STATUS_WARMUP = 512             # acceleration filter not yet converged
 uint32 STATUS_STREAM_MISSING = 1024    # a sample with no partner in another stream (held or NaN)
+uint32 STATUS_TRANSIENT = 2048         # the filter's model was wrong for a moment (large load-cell innovation or a motor event): do not use
 
 std_msgs/Header header                 # stamp: time of the first sample
 uint64 first_index                     # index of the first sample on the estimator's grid
@@ -30,3 +31,4 @@ uint32 status                          # OR of the STATUS_* flags of all samples
 uint32[] sample_status                 # STATUS_* flags of each sample
 float64[] roller_angular_velocity      # [rad/s] filtered roller speed
 float64[] idler_angular_velocity       # [rad/s] filtered idler speed
+float64 load_cell_zero                 # [N] load-cell zero subtracted (tare at standstill before the motor switch-on)

@@ -19,6 +19,7 @@ float64 drive_free_acceleration         # [rad/s^2] a0 of the drive's free accel
 float64 drive_acceleration_slope        # [1/s] a1
 float64 drive_acceleration_slope_stddev # [1/s] 1 sigma
 float64 drive_no_load_speed             # [rad/s] roller speed where the free acceleration is 0
+float64 drive_line_min_speed            # [rad/s] lowest speed of the fitted line (not used below)
 float64 drive_inertia                   # [kg m^2] drive-side inertia at the roller (from braking data)
 float64 drive_inertia_stddev            # [kg m^2] 1 sigma
 string drive_inertia_source             # the data J_d came from ("" = not identified)

@@ -263,6 +263,18 @@ def motor_events_at(events: Events, motor_on: bool | None, t: IntArray) -> tuple
     return event, pending, motor_on
 
 
+def motor_changes(events: Events, motor_on: bool | None, t_last_ns: int) -> list[bool]:
+    """The motor state after each change `motor_events_at` marks up to t_last_ns, in order."""
+    out: list[bool] = []
+    for stamp, enabled in events:
+        if stamp > t_last_ns:
+            break
+        if enabled != motor_on:
+            out.append(enabled)
+        motor_on = enabled
+    return out
+
+
 def presence_at(events: Events, t: IntArray) -> BoolArray:
     """Wheel switch state at times t (the last event at or before t; before any event: false)."""
     if not events:

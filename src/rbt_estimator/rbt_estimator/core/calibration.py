@@ -46,12 +46,13 @@ def calibrate_run(blocks: Sequence[EstimateBlock], config: EstimatorConfig, stam
                  f" * omega rad/s^2, no-load speed {free.omega_max_rad_s:.4g} rad/s")
     return replace(rec, load_cell_sigma_n=sigma_n, drive_free_accel_rad_s2=free.a0_rad_s2,
                    drive_free_accel_slope_1_s=free.a1_1_s, drive_free_accel_slope_stddev_1_s=free.a1_stddev_1_s,
-                   drive_no_load_speed_rad_s=free.omega_max_rad_s, message="; ".join(notes))
+                   drive_no_load_speed_rad_s=free.omega_max_rad_s,
+                   drive_line_min_speed_rad_s=free.omega_min_rad_s, message="; ".join(notes))
 
 
-def _free(rec: CalibrationRecord, omega_min_rad_s: float) -> drive.FreeAcceleration:
+def _free(rec: CalibrationRecord) -> drive.FreeAcceleration:
     return drive.FreeAcceleration(rec.drive_free_accel_rad_s2, rec.drive_free_accel_slope_1_s, math.nan,
-                                  rec.drive_free_accel_slope_stddev_1_s, 0, omega_min_rad_s,
+                                  rec.drive_free_accel_slope_stddev_1_s, 0, rec.drive_line_min_speed_rad_s,
                                   rec.drive_no_load_speed_rad_s)
 
 
@@ -71,17 +72,16 @@ def identify_drive(record: CalibrationRecord, config: EstimatorConfig, test_bloc
     if not sm:
         raise IdentificationError("too_few_samples", "no samples in the test data")
     alpha = np.concatenate([b.roller_alpha_rad_s2 for b in sm])
-    # the line is used from 0 up to the no-load speed (a linear drive law extrapolates downwards;
-    # an induction motor's curve bends only far below its operating range)
+    # the line is used only over the speeds it was fitted on (an induction motor's curve bends below)
     jc = record.inertia_jc_kg_m2
-    di = drive.drive_inertia(sm, alpha, jc, _free(record, 0.0))
+    di = drive.drive_inertia(sm, alpha, jc, _free(record))
     spread = []
     for k in (-1.0, 1.0):
         a1 = record.drive_free_accel_slope_1_s + k * record.drive_free_accel_slope_stddev_1_s
         alt = replace(record, drive_free_accel_slope_1_s=a1,
                       drive_free_accel_rad_s2=a1 * record.drive_no_load_speed_rad_s)
         try:
-            spread.append(drive.drive_inertia(sm, alpha, jc, _free(alt, 0.0)).inertia_kg_m2)
+            spread.append(drive.drive_inertia(sm, alpha, jc, _free(alt)).inertia_kg_m2)
         except IdentificationError:
             spread.append(math.nan)
     slope_term = 0.5 * abs(spread[1] - spread[0]) if all(math.isfinite(v) for v in spread) else math.inf

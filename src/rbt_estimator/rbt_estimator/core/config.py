@@ -71,9 +71,9 @@ class EstimatorTuning:
     max_bridged_gap_s: float = spec("s", "longer roller gaps restart the filter", 0.0, 10.0, default=0.05)
     transient_sigmas: float = spec(
         "-", "a load-cell innovation beyond this many of its sigmas marks a model transient (flag TRANSIENT)",
-        1.0, 1.0e6, default=12.0)
+        1.0, 1.0e6, default=6.0)
     transient_hold_s: float = spec("s", "samples stay flagged TRANSIENT this long after the last large "
-                                   "innovation or a motor event", 0.0, 10.0, default=0.03)
+                                   "innovation or a motor event (offline: also before)", 0.0, 10.0, default=0.01)
     tare_min_rest_s: float = spec("s", "standstill needed before a motor switch-on to tare the load cell",
                                   0.0, 60.0, default=0.05)
     calib_window_s: float = spec("s", "integration window of the Jc fit", 1e-3, 10.0, default=0.15)

@@ -27,7 +27,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from rbt_common.blocks import IDLER, ROLLER, Block, ForceBlock, MotorEvent, PresenceSample, SpeedBlock
 
-from rbt_estimator.core import align, filtering, smoothing
+from rbt_estimator.core import align, filtering, smoothing, tare
 from rbt_estimator.core.align import PUBLIC_MASK, RESET, Events, Stream
 from rbt_estimator.core.config import EstimatorConfig
 from rbt_estimator.core.errors import InputError
@@ -36,7 +36,15 @@ from rbt_estimator.core.merge import merge_contiguous
 from rbt_estimator.core.outputs import compute_outputs
 from rbt_estimator.core.selection import blocks_in_interval, inertia_samples, split_blocks
 from rbt_estimator.core.smoothing import reestimate, smooth
-from rbt_estimator.core.types import STATUS_INVALID_INPUT, STATUS_SATURATED, STATUS_WARMUP, EstimateBlock
+from rbt_estimator.core.types import (
+    STATUS_INVALID_INPUT,
+    STATUS_SATURATED,
+    STATUS_SENSOR_TIMEOUT,
+    STATUS_STREAM_MISSING,
+    STATUS_TRANSIENT,
+    STATUS_WARMUP,
+    EstimateBlock,
+)
 
 __all__ = [
     "Block",
@@ -78,6 +86,9 @@ class EstimatorState:
     design_key: tuple[float, int, int] | None = None
     segment: int = -1
     emitted_index: int | None = None
+    tare: tare.TareState = field(default_factory=tare.TareState)
+    transient_carry: int = 0  # TRANSIENT hold left over for the next samples
+    last_load_post_nm: float = math.nan  # the filter's last U estimate (the next innovation's prediction)
 
 
 def initial_state(config: EstimatorConfig, inertia_jc_kg_m2: float = math.nan) -> EstimatorState:
@@ -166,7 +177,12 @@ def _emit(state: EstimatorState, final: bool) -> tuple[EstimatorState, list[Esti
     # the idler's invalid samples only void the slip, not the force outputs
     idler_ok = np.isfinite(iv)
     flags |= ff | (fi & ~np.uint32(STATUS_INVALID_INPUT | STATUS_SATURATED))
-    U = fv * cfg.lever_arm_m
+    event, motor_pending, motor_on = align.motor_events_at(state.motor, state.motor_on, t)
+    enabled = align.motor_changes(state.motor, state.motor_on, int(t[-1]))
+    force_ok = (ff & (STATUS_INVALID_INPUT | STATUS_SATURATED | STATUS_SENSOR_TIMEOUT | STATUS_STREAM_MISSING)) == 0
+    tare_state, zero = tare.apply_tare(state.tare, t, angle, fv, valid=force_ok, event=event, enabled=enabled,
+                                       min_rest_samples=max(1, round(cfg.tare_min_rest_s / r.period_s)))
+    U = (fv - zero) * cfg.lever_arm_m
     restart = (flags & RESET) != 0
     # filter
     rf, ifl = state.roller_filter, state.idler_filter
@@ -174,11 +190,20 @@ def _emit(state: EstimatorState, final: bool) -> tuple[EstimatorState, list[Esti
     w0 = float(omega_meas[0]) if math.isfinite(float(omega_meas[0])) else 0.0
     nx = rf.filt.model.A.shape[0]
     x0r = tuple([0.0, w0] + [0.0] * (nx - 2))
-    event, motor_pending, motor_on = align.motor_events_at(state.motor, state.motor_on, t)
     rf, xr, since, tvi = filtering.run_filter(rf, (angle, U), x0r, restart, event)
     iw = float(np.nan_to_num(state.idler.omega[0])) if len(state.idler.omega) else 0.0
     ifl, xi, _, _ = filtering.run_filter(ifl, (np.where(idler_ok, iv, np.nan),), (0.0, iw, 0.0), restart)
     flags[since < rf.filt.warmup_samples] |= STATUS_WARMUP
+    # transients: the load-cell innovation against the filter's own prediction of U (a random walk:
+    # the previous estimate), restarts excepted
+    u_post = xr @ rf.filt.model.C[2]
+    u_pred = np.concatenate(([state.last_load_post_nm], u_post[:-1]))
+    u_pred[restart] = np.nan
+    sigma_u = cfg.load_cell_sigma_n * cfg.lever_arm_m
+    hold = round(cfg.transient_hold_s / r.period_s)
+    trans, carry = tare.transient_mask(U - u_pred, sigma_u, n_sigmas=cfg.transient_sigmas, event=event,
+                                       hold_samples=hold, carry=state.transient_carry)
+    flags[trans] |= STATUS_TRANSIENT
     # outputs
     outs, sample_status = compute_outputs(cfg, state.inertia_jc_kg_m2, xr, xi, rf.filt.model.C, flags, idler_ok)
     wheel = align.presence_at(state.presence, t) | (np.abs(np.nan_to_num(xi[:, 1])) > cfg.calib_max_idler_speed_rad_s)
@@ -203,12 +228,14 @@ def _emit(state: EstimatorState, final: bool) -> tuple[EstimatorState, list[Esti
             sample_status=sample_status[sl] & PUBLIC_MASK, inertia_jc_kg_m2=state.inertia_jc_kg_m2,
             roller_counts_per_rev=state.design_key[1], idler_counts_per_rev=state.design_key[2],
             roller_angle_rad=angle[sl], idler_angle_rad=iv[sl], load_torque_nm=U[sl], wheel_present=wheel[sl],
-            roller_state=xr[sl], idler_state=xi[sl], transient_index=tvi[sl]))
+            roller_state=xr[sl], idler_state=xi[sl], transient_index=tvi[sl],
+            load_cell_zero_n=float(zero[b - 1])))
     t_last = int(t[-1])
     state = replace(state, roller=align.drop_first(r, k), force=align.trim(state.force, t_last),
                     idler=align.trim(state.idler, t_last), presence=align.trim_presence(state.presence, t_last),
                     motor=motor_pending, motor_on=motor_on,
-                    roller_filter=rf, idler_filter=ifl, segment=seg, emitted_index=int(idx[-1]))
+                    roller_filter=rf, idler_filter=ifl, segment=seg, emitted_index=int(idx[-1]),
+                    tare=tare_state, transient_carry=carry, last_load_post_nm=float(u_post[-1]))
     return state, blocks
 
 

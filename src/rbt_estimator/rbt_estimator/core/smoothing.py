@@ -20,10 +20,12 @@ from rbt_estimator.core.outputs import compute_outputs
 from rbt_estimator.core.types import (
     STATUS_LOW_SPEED,
     STATUS_NOT_CALIBRATED,
+    STATUS_TRANSIENT,
     STATUS_WARMUP,
     EstimateBlock,
     FloatArray,
     IntArray,
+    UIntArray,
 )
 
 
@@ -59,6 +61,8 @@ def reestimate(config: EstimatorConfig, blocks: Sequence[EstimateBlock], inertia
         # flags that depend on the outputs are recomputed; the smoother has no warm-up
         clear = STATUS_NOT_CALIBRATED | STATUS_LOW_SPEED | (STATUS_WARMUP if zero_phase else 0)
         flags = np.concatenate([b.sample_status for b in seg]) & ~np.uint32(clear)
+        if zero_phase:  # the smoother carries a transient backwards too: flag the hold before it
+            flags = _dilate_back(flags, round(config.transient_hold_s / b0.sample_period_s))
         idler_ok = np.isfinite(np.concatenate([b.idler_omega_rad_s for b in seg]))
         outs, new_flags = compute_outputs(config, jc, xr, xi, rf.filt.model.C, flags, idler_ok)
         k = 0
@@ -75,6 +79,19 @@ def reestimate(config: EstimatorConfig, blocks: Sequence[EstimateBlock], inertia
                                inertia_jc_kg_m2=jc, roller_state=xr[sl], idler_state=xi[sl]))
             k += n
         i = j
+    return out
+
+
+def _dilate_back(flags: UIntArray, hold: int) -> UIntArray:
+    """TRANSIENT also on the ``hold`` samples before every TRANSIENT sample."""
+    t = (flags & STATUS_TRANSIENT) != 0
+    if hold <= 0 or not np.any(t):
+        return flags
+    idx = np.arange(len(t))
+    nxt = np.where(t, idx, len(t) + hold + 1)
+    nxt = np.minimum.accumulate(nxt[::-1])[::-1]  # index of the next flagged sample at or after each
+    out = flags.copy()
+    out[(nxt - idx) <= hold] |= np.uint32(STATUS_TRANSIENT)
     return out
 
 

@@ -38,6 +38,7 @@ __all__ = [
     "STATUS_SATURATED",
     "STATUS_SENSOR_TIMEOUT",
     "STATUS_STREAM_MISSING",
+    "STATUS_TRANSIENT",
     "STATUS_WARMUP",
     "Block",
     "BoolArray",
@@ -65,6 +66,7 @@ STATUS_SENSOR_TIMEOUT = 128
 STATUS_NEGATIVE_SPEED = 256
 STATUS_WARMUP = 512
 STATUS_STREAM_MISSING = 1024
+STATUS_TRANSIENT = 2048  # the model is wrong for a moment (large innovation, motor event): core/tare.py
 
 
 @dataclass(frozen=True)
@@ -132,6 +134,7 @@ class CalibrationRecord:
     drive_free_accel_slope_1_s: float = math.nan  # a1
     drive_free_accel_slope_stddev_1_s: float = math.nan
     drive_no_load_speed_rad_s: float = math.nan  # omega where alpha_free = 0
+    drive_line_min_speed_rad_s: float = math.nan  # lowest speed the line was fitted at (not extrapolated)
     # identified from braking data (a no-wheel run cannot identify it: docs/estimator.md)
     drive_inertia_kg_m2: float = math.nan
     drive_inertia_stddev_kg_m2: float = math.nan

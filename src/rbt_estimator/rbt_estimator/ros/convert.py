@@ -1,6 +1,7 @@
 """Messages <-> core records, for rclpy messages and rosbags messages alike (same field names).
 
-Input conversion is duck-typed; output conversion takes the message classes (rclpy's generated
+Input conversion is duck-typed (the sensor messages through ``rbt_tools.sensor_blocks``, stamps
+through ``rbt_tools.stamps``); output conversion takes the message classes (rclpy's generated
 classes in the node, the rosbags typestore's classes offline) so that both paths share one code.
 """
 
@@ -10,56 +11,19 @@ import math
 from typing import Any
 
 import numpy as np
+from rbt_tools.sensor_blocks import force_block, motor_event, presence_sample, speed_block
+from rbt_tools.stamps import stamp_ns, time_msg
 
-from rbt_estimator.core.types import (
-    IDLER,
-    ROLLER,
-    CalibrationRecord,
-    EstimateBlock,
-    ForceBlock,
-    MotorEvent,
-    PresenceSample,
-    SpeedBlock,
-)
+from rbt_estimator.core.types import CalibrationRecord, EstimateBlock
 
-_NS = 1_000_000_000
-
-
-def stamp_ns(stamp: Any) -> int:
-    return int(stamp.sec) * _NS + int(stamp.nanosec)
-
-
-def speed_block(msg: Any, sensor: str) -> SpeedBlock:
-    """SpeedSamples -> SpeedBlock (raises InputError on malformed messages)."""
-    if sensor not in (ROLLER, IDLER):
-        raise ValueError(sensor)
-    return SpeedBlock(sensor, stamp_ns(msg.header.stamp), int(msg.first_index), float(msg.sample_period),
-                      np.asarray(msg.angular_velocity, dtype=np.float64), np.asarray(msg.count, dtype=np.int64),
-                      int(msg.counts_per_revolution))
-
-
-def force_block(msg: Any) -> ForceBlock:
-    return ForceBlock(stamp_ns(msg.header.stamp), int(msg.first_index), float(msg.sample_period),
-                      np.asarray(msg.force, dtype=np.float64), float(getattr(msg, "range_min", math.nan)),
-                      float(getattr(msg, "range_max", math.nan)))
-
-
-def presence(msg: Any) -> PresenceSample:
-    return PresenceSample(stamp_ns(msg.header.stamp), bool(msg.present))
-
-
-def motor_event(msg: Any) -> MotorEvent:
-    """MotorCommand -> MotorEvent (the header stamp is the time the command takes effect)."""
-    return MotorEvent(stamp_ns(msg.header.stamp), bool(msg.enable))
-
-
-def _time(cls: Any, ns: int) -> Any:
-    return cls(sec=int(ns // _NS), nanosec=int(ns % _NS))
+# the message -> block conversions are the shared ones (the driver uses them too)
+__all__ = ["calibration_from_msg", "calibration_msg", "estimate_msg", "force_block", "motor_event",
+           "presence_sample", "speed_block", "stamp_ns"]
 
 
 def estimate_msg(block: EstimateBlock, classes: dict[str, Any]) -> Any:
     """EstimateBlock -> rbt_msgs/msg/BrakeEstimate; classes: 'BrakeEstimate', 'Header', 'Time'."""
-    header = classes["Header"](stamp=_time(classes["Time"], block.stamp_ns), frame_id="roller")
+    header = classes["Header"](stamp=time_msg(block.stamp_ns, classes["Time"]), frame_id="roller")
 
     def f(a: np.ndarray) -> Any:
         return classes.get("array", lambda x: x)(np.ascontiguousarray(a, dtype=np.float64))
@@ -71,13 +35,14 @@ def estimate_msg(block: EstimateBlock, classes: dict[str, Any]) -> Any:
         mu=f(block.mu), mu_corrected=f(block.mu_corrected), mu_tire=f(block.mu_tire),
         inertia_jc=float(block.inertia_jc_kg_m2), status=int(block.status),
         sample_status=classes.get("uarray", lambda x: x)(np.ascontiguousarray(block.sample_status, dtype=np.uint32)),
-        roller_angular_velocity=f(block.roller_omega_rad_s), idler_angular_velocity=f(block.idler_omega_rad_s))
+        roller_angular_velocity=f(block.roller_omega_rad_s), idler_angular_velocity=f(block.idler_omega_rad_s),
+        load_cell_zero=float(block.load_cell_zero_n))
 
 
 def calibration_msg(rec: CalibrationRecord, classes: dict[str, Any]) -> Any:
     """CalibrationRecord -> rbt_msgs/msg/InertiaCalibration."""
     return classes["InertiaCalibration"](
-        stamp=_time(classes["Time"], rec.stamp_ns), inertia_jc=float(rec.inertia_jc_kg_m2),
+        stamp=time_msg(rec.stamp_ns, classes["Time"]), inertia_jc=float(rec.inertia_jc_kg_m2),
         inertia_jc_stddev=float(rec.inertia_jc_stddev_kg_m2), sample_count=int(rec.sample_count),
         residual_rms=float(rec.residual_rms_nm), method=rec.method, valid=bool(rec.valid), message=rec.message,
         data_source=rec.data_source, tester_configuration=rec.tester_configuration,
@@ -85,7 +50,8 @@ def calibration_msg(rec: CalibrationRecord, classes: dict[str, Any]) -> Any:
         load_cell_noise=float(rec.load_cell_sigma_n), drive_free_acceleration=float(rec.drive_free_accel_rad_s2),
         drive_acceleration_slope=float(rec.drive_free_accel_slope_1_s),
         drive_acceleration_slope_stddev=float(rec.drive_free_accel_slope_stddev_1_s),
-        drive_no_load_speed=float(rec.drive_no_load_speed_rad_s), drive_inertia=float(rec.drive_inertia_kg_m2),
+        drive_no_load_speed=float(rec.drive_no_load_speed_rad_s),
+        drive_line_min_speed=float(rec.drive_line_min_speed_rad_s), drive_inertia=float(rec.drive_inertia_kg_m2),
         drive_inertia_stddev=float(rec.drive_inertia_stddev_kg_m2), drive_inertia_source=rec.drive_inertia_source)
 
 
@@ -94,10 +60,15 @@ def calibration_from_msg(msg: Any) -> CalibrationRecord:
         x = float(v)
         return x if math.isfinite(x) else math.nan
 
-    return CalibrationRecord(fl(msg.inertia_jc), fl(msg.inertia_jc_stddev), int(msg.sample_count),
-                             fl(msg.residual_rms), str(msg.method), bool(msg.valid), str(msg.message),
-                             stamp_ns(msg.stamp), str(msg.data_source), str(msg.tester_configuration),
-                             fl(msg.load_cell_offset), fl(msg.viscous_coefficient), fl(msg.load_cell_noise),
-                             fl(msg.drive_free_acceleration), fl(msg.drive_acceleration_slope),
-                             fl(msg.drive_acceleration_slope_stddev), fl(msg.drive_no_load_speed),
-                             fl(msg.drive_inertia), fl(msg.drive_inertia_stddev), str(msg.drive_inertia_source))
+    return CalibrationRecord(
+        inertia_jc_kg_m2=fl(msg.inertia_jc), inertia_jc_stddev_kg_m2=fl(msg.inertia_jc_stddev),
+        sample_count=int(msg.sample_count), residual_rms_nm=fl(msg.residual_rms), method=str(msg.method),
+        valid=bool(msg.valid), message=str(msg.message), stamp_ns=stamp_ns(msg.stamp),
+        data_source=str(msg.data_source), tester_configuration=str(msg.tester_configuration),
+        load_cell_offset_n=fl(msg.load_cell_offset), viscous_coefficient_nm_s_rad=fl(msg.viscous_coefficient),
+        load_cell_sigma_n=fl(msg.load_cell_noise), drive_free_accel_rad_s2=fl(msg.drive_free_acceleration),
+        drive_free_accel_slope_1_s=fl(msg.drive_acceleration_slope),
+        drive_free_accel_slope_stddev_1_s=fl(msg.drive_acceleration_slope_stddev),
+        drive_no_load_speed_rad_s=fl(msg.drive_no_load_speed), drive_line_min_speed_rad_s=fl(msg.drive_line_min_speed),
+        drive_inertia_kg_m2=fl(msg.drive_inertia), drive_inertia_stddev_kg_m2=fl(msg.drive_inertia_stddev),
+        drive_inertia_source=str(msg.drive_inertia_source))
