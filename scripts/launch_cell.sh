@@ -1,15 +1,18 @@
 #!/usr/bin/env bash
-# Usage: scripts/launch_cell.sh [--out DIR] [--ns /rbt] [--plant sim|session|none] [--scenario NAME]
-#                               [--seed N] [--params FILE] [--driver-params FILE] [--no-recorder]
-#                               [--ready-file FILE] [--ready-timeout-s S] [--test-id ID]
+# Usage: scripts/launch_cell.sh [--out DIR] [--ns /rbt] [--plant sim|none] [--scenario NAME]
+#                               [--seed N] [--cell FILE] [--plant-model FILE] [--driver-params FILE]
+#                               [--no-recorder] [--ready-file FILE] [--ready-timeout-s S] [--test-id ID]
 #
-# Starts one wheel station: the plant (simulator `sim_plant`, or `session` = sim_plant plus the
-# scripted vehicle of scripts/session.sh; `none` when hardware publishes the sensors), the
-# estimator, the driver and the recorder, all in namespace NS (default /rbt) and a private
-# ROS_DOMAIN_ID with localhost discovery (scripts/_env.sh), with the shipped parameter files:
-# the tester (rbt_sim_plant config/paper_table1.yaml) for plant, estimator and driver, plus the
-# driver's (rbt_driver config/driver.yaml). Nodes run through scripts/ros2run.sh, each in its own
-# session/process group, logging to DIR/logs/<node>.log; the bag goes to DIR/bag, per-test result
+# Starts one wheel station: the plant (simulator `sim_plant`, whose brake API scripts/session.sh
+# drives; `none` when hardware publishes the sensors), the estimator, the driver and the recorder,
+# all in namespace NS (default /rbt) and a private ROS_DOMAIN_ID with localhost discovery
+# (scripts/_env.sh). Parameter files: the cell configuration (--cell, default rbt_common
+# config/cells/paper_tester.yaml) for every node, the plant model (--plant-model, default
+# rbt_sim_plant config/plant/paper_plant.yaml) for the plant only, the driver's own (rbt_driver
+# config/driver.yaml). The recorder stores the cell file as tester_configuration and, with the
+# simulated plant, both files as rbt.cell_yaml / rbt.plant_yaml. Nodes run through
+# scripts/ros2run.sh, each in its own session/process group, logging to DIR/logs/<node>.log; the
+# bag goes to DIR/bag, per-test result
 # records to DIR/results. Waits until the graph is ready (`session --wait-ready`), prints
 # "cell ready" (and touches --ready-file), then runs until Ctrl-C / SIGTERM or until a node dies.
 # Stopping (Ctrl-C or SIGTERM; started in the background by a script, use SIGTERM: such jobs start
@@ -20,7 +23,8 @@ set -euo pipefail
 . "$(dirname "$0")/_env.sh"
 
 OUT="" NS="/rbt" PLANT="sim" SCENARIO="paper_100" SEED="0" RECORDER=1 READY_FILE="" READY_TIMEOUT=60
-PARAMS="$RBT_ROOT/src/rbt_sim_plant/config/paper_table1.yaml"
+CELL="$RBT_ROOT/src/rbt_common/config/cells/paper_tester.yaml"
+PLANT_MODEL="$RBT_ROOT/src/rbt_sim_plant/config/plant/paper_plant.yaml"
 DRIVER_PARAMS="$RBT_ROOT/src/rbt_driver/config/driver.yaml"
 TEST_ID=""
 while [ $# -gt 0 ]; do
@@ -30,7 +34,10 @@ while [ $# -gt 0 ]; do
     --plant) PLANT=$2; shift 2 ;;
     --scenario) SCENARIO=$2; shift 2 ;;
     --seed) SEED=$2; shift 2 ;;
-    --params) PARAMS=$2; shift 2 ;;
+    --cell) CELL=$2; shift 2 ;;
+    --plant-model) PLANT_MODEL=$2; shift 2 ;;
+    --params) echo "launch_cell: --params was split into --cell FILE (every node) and --plant-model FILE (the plant)" >&2
+              exit 2 ;;
     --driver-params) DRIVER_PARAMS=$2; shift 2 ;;
     --no-recorder) RECORDER=0; shift ;;
     --ready-file) READY_FILE=$2; shift 2 ;;
@@ -40,8 +47,8 @@ while [ $# -gt 0 ]; do
     *) echo "launch_cell: unknown argument $1 (see --help)" >&2; exit 2 ;;
   esac
 done
-case "$PLANT" in sim|session|none) ;; *) echo "launch_cell: --plant must be sim, session or none" >&2; exit 2 ;; esac
-for f in "$PARAMS" "$DRIVER_PARAMS"; do
+case "$PLANT" in sim|none) ;; *) echo "launch_cell: --plant must be sim or none" >&2; exit 2 ;; esac
+for f in "$CELL" "$PLANT_MODEL" "$DRIVER_PARAMS"; do
   [ -f "$f" ] || { echo "launch_cell: no parameter file $f" >&2; exit 2; }
 done
 [ -n "$OUT" ] || OUT="$RBT_ROOT/cell-$(date +%Y%m%d-%H%M%S)"
@@ -109,12 +116,19 @@ trap on_signal INT TERM
 
 ROS=(--ros-args -r "__ns:=$NS")
 if [ "$RECORDER" = 1 ]; then
-  rec_args=(--out "$OUT/bag" --all --tester-config "$PARAMS" --metadata "namespace=$NS" --metadata "plant=$PLANT")
+  rec_args=(--out "$OUT/bag" --all --tester-config "$CELL" --metadata "namespace=$NS" --metadata "plant=$PLANT")
+  if [ "$PLANT" = sim ]; then
+    # the simulated plant's configuration, as simulate records it: rbt.cell_yaml and rbt.plant_yaml
+    # (YAML block scalars with an explicit indentation indicator keep each file's text as it is)
+    records="$OUT/logs/sim_records.yaml"
+    { echo "rbt.cell_yaml: |2"; sed 's/^/  /' "$CELL"; echo "rbt.plant_yaml: |2"; sed 's/^/  /' "$PLANT_MODEL"; } >"$records"
+    rec_args+=(--metadata-file "$records")
+  fi
   if [ -n "$TEST_ID" ]; then rec_args+=(--test-id "$TEST_ID"); fi
   start recorder rbt_driver recorder "${rec_args[@]}" "${ROS[@]}"
 fi
-start estimator rbt_estimator estimator "${ROS[@]}" --params-file "$PARAMS"
-start driver rbt_driver driver "${ROS[@]}" --params-file "$PARAMS" --params-file "$DRIVER_PARAMS" \
+start estimator rbt_estimator estimator "${ROS[@]}" --params-file "$CELL"
+start driver rbt_driver driver "${ROS[@]}" --params-file "$CELL" --params-file "$DRIVER_PARAMS" \
   -p "results_dir:=$OUT/results"
 
 # The plant starts last, once the consumers exist: while several Python nodes import and start at
@@ -129,11 +143,11 @@ if ! "$RBT_ROOT/scripts/ros2run.sh" rbt_driver session --wait-ready --nodes-only
   stop_all || true
   exit 1
 fi
-PLANT_ARGS=(-p "params_file:=$PARAMS" -p "scenario:=$SCENARIO" -p "seed:=$SEED" -p "duration_s:=0.0"
-            -p "motor_enabled_at_start:=false" -p "use_scenario_brake:=false" -p "real_time_factor:=1.0")
+PLANT_ARGS=(--params-file "$CELL" -p "plant_file:=$PLANT_MODEL" -p "scenario:=$SCENARIO" -p "seed:=$SEED"
+            -p "duration_s:=0.0" -p "motor_enabled_at_start:=false" -p "use_scenario_brake:=false"
+            -p "real_time_factor:=1.0")
 case "$PLANT" in
   sim) start plant rbt_sim_plant sim_plant "${ROS[@]}" -r __node:=sim_plant "${PLANT_ARGS[@]}" ;;
-  session) start plant rbt_driver session_plant "${ROS[@]}" -r __node:=sim_plant "${PLANT_ARGS[@]}" ;;
   none) ;;
 esac
 

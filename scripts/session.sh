@@ -1,9 +1,13 @@
 #!/usr/bin/env bash
-# Usage: scripts/session.sh --out DIR [--plan FILE] [--seed N] [--ns /rbt]
+# Usage: scripts/session.sh --out DIR [--plan FILE] [--seed N] [--ns /rbt] [--cell FILE]
+#                           [--plant-model FILE]
 #
 # A complete scripted session on the simulator, in real time: scripts/launch_cell.sh starts the
-# cell (plant with the scripted vehicle, estimator, driver, recorder) in a private domain; the
-# `session` runner then drives it through the driver's services (default plan: rbt_driver
+# cell (simulated plant, estimator, driver, recorder) in a private domain, with the cell
+# configuration --cell for every node (default rbt_common config/cells/paper_tester.yaml) and the
+# plant model --plant-model for the plant (default rbt_sim_plant config/plant/paper_plant.yaml);
+# the `session` runner then drives the simulated vehicle through the plant's brake and wheel
+# services and the cell through the driver's services (default plan: rbt_driver
 # config/session_paper.yaml): a calibration run without the wheel, the wheel on, the paper's
 # three cases (100 %, 25 %, 2.5 % slip) in tire-modelling mode, an inspection test that ends at
 # the slip cut-off, stop. Then the cell is stopped (the recorder finishes the bag) and the bag is
@@ -12,14 +16,16 @@
 set -euo pipefail
 . "$(dirname "$0")/_env.sh"
 
-OUT="" PLAN="" SEED=1 NS="/rbt"
+OUT="" PLAN="" SEED=1 NS="/rbt" CELL_ARGS=()
 while [ $# -gt 0 ]; do
   case "$1" in
     --out) OUT=$2; shift 2 ;;
     --plan) PLAN=$2; shift 2 ;;
     --seed) SEED=$2; shift 2 ;;
     --ns) NS=$2; shift 2 ;;
-    -h|--help) sed -n '2,12p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+    --cell) CELL_ARGS+=(--cell "$2"); shift 2 ;;
+    --plant-model) CELL_ARGS+=(--plant-model "$2"); shift 2 ;;
+    -h|--help) sed -n '2,15p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
     *) echo "session: unknown argument $1 (see --help)" >&2; exit 2 ;;
   esac
 done
@@ -30,8 +36,8 @@ OUT=$(cd "$OUT" && pwd)
 READY="$OUT/.cell_ready"
 rm -f "$READY"
 
-"$RBT_ROOT/scripts/launch_cell.sh" --out "$OUT" --ns "$NS" --plant session --scenario paper_spinup_no_wheel \
-  --seed "$SEED" --ready-file "$READY" --test-id paper_session &
+"$RBT_ROOT/scripts/launch_cell.sh" --out "$OUT" --ns "$NS" --plant sim --scenario paper_spinup_no_wheel \
+  --seed "$SEED" --ready-file "$READY" --test-id paper_session "${CELL_ARGS[@]}" &
 cell=$!
 finish_cell() {
   # TERM, not INT: a background job of a non-interactive shell starts with SIGINT ignored, and an

@@ -15,7 +15,6 @@
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
-  <exec_depend>rbt_sim_plant</exec_depend>  <!-- session_plant extends its sim_plant node -->
   <exec_depend>python3-yaml</exec_depend>
 
   <test_depend>python3-pytest</test_depend>

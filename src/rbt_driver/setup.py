@@ -28,7 +28,6 @@ setup(
             "recover = rbt_driver.offline.recover_cli:main",
             "driver = rbt_driver.ros.driver_node:main",
             "session = rbt_driver.ros.session_runner:main",
-            "session_plant = rbt_driver.ros.session_plant_node:main",
 
         ],
     },

@@ -50,9 +50,13 @@ _WITH_DEFAULT_SIGINT = [sys.executable, "-c", "import os, signal, sys; signal.si
                         "os.execvp('bash', ['bash', *sys.argv[1:]])"]
 
 
-@pytest.mark.parametrize(("sig", "plant"), [(signal.SIGINT, "sim"), (signal.SIGTERM, "session")])
-def test_launch_ready_and_clean_stop(sig: signal.Signals, plant: str, tmp_path: Path, workspace_built: Path,
-                                     shm_guard: None) -> None:
+CELL = REPO / "src/rbt_common/config/cells/paper_tester.yaml"
+PLANT_MODELS = REPO / "src/rbt_sim_plant/config/plant"
+
+
+@pytest.mark.parametrize(("sig", "plant_model"), [(signal.SIGINT, None), (signal.SIGTERM, "paper_plant_kloss")])
+def test_launch_ready_and_clean_stop(sig: signal.Signals, plant_model: str | None, tmp_path: Path,
+                                     workspace_built: Path, shm_guard: None) -> None:
     from rbt_bag.reader import open_bag
 
     out = tmp_path / f"cell-{sig.name}"
@@ -60,9 +64,11 @@ def test_launch_ready_and_clean_stop(sig: signal.Signals, plant: str, tmp_path: 
     domain = str(int(os.environ["ROS_DOMAIN_ID"]) % 100 + 101)  # a domain of its own, not the probe's
     marker = uuid.uuid4().hex
     env = dict(os.environ, ROS_DOMAIN_ID=domain, RBT_LAUNCH_TEST=marker)
-    # the default plant (rbt_sim_plant's sim_plant) and the session's (sim_plant + scripted vehicle)
+    # the default files (the paper's cell and plant), and a cell plus another plant model given
+    model = PLANT_MODELS / f"{plant_model or 'paper_plant'}.yaml"
+    files = [] if plant_model is None else ["--cell", str(CELL), "--plant-model", str(model)]
     proc = subprocess.Popen([*_WITH_DEFAULT_SIGINT, str(REPO / "scripts/launch_cell.sh"), "--out", str(out),
-                             "--ready-file", str(ready), "--plant", plant], cwd=REPO, env=env, stdout=subprocess.PIPE,
+                             "--ready-file", str(ready), *files], cwd=REPO, env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True, start_new_session=True)
     try:
         # the script announces readiness (after `session --wait-ready` saw every node and topic)
@@ -99,6 +105,11 @@ def test_launch_ready_and_clean_stop(sig: signal.Signals, plant: str, tmp_path: 
     assert order == ["driver", "plant", "estimator", "recorder"], order
     assert "driver shut down: motor off" in (out / "logs" / "plant.log").read_text()
     assert leftovers == []  # no orphans
+    assert f"plant {model}" in (out / "logs" / "plant.log").read_text()  # the plant-model file it ran
     with open_bag(out / "bag") as bag:
         topics = set(bag.topics())
+        meta = dict(bag.custom_data)
     assert {"/rbt/cell/state", "/rbt/motor/command", "/rbt/sensors/load_cell", "/rbt/estimate"} <= topics
+    # the bag records the simulated cell's configuration, each file's text as it is
+    assert meta["tester_configuration"] == meta["rbt.cell_yaml"] == CELL.read_text(encoding="utf-8")
+    assert meta["rbt.plant_yaml"] == model.read_text(encoding="utf-8")

@@ -6,8 +6,9 @@
 ``--wait-ready`` returns 0 once the graph is ready (the expected nodes exist, the driver has
 published its state and the switch has reported, sensors and estimates have publishers, the
 recorder subscribes to every cell topic), 1 on timeout. A run (plan: rbt_driver/core/session.py,
-default the shipped ``session_paper.yaml``) drives the simulated vehicle (``sim/set_wheel_present``,
-``sim/start_brake``, ``sim/release_brake``, the plant's ``brake_scenario`` parameter) and the driver
+default the shipped ``session_paper.yaml``) drives the simulated vehicle through the ``sim_plant``
+node's own API (``sim/set_wheel_present``; parameter ``brake_scenario`` selects a test's brake
+profile, ``sim/start_brake`` applies it, ``sim/release_brake`` takes the foot off) and the driver
 (``driver/calibrate``, ``driver/start_test``, ``driver/stop``, ``driver/reset``), then writes
 ``DIR/session_summary.json`` and ``DIR/session_summary.txt``: the state transitions with reasons,
 the calibration and one result per test. Exit 0 when every step succeeded.
@@ -25,6 +26,7 @@ from typing import Any
 
 import rclpy
 import rclpy.utilities
+from rbt_tools.stamps import stamp_ns
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
 from rbt_driver.core.errors import SessionPlanError
@@ -216,10 +218,7 @@ class Runner:
         def clean(v: Any) -> Any:
             return None if isinstance(v, float) and not math.isfinite(v) else v
 
-        def ns(stamp: Any) -> int:
-            return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
-
-        states = [{"stamp_ns": ns(s.msg.header.stamp), "state": state_name(s.msg.state), "reason": s.msg.reason,
+        states = [{"stamp_ns": stamp_ns(s.msg.header.stamp), "state": state_name(s.msg.state), "reason": s.msg.reason,
                    "test_id": s.msg.test_id, "wheel_present": s.msg.wheel_present, "motor_on": s.msg.motor_on}
                   for s in self.cell.states]
         fields = ("peak_brake_force", "peak_brake_force_corrected", "peak_efficiency", "peak_efficiency_corrected",
@@ -279,16 +278,13 @@ def check_bag(bag_path: Path, ns: str) -> dict[str, Any]:
     wheel_load = jc_true = math.nan
     results = 0
 
-    def ns_of(stamp: Any) -> int:
-        return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
-
     with open_bag(bag_path) as bag:
         have = set(bag.topics())
         for raw in bag.messages([v for v in t.values() if v in have]):
             m = bag.deserialize(raw.data, raw.msgtype)
             topic = raw.topic[len(ns) + 1:]
             if topic == "cell/state":
-                states.append((ns_of(m.header.stamp), state_name(m.state), m.reason))
+                states.append((stamp_ns(m.header.stamp), state_name(m.state), m.reason))
             elif topic == "calibration":
                 cals.append(m)
             elif topic == "test/result":
@@ -300,7 +296,7 @@ def check_bag(bag_path: Path, ns: str) -> dict[str, Any]:
                 est["mu"].append(np.asarray(m.mu))
             elif topic == "sim/truth":
                 n = len(m.friction_force)
-                t0 = ns_of(m.header.stamp)
+                t0 = stamp_ns(m.header.stamp)
                 tru["i"].append(np.arange(m.first_index, m.first_index + n))
                 tru["t"].append(t0 + np.round(np.arange(n) * m.sample_period * 1e9).astype(np.int64))
                 tru["ff"].append(np.asarray(m.friction_force))

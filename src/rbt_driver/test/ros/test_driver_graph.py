@@ -1,4 +1,4 @@
-"""Fault injection through the real graph: plant (sim_plant + the session's vehicle), estimator, driver.
+"""Fault injection through the real graph: plant (sim_plant, its brake API as the vehicle), estimator, driver.
 
 One graph serves the module; every test starts from IDLE with the wheel on the rollers and ends by
 restoring it. Each fault must end in the right state with the motor off within one block period
@@ -23,10 +23,11 @@ import pytest
 pytestmark = pytest.mark.graph
 
 REPO = Path(__file__).resolve().parents[4]
-PLANT_YAML = REPO / "src/rbt_sim_plant/config/paper_table1.yaml"
+CELL_YAML = REPO / "src/rbt_common/config/cells/paper_tester.yaml"
+PLANT_MODEL_YAML = REPO / "src/rbt_sim_plant/config/plant/paper_plant.yaml"
 DRIVER_YAML = REPO / "src/rbt_driver/config/driver.yaml"
 NS = "/rbt"
-BLOCK_S = 0.010  # 10 samples at 1 kHz (paper_table1.yaml)
+BLOCK_S = 0.010  # 10 samples at 1 kHz (paper_tester.yaml)
 SENSOR_TIMEOUT_S = 0.25  # driver.yaml
 WATCHDOG_S = 1.0 / 200.0  # driver's watchdog_rate_hz
 MEASURED: dict[str, dict[str, float]] = {}
@@ -57,11 +58,11 @@ def graph(tmp_path_factory: pytest.TempPathFactory, workspace_built: Path, shm_g
 
     log_dir = tmp_path_factory.mktemp("driver-graph-logs")
     procs = [
-        start_node("rbt_driver", "session_plant", log_dir=log_dir, namespace=NS, name="sim_plant",
-                   parameters={"scenario": "paper_100", "duration_s": 0.0, "motor_enabled_at_start": False,
-                               "use_scenario_brake": False, "seed": 6}),
-        start_node("rbt_estimator", "estimator", log_dir=log_dir, namespace=NS, params_file=PLANT_YAML),
-        start_node("rbt_driver", "driver", ["--ros-args", "--params-file", str(PLANT_YAML), "--params-file",
+        start_node("rbt_sim_plant", "sim_plant", log_dir=log_dir, namespace=NS, params_file=CELL_YAML,
+                   parameters={"plant_file": str(PLANT_MODEL_YAML), "scenario": "paper_100", "duration_s": 0.0,
+                               "motor_enabled_at_start": False, "use_scenario_brake": False, "seed": 6}),
+        start_node("rbt_estimator", "estimator", log_dir=log_dir, namespace=NS, params_file=CELL_YAML),
+        start_node("rbt_driver", "driver", ["--ros-args", "--params-file", str(CELL_YAML), "--params-file",
                                             str(DRIVER_YAML)], log_dir=log_dir, namespace=NS),
     ]
     probe = GraphProbe(name="driver_graph_probe")

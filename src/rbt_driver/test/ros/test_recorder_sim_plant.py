@@ -40,7 +40,7 @@ NS = "/rbt"
 BLOCK_TOPICS = ("sensors/roller_speed", "sensors/idler_speed", "sensors/load_cell", "sim/truth")
 SWITCH = "sensors/wheel_present"
 CALIBRATION = f"{NS}/calibration"
-#: sample period 1 ms, 10 samples a block (paper_table1.yaml): first_index steps by 10
+#: sample period 1 ms, 10 samples a block (paper_tester.yaml): first_index steps by 10
 BLOCK = 10
 #: acceptance target: record >= 5 s; 5.5 s = 550 blocks a topic at 100 blocks/s
 RECORD_BLOCKS = 550
@@ -51,6 +51,7 @@ PLANT_HISTORY_BLOCKS = 100
 #: Fast DDS 2.x (Jazzy) reads its default XML profile from this variable
 PROFILES_ENV = "FASTRTPS_DEFAULT_PROFILES_FILE"
 DISCOVERY_XML = Path(__file__).resolve().parent / "fastdds_test_discovery.xml"
+REPO = Path(__file__).resolve().parents[4]
 _TIMING = re.compile(r"\[sim_plant\] block timing: (\d+) blocks")
 
 
@@ -123,7 +124,9 @@ def run(workspace_built: Path, shm_guard: None, tmp_path_factory: pytest.TempPat
         subscribed("main", CALIBRATION)  # up, and it has discovered the calibration publisher
         t_recorders = time.monotonic()
         plant = start_node("rbt_sim_plant", "sim_plant", log_dir=logs, namespace=NS,
-                           parameters={"seed": 5, "duration_s": 0.0, "real_time_factor": 1.0,
+                           params_file=REPO / "src/rbt_common/config/cells/paper_tester.yaml",
+                           parameters={"plant_file": str(REPO / "src/rbt_sim_plant/config/plant/paper_plant.yaml"),
+                                       "seed": 5, "duration_s": 0.0, "real_time_factor": 1.0,
                                        "motor_enabled_at_start": True})
         procs.append(plant)
         # the SIGTERM and SIGKILL recorders join the running plant (sharing its run keeps the module
