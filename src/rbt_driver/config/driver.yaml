@@ -1,5 +1,5 @@
 # Cell controller (driver) parameters for the paper's tester. ROS parameter file: the driver node
-# reads it together with the plant's parameter file (tester.roller_radius_m, tester.beta_rad).
+# reads it together with the cell configuration (cell.roller_radius_m, cell.beta_rad).
 # Units in the key names; slip is a fraction (0.27 = 27 %). Defaults and allowed ranges: the
 # DriverConfig dataclass (rbt_driver/core/config.py) and the node's parameter descriptors.
 /**:

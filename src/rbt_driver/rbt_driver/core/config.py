@@ -158,8 +158,8 @@ class DriverConfig:
         return DriverConfig(**values)
 
 
-#: keys of the shared plant parameter file that the driver reads
-_TESTER_KEYS = {"tester.roller_radius_m": "roller_radius_m", "tester.beta_rad": "beta_rad"}
+#: keys of the cell configuration that the driver reads
+_TESTER_KEYS = {"cell.roller_radius_m": "roller_radius_m", "cell.beta_rad": "beta_rad"}
 
 
 def _get(tree: Mapping[str, Any], dotted: str) -> Any:
@@ -183,7 +183,7 @@ def _unwrap(params: Mapping[str, Any]) -> Mapping[str, Any]:
 def config_from_mapping(*trees: Mapping[str, Any], **overrides: Any) -> DriverConfig:
     """Build the config from parameter trees (``/**: ros__parameters:`` wrapped or not), later wins.
 
-    Reads ``tester.roller_radius_m`` and ``tester.beta_rad`` (shared with the plant and the
+    Reads ``cell.roller_radius_m`` and ``cell.beta_rad`` (the cell configuration, shared with the
     estimator) and every ``driver.<field>`` key. Unknown ``driver.*`` keys are an error (typos in a
     safety limit must not pass silently).
     """
