@@ -11,7 +11,7 @@ from rbt_driver.core.errors import ConfigError
 
 PKG = Path(__file__).resolve().parents[2]
 REPO = PKG.parents[1]
-PLANT_YAML = REPO / "src/rbt_sim_plant/config/paper_table1.yaml"
+CELL_YAML = REPO / "src/rbt_common/config/cells/paper_tester.yaml"
 DRIVER_YAML = PKG / "config/driver.yaml"
 
 
@@ -66,8 +66,8 @@ def test_unknown_driver_key_is_an_error() -> None:
 
 
 def test_shipped_files_build_the_config() -> None:
-    cfg = load_config(PLANT_YAML, DRIVER_YAML)
-    # tester geometry from the plant's Table 1 file
+    cfg = load_config(CELL_YAML, DRIVER_YAML)
+    # tester geometry from the cell configuration of the paper's tester (Table 1)
     assert cfg.roller_radius_m == 0.12
     assert abs(math.degrees(cfg.beta_rad) - 58.2) < 1e-9
     assert cfg.slip_cutoff == 0.27
@@ -77,7 +77,7 @@ def test_shipped_files_build_the_config() -> None:
 
 
 def test_overrides_and_wrapped_trees() -> None:
-    tree = {"/**": {"ros__parameters": {"tester": {"roller_radius_m": 0.1}, "driver": {"slip_cutoff": 0.25}}}}
+    tree = {"/**": {"ros__parameters": {"cell": {"roller_radius_m": 0.1}, "driver": {"slip_cutoff": 0.25}}}}
     cfg = config_from_mapping(tree, max_test_duration_s=3.0)
     assert (cfg.roller_radius_m, cfg.slip_cutoff, cfg.max_test_duration_s) == (0.1, 0.25, 3.0)
     with pytest.raises(ConfigError, match="cannot read parameter file"):
