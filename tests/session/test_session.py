@@ -6,9 +6,8 @@ recorded bag with rbt_bag (open_bag + deserialize), independently of the runner'
 * the bag holds the CALIBRATING, TESTING and STOPPED transitions (cell/state), and one test/result
   per planned test;
 * a valid calibration with |Jc - Jc_true| <= 0.3 % (the estimator's acceptance target; Jc_true from sim/truth);
-* mu_corrected against sim/truth (friction_force / W) over the braking phases (brake torque > 0,
-  rollers turning, inside TESTING) meets the estimator's live (causal) target: RMS <= 0.006,
-  max <= 0.04;
+* mu_corrected against sim/truth (friction_force / W) on every unflagged braking sample (brake
+  torque > 0, rollers turning) within 0.04, RMS <= 0.006 inside the tests, TRANSIENT on <= 2 %;
 * no sensor gaps (first_index contiguous on every sensor stream).
 """
 
@@ -193,41 +192,53 @@ def test_calibration_is_valid_and_within_0p3_percent(session: Session) -> None:
 
 
 def test_live_mu_corrected_meets_the_causal_target(session: Session) -> None:
-    from rbt_msgs.msg import CellState
+    """Every unflagged braking sample of the session within MU_ABS_MAX of the truth, at most 2 % of
+    them flagged TRANSIENT (the live output is either right or flagged), and RMS <= MU_RMS_MAX over
+    the unflagged samples inside the tests. Braking = brake torque > 0 with the rollers turning,
+    anywhere in the session (also after a test's cut-off: the motor switch-off is no excuse)."""
+    from rbt_msgs.msg import BrakeEstimate, CellState
 
-    # TESTING intervals from the recorded transitions
     testing = []
     for k, (stamp, st, _, _) in enumerate(session.states):
         if st == CellState.TESTING:
             testing.append((stamp, session.states[k + 1][0] if k + 1 < len(session.states) else 2**62))
     assert len(testing) == len(PLANNED_TESTS)
-    est: dict[int, float] = {}
+    est: dict[int, tuple[float, int]] = {}
     for m in session.estimates:
-        for k, v in enumerate(np.asarray(m.mu_corrected).tolist()):
-            est[int(m.first_index) + k] = v
-    errors = []
+        for k, (v, f) in enumerate(zip(np.asarray(m.mu_corrected).tolist(), np.asarray(m.sample_status).tolist(),
+                                       strict=True)):
+            est[int(m.first_index) + k] = (v, int(f))
+    errors, flagged, in_test = [], [], []
     missing = 0
     for m in session.truth:
         t0 = _ns(m.header.stamp)
         w = m.wheel_load
         for k in range(len(m.friction_force)):
-            t = t0 + round(k * m.sample_period * 1e9)
-            braking = m.brake_torque[k] > 0.0 and m.roller_angular_velocity[k] > 0.1
-            if not braking or not any(a <= t < b for a, b in testing):
+            if not (m.brake_torque[k] > 0.0 and m.roller_angular_velocity[k] > 0.1):
                 continue
             i = int(m.first_index) + k
             if i not in est:
                 missing += 1
                 continue
-            errors.append(est[i] - m.friction_force[k] / w)
-    e = np.asarray(errors)
+            v, f = est[i]
+            t = t0 + round(k * m.sample_period * 1e9)
+            errors.append(v - m.friction_force[k] / w)
+            flagged.append(bool(f & BrakeEstimate.STATUS_TRANSIENT))
+            in_test.append(any(a <= t < b for a, b in testing))
+    e, fl, it = np.asarray(errors), np.asarray(flagged), np.asarray(in_test)
     assert missing == 0, f"{missing} braking samples without an estimate"
     # four tests of ~0.4-1.6 s of braking at 1 kHz
-    assert e.shape[0] > 3000
-    assert np.all(np.isfinite(e)), "NaN mu_corrected during braking (no calibration in use?)"
-    rms, worst = float(np.sqrt(np.mean(e**2))), float(np.max(np.abs(e)))
-    print(f"\nsession mu_corrected vs truth over {e.shape[0]} braking samples: RMS {rms:.5f}, max {worst:.5f}")
-    assert rms <= MU_RMS_MAX and worst <= MU_ABS_MAX
+    assert int(np.count_nonzero(it)) > 3000
+    ok = ~fl
+    assert np.all(np.isfinite(e[ok])), "NaN mu_corrected during braking (no calibration in use?)"
+    worst = float(np.max(np.abs(e[ok])))
+    rms = float(np.sqrt(np.mean(e[ok & it] ** 2)))
+    frac = float(np.mean(fl))
+    print(f"\nsession mu_corrected vs truth over {e.shape[0]} braking samples: unflagged max {worst:.5f}, "
+          f"RMS in the tests {rms:.5f}, TRANSIENT {100 * frac:.2f} % (all samples max {np.nanmax(np.abs(e)):.4f})")
+    assert worst <= MU_ABS_MAX
+    assert rms <= MU_RMS_MAX
+    assert frac <= 0.02
 
 
 def test_no_sensor_gaps(session: Session) -> None:
