@@ -20,10 +20,11 @@ from pathlib import Path
 from typing import Any
 
 import rclpy
-from rclpy.executors import ExternalShutdownException
+import rclpy.utilities
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
+from rbt_tools.node_runner import run_node
 from rbt_tools.samples import RBT_MESSAGE_TYPES, import_type, make_sample, to_plain, topic_for
 
 QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -50,6 +51,7 @@ class Echo(Node):
         super().__init__("msg_probe_echo")
         self._out = out.open("w")
         self.seen: set[str] = set()
+        self.timed_out = False
         for type_name in RBT_MESSAGE_TYPES:
             cls = import_type(type_name)
             self.create_subscription(cls, topic_for(type_name), self._make_cb(type_name), QOS)
@@ -77,32 +79,25 @@ def main(argv: list[str] | None = None) -> int:
     p_echo.add_argument("--timeout-s", type=float, default=60.0, help="give up after this many seconds")
     args = parser.parse_args(args_in)
 
-    rclpy.init(args=sys.argv if argv is None else argv)
-    rc = 0
-    node: Node | None = None
-    try:
-        if args.mode == "publish":
-            node = Publisher(args.seed)
-            rclpy.spin(node)
-        else:
-            echo = Echo(args.out)
-            node = echo
-            deadline = time.monotonic() + args.timeout_s
-            while len(echo.seen) < len(RBT_MESSAGE_TYPES):
-                if time.monotonic() > deadline:
-                    missing = sorted(set(RBT_MESSAGE_TYPES) - echo.seen)
-                    node.get_logger().error(f"timed out; never received: {missing}")
-                    rc = 1
-                    break
-                rclpy.spin_once(echo, timeout_sec=0.1)
-            echo.close()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return rc
+    ros_args = sys.argv if argv is None else argv
+    if args.mode == "publish":
+        return run_node("msg_probe", lambda: Publisher(args.seed), args=ros_args)
+
+    def receive(echo: Echo) -> None:
+        deadline = time.monotonic() + args.timeout_s
+        while len(echo.seen) < len(RBT_MESSAGE_TYPES):
+            if time.monotonic() > deadline:
+                missing = sorted(set(RBT_MESSAGE_TYPES) - echo.seen)
+                echo.get_logger().error(f"timed out; never received: {missing}")
+                echo.timed_out = True
+                return
+            rclpy.spin_once(echo, timeout_sec=0.1)
+
+    def close(echo: Echo) -> int:
+        echo.close()
+        return 1 if echo.timed_out else 0
+
+    return run_node("msg_probe", lambda: Echo(args.out), args=ros_args, spin=receive, on_exit=close)
 
 
 if __name__ == "__main__":

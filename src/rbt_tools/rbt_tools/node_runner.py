@@ -7,12 +7,20 @@
   subscription callback that was inside ``publish()`` when the signal came: a clean stop, not a
   failure; while the context is still ok the exception is re-raised);
 - 2 when building the node raised one of ``config_errors`` or rclpy's ``ParameterException``
-  (bad parameters: the message is printed, nothing is spun).
+  (bad parameters: the message is printed, nothing is spun);
+- 1 when building the node raised one of ``startup_errors`` (a resource it needs at start cannot
+  be had: an existing bag directory, an unreadable file; the message is printed, nothing is spun).
 
 ``own_signals=True`` installs SIGINT/SIGTERM handlers that raise ``KeyboardInterrupt`` instead of
 rclpy's, so the context is still up in ``on_exit`` (the driver latches "motor off" there).
 ``on_exit(node)`` runs once after spinning stopped, before the node is destroyed; what it raises
-is printed, never hides the exit. Public rclpy API only.
+is printed, never hides the exit. It may return an exit code (e.g. 1: the recorder's bag could not
+be written, the probe timed out), used when the run itself ended with 0; None keeps that code.
+
+``spin(node)`` replaces ``rclpy.spin`` for nodes with their own loop (a replay, a recording that
+stops on a service call, a probe with a timeout); its normal return ends the run with code 0.
+Anything a node needs before rclpy starts (argument parsing, opening files) is done by its
+``main`` before calling ``run_node``. Public rclpy API only.
 """
 
 from __future__ import annotations
@@ -39,9 +47,10 @@ def _interrupt(signum: int, frame: FrameType | None) -> None:
 
 
 def run_node(name: str, build: Callable[[], N], *, args: Sequence[str] | None = None,
-             spin: Callable[[N], None] | None = None, on_exit: Callable[[N], None] | None = None,
+             spin: Callable[[N], None] | None = None, on_exit: Callable[[N], int | None] | None = None,
              own_signals: bool = False,
-             config_errors: tuple[type[BaseException], ...] = ()) -> int:
+             config_errors: tuple[type[BaseException], ...] = (),
+             startup_errors: tuple[type[BaseException], ...] = ()) -> int:
     """Run one node until a signal or the end of ``spin``; return the process exit code."""
     init_args = list(args) if args is not None else None
     if own_signals:
@@ -61,6 +70,11 @@ def run_node(name: str, build: Callable[[], N], *, args: Sequence[str] | None = 
             raise
         print(f"{name}: invalid parameters: {exc}", file=sys.stderr, flush=True)
         code = 2
+    except startup_errors as exc:
+        if node is not None:
+            raise
+        print(f"{name}: {exc}", file=sys.stderr, flush=True)
+        code = 1
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception:
@@ -74,7 +88,9 @@ def run_node(name: str, build: Callable[[], N], *, args: Sequence[str] | None = 
         if node is not None:
             if on_exit is not None:
                 try:
-                    on_exit(node)
+                    exit_code = on_exit(node)
+                    if code == 0 and exit_code is not None:
+                        code = exit_code
                 except Exception as exc:  # the context may be gone: report, still exit cleanly
                     print(f"[{name}] at exit: {exc}", file=sys.stderr, flush=True)
             node.destroy_node()

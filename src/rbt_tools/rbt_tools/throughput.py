@@ -19,19 +19,21 @@ import time
 from pathlib import Path
 
 import rclpy
-from rclpy.executors import ExternalShutdownException
+import rclpy.utilities
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from rbt_msgs.msg import SpeedSamples
+from rbt_tools.node_runner import run_node
+from rbt_tools.stamps import set_stamp, stamp_ns
 
 TOPIC = "bench/speed"
 QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 SAMPLE_PERIOD_S = 1e-3
 
 
-def run_pub(block_size: int, duration_s: float, rate_hz: float) -> dict[str, float]:
-    node = Node("throughput_pub")
+def run_pub(node: Node, block_size: int, duration_s: float, rate_hz: float) -> dict[str, float]:
+    """Publish on node's publisher for duration_s once a subscriber is there; the summary."""
     pub = node.create_publisher(SpeedSamples, TOPIC, QOS)
     while pub.get_subscription_count() < 1:
         rclpy.spin_once(node, timeout_sec=0.05)
@@ -53,13 +55,11 @@ def run_pub(block_size: int, duration_s: float, rate_hz: float) -> dict[str, flo
             time.sleep(next_t - now)  # pacing of a fixed-rate run (not synchronisation)
             continue
         msg.first_index = sent * block_size
-        stamp_ns = time.time_ns()
-        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+        set_stamp(msg.header.stamp, time.time_ns())
         pub.publish(msg)
         sent += 1
         next_t += period
     elapsed = time.monotonic() - t0
-    node.destroy_node()
     return {"sent_blocks": sent, "elapsed_s": elapsed, "sent_blocks_per_s": sent / elapsed}
 
 
@@ -87,8 +87,7 @@ class Counter(Node):
         self.received += 1
         self.samples += n
         if self.received % 10 == 0:
-            sent_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-            self.latency_s.append((time.time_ns() - sent_ns) * 1e-9)
+            self.latency_s.append((time.time_ns() - stamp_ns(msg.header.stamp)) * 1e-9)
 
     def summary(self) -> dict[str, float]:
         span = (self.last_t - self.first_t) if self.first_t is not None else 0.0
@@ -115,25 +114,22 @@ def main(argv: list[str] | None = None) -> int:
     p_sub.add_argument("--out", type=Path, required=True)
     p_sub.add_argument("--idle-s", type=float, default=2.0, help="stop after this many seconds without data")
     args = parser.parse_args(rclpy.utilities.remove_ros_args(full)[1:])
-    rclpy.init(args=full)
-    try:
-        if args.mode == "pub":
-            print(json.dumps(run_pub(args.block_size, args.duration_s, args.rate_hz)), flush=True)
-        else:
-            counter = Counter()
-            try:
-                while True:
-                    rclpy.spin_once(counter, timeout_sec=0.1)
-                    if counter.first_t is not None and time.monotonic() - counter.last_t > args.idle_s:
-                        break
-            finally:
-                args.out.write_text(json.dumps(counter.summary()))
-                counter.destroy_node()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        rclpy.try_shutdown()
-    return 0
+    if args.mode == "pub":
+        def publish(node: Node) -> None:
+            print(json.dumps(run_pub(node, args.block_size, args.duration_s, args.rate_hz)), flush=True)
+
+        return run_node("throughput", lambda: Node("throughput_pub"), args=full, spin=publish)
+
+    def count(counter: Counter) -> None:
+        while True:
+            rclpy.spin_once(counter, timeout_sec=0.1)
+            if counter.first_t is not None and time.monotonic() - counter.last_t > args.idle_s:
+                return
+
+    def write_summary(counter: Counter) -> None:  # also after SIGINT/SIGTERM
+        args.out.write_text(json.dumps(counter.summary()))
+
+    return run_node("throughput", Counter, args=full, spin=count, on_exit=write_summary)
 
 
 if __name__ == "__main__":

@@ -7,10 +7,10 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
+from rbt_common.blocks import FloatArray
+from rbt_common.stamps import NS_PER_S, s_to_ns
 
-from rbt_driver.core.types import EstimateObs, FloatArray
-
-_NS = 1e-9
+from rbt_driver.core.types import EstimateObs
 
 
 @dataclass(frozen=True)
@@ -29,14 +29,14 @@ class SteadyWindow:
     def add(self, t_ns: int, omega_rad_s: float, window_s: float) -> SteadyWindow:
         if not math.isfinite(omega_rad_s):
             return self
-        keep_from = t_ns - round(window_s * 1e9)
+        keep_from = t_ns - s_to_ns(window_s)
         pts = (*(p for p in self.points if p[0] >= keep_from), (t_ns, omega_rad_s))
         return replace(self, points=pts)
 
     def span_s(self) -> float:
         if len(self.points) < 2:
             return 0.0
-        return (self.points[-1][0] - self.points[0][0]) * _NS
+        return (self.points[-1][0] - self.points[0][0]) / NS_PER_S
 
     def slope_rad_s2(self) -> float:
         """Fitted acceleration [rad/s^2] (NaN with fewer than 3 points)."""
@@ -44,7 +44,7 @@ class SteadyWindow:
             return math.nan
         t = np.array([p[0] for p in self.points], dtype=np.float64)
         w = np.array([p[1] for p in self.points], dtype=np.float64)
-        t = (t - t.mean()) * _NS
+        t = (t - t.mean()) / NS_PER_S
         den = float(np.dot(t, t))
         if den <= 0.0:
             return math.nan

@@ -31,6 +31,8 @@ import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+from rbt_common.blocks import PresenceSample, SpeedBlock
+from rbt_common.stamps import NS_PER_S
 
 from rbt_driver.core.config import DriverConfig
 from rbt_driver.core.detectors import PeakTracker, SteadyWindow
@@ -44,15 +46,13 @@ from rbt_driver.core.types import (
     EstimateObs,
     EStopCmd,
     Event,
-    ForceObs,
     Mode,
     MotorAction,
-    PresenceObs,
     ReplyAction,
     RequestCalibrationFit,
     ResetCmd,
     ResultAction,
-    SpeedObs,
+    SensorObs,
     StartTestCmd,
     StateAction,
     StopCmd,
@@ -61,9 +61,6 @@ from rbt_driver.core.types import (
     Tick,
     WarnAction,
 )
-
-_S = 1_000_000_000
-
 
 #: stamp spacings kept per stream for its period (the median rejects on-change reports and gaps)
 PERIOD_HISTORY = 5
@@ -122,12 +119,12 @@ def silence_limit_ns(cfg: DriverConfig, stream: Stream, live: Liveness) -> int:
     """
     floor = {Stream.PRESENCE: cfg.presence_timeout_s, Stream.ESTIMATE: cfg.estimate_timeout_s}.get(
         stream, cfg.sensor_timeout_s)
-    limit = round(floor * _S)
+    limit = round(floor * NS_PER_S)
     r = live.record(stream)
     period = None if r is None else r.period_ns
     if period is not None:
         limit = max(limit, round(cfg.watchdog_periods * period))
-    return min(limit, round(cfg.stream_startup_timeout_s * _S))
+    return min(limit, round(cfg.stream_startup_timeout_s * NS_PER_S))
 
 
 @dataclass(frozen=True)
@@ -209,7 +206,7 @@ WATCHED_STREAMS = (*SENSOR_STREAMS, Stream.ESTIMATE)
 
 
 def _ms(ns: int) -> str:
-    return f"{ns / _S * 1e3:.0f} ms"
+    return f"{ns / NS_PER_S * 1e3:.0f} ms"
 
 
 def _dead_streams(cfg: DriverConfig, s: DriverState, t_ns: int) -> list[str]:
@@ -219,7 +216,7 @@ def _dead_streams(cfg: DriverConfig, s: DriverState, t_ns: int) -> list[str]:
     stream is judged for silence during a test only (counted from the test's start at the earliest).
     """
     dead = []
-    never_ns = round(cfg.stream_startup_timeout_s * _S)
+    never_ns = round(cfg.stream_startup_timeout_s * NS_PER_S)
     for st in WATCHED_STREAMS:
         last = s.live.get(st)
         if last is None:
@@ -279,8 +276,8 @@ def _check_silence(cfg: DriverConfig, s: DriverState, t_ns: int, out: list[Actio
 
 
 def _check_durations(cfg: DriverConfig, s: DriverState, t_ns: int, out: list[Action]) -> DriverState:
-    elapsed_s = (t_ns - s.entered_ns) / _S
-    if s.cell is Cell.TESTING and s.test is not None and (t_ns - s.test.start_ns) / _S >= cfg.max_test_duration_s:
+    elapsed_s = (t_ns - s.entered_ns) / NS_PER_S
+    if s.cell is Cell.TESTING and s.test is not None and (t_ns - s.test.start_ns) / NS_PER_S >= cfg.max_test_duration_s:
         return _end_test(s, t_ns, Cell.STOPPED,
                          f"maximum test duration {cfg.max_test_duration_s:g} s reached", out)
     if s.cell is Cell.SPINNING_UP and elapsed_s >= cfg.spin_up_timeout_s:
@@ -301,11 +298,13 @@ def _start_test_now(s: DriverState, cmd: StartTestCmd, t_ns: int, cfg: DriverCon
     return _go(s, Cell.TESTING, f"test {cmd.test_id} started ({mode} mode)", t_ns, out)
 
 
-def _on_roller(cfg: DriverConfig, s: DriverState, ev: SpeedObs, out: list[Action]) -> DriverState:
-    s = replace(s, roller_omega_rad_s=ev.omega_mean_rad_s)
+def _on_roller(cfg: DriverConfig, s: DriverState, ev: SensorObs, block: SpeedBlock,
+               out: list[Action]) -> DriverState:
+    w_mean = float(block.omega_rad_s.mean()) if len(block) else math.nan  # the block's mean speed
+    s = replace(s, roller_omega_rad_s=w_mean)
     if s.cell not in (Cell.SPINNING_UP, Cell.CALIBRATING):
         return s
-    s = replace(s, steady=s.steady.add(ev.t_ns, ev.omega_mean_rad_s, cfg.steady_window_s))
+    s = replace(s, steady=s.steady.add(ev.t_ns, w_mean, cfg.steady_window_s))
     rr = cfg.roller_radius_m
     if s.cell is Cell.SPINNING_UP:
         min_w = cfg.min_roller_surface_speed_under_load_m_s / rr
@@ -320,42 +319,41 @@ def _on_roller(cfg: DriverConfig, s: DriverState, ev: SpeedObs, out: list[Action
         min_w = cfg.min_calibration_surface_speed_m_s / rr
         if s.steady.steady(cfg.steady_window_s, cfg.steady_accel_tol_rad_s2, min_w):
             s = replace(s, steady_since_ns=ev.t_ns)
-    if s.steady_since_ns is not None and ev.t_ns - s.steady_since_ns >= round(cfg.calibration_settle_s * _S):
+    if s.steady_since_ns is not None and ev.t_ns - s.steady_since_ns >= round(cfg.calibration_settle_s * NS_PER_S):
         w = s.steady.mean_rad_s()
         run_start = s.entered_ns
         s = _go(s, Cell.STOPPED, f"calibration run complete: steady {w:.2f} rad/s after "
-                f"{(s.steady_since_ns - run_start) / _S:.2f} s", ev.t_ns, out)
+                f"{(s.steady_since_ns - run_start) / NS_PER_S:.2f} s", ev.t_ns, out)
         s = replace(s, awaiting_fit=True)
         if cfg.request_calibration_fit:
             out.append(RequestCalibrationFit(run_start, ev.t_ns))
     return s
 
 
-def _on_presence(cfg: DriverConfig, s: DriverState, ev: PresenceObs, out: list[Action]) -> DriverState:
-    if s.wheel_present is not None and ev.present == s.wheel_present:
+def _on_presence(cfg: DriverConfig, s: DriverState, t: int, present: bool, out: list[Action]) -> DriverState:
+    if s.wheel_present is not None and present == s.wheel_present:
         return s
     first = s.wheel_present is None
-    s = replace(s, wheel_present=ev.present)
-    t = ev.t_ns
-    what = "wheel detected on the rollers" if ev.present else "wheel left the rollers"
-    if first and not ev.present:
+    s = replace(s, wheel_present=present)
+    what = "wheel detected on the rollers" if present else "wheel left the rollers"
+    if first and not present:
         what = "no wheel on the rollers"
     c = s.cell
-    if (c is Cell.STOPPED and not ev.present and s.last_test_end_ns is not None
-            and t - s.last_test_end_ns <= round(cfg.wheel_loss_attribution_s * _S)):
+    if (c is Cell.STOPPED and not present and s.last_test_end_ns is not None
+            and t - s.last_test_end_ns <= round(cfg.wheel_loss_attribution_s * NS_PER_S)):
         # The idler drops with the wheel, so a leaving wheel shows as a slip jump that may reach the
         # driver (through the estimator) just before the switch does: the test then stopped on that
         # slip an instant ago. Report what happened: the wheel left during the test.
         return _go(s, Cell.FAULT, f"wheel left the rollers during test {s.last_test_id} (it was cut off "
-                   f"{(t - s.last_test_end_ns) / _S * 1e3:.0f} ms before: {s.reason})", t, out)
+                   f"{(t - s.last_test_end_ns) / NS_PER_S * 1e3:.0f} ms before: {s.reason})", t, out)
     if c in (Cell.IDLE, Cell.WAITING_FOR_WHEEL, Cell.STOPPED):
         return _go(s, _idle_cell(s), what, t, out)
-    if c is Cell.CALIBRATING and ev.present:
+    if c is Cell.CALIBRATING and present:
         return _stop_everything(s, t, Cell.FAULT, "wheel detected during the no-wheel calibration run: "
                                 "calibration aborted, motor off", out)
-    if c in (Cell.SPINNING_UP, Cell.READY) and not ev.present:
+    if c in (Cell.SPINNING_UP, Cell.READY) and not present:
         return _go(s, Cell.WAITING_FOR_WHEEL, what + ": motor off", t, out)
-    if c is Cell.TESTING and not ev.present:
+    if c is Cell.TESTING and not present:
         tid = s.test.test_id if s.test is not None else ""
         return _end_test(s, t, Cell.FAULT, f"wheel left the rollers during test {tid}: test aborted, "
                          "motor off", out)
@@ -370,7 +368,7 @@ def _on_estimate(cfg: DriverConfig, s: DriverState, ev: EstimateObs, out: list[A
     run = replace(s.test, last_estimate_ns=ev.t_ns, tracker=s.test.tracker.update(ev))
     n = len(ev)
     rr = cfg.roller_radius_m
-    period_ns = ev.sample_period_s * _S
+    period_ns = ev.sample_period_s * NS_PER_S
     omega = ev.roller_omega_rad_s if ev.roller_omega_rad_s.shape[0] == n else np.full(n, s.roller_omega_rad_s)
     slip_l = ev.slip.tolist()
     bf_l = ev.brake_force_n.tolist()
@@ -399,7 +397,7 @@ def _on_estimate(cfg: DriverConfig, s: DriverState, ev: EstimateObs, out: list[A
         if run.mode is Mode.TIRE_MODELLING and math.isfinite(sl):
             if sl >= cfg.lockup_slip:
                 lock_since = ti if lock_since is None else lock_since
-                if ti - lock_since >= round(cfg.lockup_time_limit_s * _S):
+                if ti - lock_since >= round(cfg.lockup_time_limit_s * NS_PER_S):
                     reason = (f"lock-up time limit {cfg.lockup_time_limit_s:g} s reached "
                               f"(slip {sl * 100:.1f} %)")
                     break
@@ -411,7 +409,7 @@ def _on_estimate(cfg: DriverConfig, s: DriverState, ev: EstimateObs, out: list[A
             vmin = v if not math.isfinite(vmin) else min(vmin, v)
             if v < cfg.min_roller_surface_speed_under_load_m_s:
                 low_since = ti if low_since is None else low_since
-                if ti - low_since >= round(cfg.min_speed_confirm_s * _S):
+                if ti - low_since >= round(cfg.min_speed_confirm_s * NS_PER_S):
                     reason = (f"roller speed {v * 3.6:.2f} km/h under load below the minimum "
                               f"{cfg.min_roller_surface_speed_under_load_m_s * 3.6:.2f} km/h")
                     break
@@ -536,7 +534,7 @@ def _on_reset(cfg: DriverConfig, s: DriverState, ev: ResetCmd, out: list[Action]
 
 
 # ----------------------------------------------------------------------------- step
-_EVENT_TYPES = (SpeedObs, ForceObs, PresenceObs, EstimateObs, CalibrationObs, Tick, CalibrateCmd, StartTestCmd,
+_EVENT_TYPES = (SensorObs, EstimateObs, CalibrationObs, Tick, CalibrateCmd, StartTestCmd,
                 StopCmd, EStopCmd, ResetCmd)
 
 def step(cfg: DriverConfig, s: DriverState, ev: Event) -> tuple[DriverState, list[Action]]:
@@ -545,12 +543,8 @@ def step(cfg: DriverConfig, s: DriverState, ev: Event) -> tuple[DriverState, lis
     if not isinstance(ev, _EVENT_TYPES):
         raise TypeError(f"unknown driver event {type(ev).__name__}")
     t = ev.t_ns
-    if isinstance(ev, SpeedObs):
+    if isinstance(ev, SensorObs):
         s = replace(s, live=s.live.seen(ev.stream, t, ev.stamp_ns))
-    elif isinstance(ev, ForceObs):
-        s = replace(s, live=s.live.seen(Stream.LOAD_CELL, t, ev.stamp_ns))
-    elif isinstance(ev, PresenceObs):
-        s = replace(s, live=s.live.seen(Stream.PRESENCE, t, ev.stamp_ns))
     elif isinstance(ev, EstimateObs):
         s = replace(s, live=s.live.seen(Stream.ESTIMATE, t, ev.stamp_ns))
     if isinstance(ev, Tick):
@@ -558,13 +552,13 @@ def step(cfg: DriverConfig, s: DriverState, ev: Event) -> tuple[DriverState, lis
         # one means this process was not scheduled: its queued sensor messages have not been
         # delivered yet, so that tick only re-arms the watchdog (no false sensor timeout).
         prev, s = s.last_tick_ns, replace(s, last_tick_ns=t)
-        if prev is not None and t - prev <= round(cfg.watchdog_stall_s * _S):
+        if prev is not None and t - prev <= round(cfg.watchdog_stall_s * NS_PER_S):
             s = _check_silence(cfg, s, t, out)
-    if isinstance(ev, SpeedObs):
-        if ev.stream is Stream.ROLLER:
-            s = _on_roller(cfg, s, ev, out)
-    elif isinstance(ev, PresenceObs):
-        s = _on_presence(cfg, s, ev, out)
+    if isinstance(ev, SensorObs):
+        if isinstance(ev.block, SpeedBlock) and ev.stream is Stream.ROLLER:
+            s = _on_roller(cfg, s, ev, ev.block, out)
+        elif isinstance(ev.block, PresenceSample):
+            s = _on_presence(cfg, s, t, ev.block.present, out)
     elif isinstance(ev, EstimateObs):
         s = _on_estimate(cfg, s, ev, out)
     elif isinstance(ev, CalibrationObs):

@@ -1,9 +1,10 @@
 """States, events and actions of the cell controller (plain dataclasses, no ROS types).
 
 Times are integer nanoseconds on the driver's clock (``t_ns``: when the node received the message
-or the timer fired); sample times inside an estimate block are ``stamp_ns + i * period``. The
-optional ``stamp_ns`` of a sensor observation is the sensor's own time stamp (header): the watchdog
-learns each stream's period from the spacing of these stamps (receive times jitter with the load).
+or the timer fired); sample times inside an estimate block are ``stamp_ns + i * period``. A sensor
+observation wraps the shared sample block of ``rbt_common.blocks``; the block's ``stamp_ns`` is the
+sensor's own time stamp (header): the watchdog learns each stream's period from the spacing of
+these stamps (receive times jitter with the load).
 """
 
 from __future__ import annotations
@@ -12,9 +13,9 @@ import enum
 from dataclasses import dataclass, field
 
 import numpy as np
-import numpy.typing as npt
+from rbt_common.blocks import ROLLER, FloatArray, ForceBlock, SensorBlock, SpeedBlock
+from rbt_common.stamps import ns_to_s
 
-FloatArray = npt.NDArray[np.float64]
 _EMPTY = np.zeros(0)
 
 
@@ -55,28 +56,23 @@ SENSOR_STREAMS = (Stream.ROLLER, Stream.IDLER, Stream.LOAD_CELL, Stream.PRESENCE
 
 # ----------------------------------------------------------------------------- events
 @dataclass(frozen=True)
-class SpeedObs:
-    """One block of a speed sensor, reduced to its mean speed."""
+class SensorObs:
+    """A sensor block as the driver received it (``t_ns``: receive time)."""
 
     t_ns: int
-    stream: Stream  # ROLLER or IDLER
-    omega_mean_rad_s: float
-    stamp_ns: int | None = None  # sensor time of the block's first sample
+    block: SensorBlock
 
+    @property
+    def stream(self) -> Stream:
+        b = self.block
+        if isinstance(b, SpeedBlock):
+            return Stream.ROLLER if b.sensor == ROLLER else Stream.IDLER
+        return Stream.LOAD_CELL if isinstance(b, ForceBlock) else Stream.PRESENCE
 
-@dataclass(frozen=True)
-class ForceObs:
-    """One load-cell block (the driver needs its liveness only)."""
-
-    t_ns: int
-    stamp_ns: int | None = None  # sensor time of the block's first sample
-
-
-@dataclass(frozen=True)
-class PresenceObs:
-    t_ns: int
-    present: bool
-    stamp_ns: int | None = None  # when the switch was read
+    @property
+    def stamp_ns(self) -> int:
+        """The sensor's stamp of the block's first sample."""
+        return self.block.stamp_ns
 
 
 @dataclass(frozen=True)
@@ -148,7 +144,7 @@ class ResetCmd:
 
 
 Command = CalibrateCmd | StartTestCmd | StopCmd | EStopCmd | ResetCmd
-Event = SpeedObs | ForceObs | PresenceObs | EstimateObs | CalibrationObs | Tick | Command
+Event = SensorObs | EstimateObs | CalibrationObs | Tick | Command
 
 
 # ----------------------------------------------------------------------------- actions
@@ -193,7 +189,7 @@ class TestResult:
 
     @property
     def duration_s(self) -> float:
-        return (self.end_ns - self.start_ns) * 1e-9
+        return ns_to_s(self.end_ns - self.start_ns)
 
 
 @dataclass(frozen=True)

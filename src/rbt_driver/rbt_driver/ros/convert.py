@@ -1,4 +1,5 @@
-"""rclpy messages <-> driver-core events and actions (duck-typed on the field names)."""
+"""rclpy messages <-> driver-core events and actions (duck-typed on the field names; the sensor
+messages through the shared ``rbt_tools.sensor_blocks``, stamps through ``rbt_tools.stamps``)."""
 
 from __future__ import annotations
 
@@ -6,27 +7,28 @@ import math
 from typing import Any
 
 import numpy as np
+from rbt_common.blocks import IDLER, ROLLER
+from rbt_tools.sensor_blocks import force_block, presence_sample, speed_block
+from rbt_tools.stamps import set_stamp, stamp_ns
 
 from rbt_driver.core.types import (
     CalibrationObs,
     EstimateObs,
-    ForceObs,
-    PresenceObs,
-    SpeedObs,
+    SensorObs,
     StateAction,
     Stream,
     TestResult,
 )
 
-_NS = 1_000_000_000
+__all__ = ["calibration_obs", "estimate_obs", "fill_result", "fill_state", "result_dict", "sensor_obs", "set_stamp"]
 
-
-def stamp_ns(stamp: Any) -> int:
-    return int(stamp.sec) * _NS + int(stamp.nanosec)
-
-
-def set_stamp(stamp: Any, ns: int) -> None:
-    stamp.sec, stamp.nanosec = ns // _NS, ns % _NS
+#: the shared block conversion of each sensor stream
+_TO_BLOCK: dict[Stream, Any] = {
+    Stream.ROLLER: lambda m: speed_block(m, ROLLER),
+    Stream.IDLER: lambda m: speed_block(m, IDLER),
+    Stream.LOAD_CELL: force_block,
+    Stream.PRESENCE: presence_sample,
+}
 
 
 def _f64(seq: Any) -> np.ndarray:
@@ -37,17 +39,9 @@ def _f64(seq: Any) -> np.ndarray:
         return np.asarray(seq, dtype=np.float64)
 
 
-def speed_obs(msg: Any, stream: Stream, t_ns: int) -> SpeedObs:
-    w = _f64(msg.angular_velocity)
-    return SpeedObs(t_ns, stream, float(w.mean()) if w.shape[0] else math.nan, stamp_ns(msg.header.stamp))
-
-
-def force_obs(msg: Any, t_ns: int) -> ForceObs:
-    return ForceObs(t_ns, stamp_ns(msg.header.stamp))
-
-
-def presence_obs(msg: Any, t_ns: int) -> PresenceObs:
-    return PresenceObs(t_ns, bool(msg.present), stamp_ns(msg.header.stamp))
+def sensor_obs(msg: Any, stream: Stream, t_ns: int) -> SensorObs:
+    """A sensor message of ``stream`` received at t_ns (raises BlockError when malformed)."""
+    return SensorObs(t_ns, _TO_BLOCK[stream](msg))
 
 
 def estimate_obs(msg: Any, t_ns: int) -> EstimateObs:

@@ -28,21 +28,18 @@ command first), so a cut-off acts in the callback of the offending block.
 from __future__ import annotations
 
 import json
-import signal
 import time
 from collections.abc import Callable
 from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
-import rclpy
+from rbt_common.errors import BlockError
+from rbt_tools.node_runner import run_node
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.duration import Duration
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
@@ -107,10 +104,11 @@ class DriverNode(Node):
         self._pub_result = self.create_publisher(TestResult, "test/result", RESULT_QOS)
         now = self._now
         subs: list[tuple[Any, str, Callable[[Any], Event], QoSProfile]] = [
-            (SpeedSamples, "sensors/roller_speed", lambda m: convert.speed_obs(m, Stream.ROLLER, now()), SENSOR_QOS),
-            (SpeedSamples, "sensors/idler_speed", lambda m: convert.speed_obs(m, Stream.IDLER, now()), SENSOR_QOS),
-            (ForceSamples, "sensors/load_cell", lambda m: convert.force_obs(m, now()), SENSOR_QOS),
-            (PresenceSwitch, "sensors/wheel_present", lambda m: convert.presence_obs(m, now()), SENSOR_QOS),
+            (SpeedSamples, "sensors/roller_speed", lambda m: convert.sensor_obs(m, Stream.ROLLER, now()), SENSOR_QOS),
+            (SpeedSamples, "sensors/idler_speed", lambda m: convert.sensor_obs(m, Stream.IDLER, now()), SENSOR_QOS),
+            (ForceSamples, "sensors/load_cell", lambda m: convert.sensor_obs(m, Stream.LOAD_CELL, now()), SENSOR_QOS),
+            (PresenceSwitch, "sensors/wheel_present", lambda m: convert.sensor_obs(m, Stream.PRESENCE, now()),
+             SENSOR_QOS),
             (BrakeEstimate, "estimate", lambda m: convert.estimate_obs(m, now()), SENSOR_QOS),
             (InertiaCalibration, "calibration", lambda m: convert.calibration_obs(m, now()), LATCHED_QOS),
             (Bool, "emergency_stop", lambda m: EStopCmd(now(), bool(m.data), "topic"), ESTOP_QOS),
@@ -171,7 +169,11 @@ class DriverNode(Node):
 
     def _callback(self, make: Callable[[Any], Event], topic: str) -> Callable[[Any], None]:
         def cb(msg: Any) -> None:
-            ev = make(msg)
+            try:
+                ev = make(msg)
+            except BlockError as exc:  # dropped: a stream of malformed blocks looks silent to the watchdog
+                self.get_logger().warning(f"{topic}: malformed message dropped: {exc}", throttle_duration_sec=5.0)
+                return
             last, worst = self._gaps.get(topic, (ev.t_ns, 0))
             self._gaps[topic] = (ev.t_ns, max(worst, ev.t_ns - last))
             self._feed(ev)
@@ -297,40 +299,20 @@ class DriverNode(Node):
         self._pub_motor.wait_for_all_acked(Duration(seconds=1.0))
 
 
-def _interrupt(signum: int, frame: Any) -> None:
-    del signum, frame
-    raise KeyboardInterrupt
+def _at_exit(node: DriverNode) -> None:
+    try:
+        node.shutdown_motor()
+    except Exception as exc:  # the context may already be gone: report, still exit cleanly
+        print(f"[driver] could not latch motor off at shutdown: {exc}", flush=True)
+    print(f"[driver] longest motor-switching step {node.max_step_latency_s * 1e3:.2f} ms", flush=True)
+    print(f"[driver] longest receive gaps: {node.gap_report()}", flush=True)
 
 
 def main(args: list[str] | None = None) -> int:
-    # Own signal handling (not rclpy's): on SIGINT/SIGTERM the context must still be up so that the
-    # driver can latch 'motor off' before it exits.
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    signal.signal(signal.SIGINT, _interrupt)
-    signal.signal(signal.SIGTERM, _interrupt)
-    node: DriverNode | None = None
-    try:
-        node = DriverNode()
-        rclpy.spin(node)
-    except (ConfigError, ParameterException) as exc:
-        print(f"driver: invalid parameters: {exc}", flush=True)
-        return 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)
-        if node is not None:
-            try:
-                node.shutdown_motor()
-            except Exception as exc:  # the context may already be gone: report, still exit cleanly
-                print(f"[driver] could not latch motor off at shutdown: {exc}", flush=True)
-            print(f"[driver] longest motor-switching step {node.max_step_latency_s * 1e3:.2f} ms", flush=True)
-            print(f"[driver] longest receive gaps: {node.gap_report()}", flush=True)
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
-    return 0
+    # own signal handling (not rclpy's): on SIGINT/SIGTERM the context must still be up so that the
+    # driver can latch 'motor off' before it exits; exit 2 on invalid parameters
+    return run_node("driver", DriverNode, args=args, own_signals=True, on_exit=_at_exit,
+                    config_errors=(ConfigError,))
 
 
 if __name__ == "__main__":

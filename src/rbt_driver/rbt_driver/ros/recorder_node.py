@@ -41,9 +41,10 @@ import yaml
 from rbt_bag.errors import BagError
 from rbt_bag.recording import QosChoice, Recording, TopicSelection, choose_qos, incompatible_with
 from rbt_bag.writer import DEFAULT_CHUNK_SIZE_BYTES, BagWriter
+from rbt_tools.node_runner import run_node
 from rclpy.duration import Duration
 from rclpy.event_handler import SubscriptionEventCallbacks
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_srvs.srv import Trigger
@@ -274,41 +275,41 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def main(argv: list[str] | None = None) -> int:
-    raw = sys.argv if argv is None else argv
-    rclpy.init(args=raw)
-    args = build_parser().parse_args(rclpy.utilities.remove_ros_args(raw)[1:])
-    try:
-        if args.regex:
-            re.compile(args.regex)
-        writer = BagWriter(args.out, chunk_size_bytes=args.chunk_size_bytes, split_size_bytes=args.split_size_bytes,
-                           split_duration_s=args.split_duration_s, custom_metadata=_custom_metadata(args))
-    except (BagError, ValueError, OSError, re.error) as exc:
-        print(f"recorder: {exc}", file=sys.stderr)
-        rclpy.try_shutdown()
-        return 1
-    node = RecorderNode(args, writer)
+def _record(node: RecorderNode) -> None:
+    """Spin until a signal or ``~/stop`` (its own executor: the stop request ends the loop)."""
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     try:
         while rclpy.ok() and not node.stop_requested.is_set():
             executor.spin_once(timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except Exception:
-        if rclpy.ok():
-            raise
-        # a callback that was already due ran into the context SIGINT/SIGTERM had just shut down
-        # (RCLError "context is invalid"): that is a normal stop, not a failure
     finally:
-        node.finish()
         executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
+
+
+def _finish(node: RecorderNode) -> int:
+    """Close the bag (also after a signal); exit 1 when writing it failed."""
+    node.finish()
     if node.failed is not None:
         print(f"recorder: {node.failed}", file=sys.stderr)
         return 1
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    raw = sys.argv if argv is None else argv
+    args = build_parser().parse_args(rclpy.utilities.remove_ros_args(raw)[1:])
+
+    def build() -> RecorderNode:
+        if args.regex:
+            re.compile(args.regex)
+        # after rclpy.init: the writer records that a ROS node wrote the bag
+        writer = BagWriter(args.out, chunk_size_bytes=args.chunk_size_bytes, split_size_bytes=args.split_size_bytes,
+                           split_duration_s=args.split_duration_s, custom_metadata=_custom_metadata(args))
+        return RecorderNode(args, writer)
+
+    # exit 1 on bag errors at start (existing output, unwritable path) and when writing failed
+    return run_node("recorder", build, args=raw, spin=_record, on_exit=_finish,
+                    startup_errors=(BagError, ValueError, OSError, re.error))
 
 
 if __name__ == "__main__":

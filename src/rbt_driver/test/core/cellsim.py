@@ -14,6 +14,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
+from rbt_common.blocks import IDLER, ROLLER, ForceBlock, PresenceSample, SpeedBlock
 from rbt_driver.core.config import DriverConfig
 from rbt_driver.core.machine import DriverState, initial_state, step
 from rbt_driver.core.types import (
@@ -22,12 +23,10 @@ from rbt_driver.core.types import (
     Cell,
     EstimateObs,
     Event,
-    ForceObs,
     MotorAction,
-    PresenceObs,
     ReplyAction,
     ResultAction,
-    SpeedObs,
+    SensorObs,
     StateAction,
     Stream,
     TestResult,
@@ -47,6 +46,25 @@ TAU_NO_LOAD_S = 0.143
 def spin_up(t_on_s: float, tau_s: float = TAU_NO_LOAD_S, omega_end: float = OMEGA_NO_LOAD) -> Callable[[float], float]:
     """First-order spin-up from rest at ``t_on_s`` (the paper's motor model, Eq. 1)."""
     return lambda t: 0.0 if t < t_on_s else omega_end * (1.0 - math.exp(-(t - t_on_s) / tau_s))
+
+
+def speed(t_ns: int, stream: Stream, omega_rad_s: float, stamp_ns: int | None = None) -> SensorObs:
+    """A one-sample block of a speed-only sensor received at t_ns (stamped t_ns unless given)."""
+    stamp = t_ns if stamp_ns is None else stamp_ns
+    sensor = ROLLER if stream is Stream.ROLLER else IDLER
+    return SensorObs(t_ns, SpeedBlock(sensor, stamp, stamp // MS, SAMPLE_S, np.array([omega_rad_s]),
+                                      np.zeros(1, dtype=np.int64), 0))
+
+
+def force(t_ns: int, stamp_ns: int | None = None) -> SensorObs:
+    """A one-sample load-cell block (0 N) received at t_ns (the driver watches its liveness only)."""
+    stamp = t_ns if stamp_ns is None else stamp_ns
+    return SensorObs(t_ns, ForceBlock(stamp, stamp // MS, SAMPLE_S, np.zeros(1)))
+
+
+def presence(t_ns: int, present: bool, stamp_ns: int | None = None) -> SensorObs:
+    """A wheel-switch reading received at t_ns."""
+    return SensorObs(t_ns, PresenceSample(t_ns if stamp_ns is None else stamp_ns, present))
 
 
 def estimate(t_ns: int, slip: np.ndarray, brake_force_n: np.ndarray | float = 0.0, *,
@@ -90,13 +108,13 @@ class Cell_:
         t = self.t_ns
         out: list[Action] = []
         if Stream.ROLLER not in self.dead:
-            out += self.send(SpeedObs(t, Stream.ROLLER, self.omega(t * 1e-9), t))
+            out += self.send(speed(t, Stream.ROLLER, self.omega(t * 1e-9)))
         if Stream.IDLER not in self.dead:
-            out += self.send(SpeedObs(t, Stream.IDLER, 0.0, t))
+            out += self.send(speed(t, Stream.IDLER, 0.0))
         if Stream.LOAD_CELL not in self.dead:
-            out += self.send(ForceObs(t, t))
+            out += self.send(force(t))
         if Stream.PRESENCE not in self.dead and t >= self.next_switch_ns:
-            out += self.send(PresenceObs(t, self.present, t))
+            out += self.send(presence(t, self.present))
             self.next_switch_ns = t + 100 * MS
         if Stream.ESTIMATE not in self.dead and self.state.cell is not Cell.TESTING:
             # the estimator publishes a block for every sensor block; during a test the tests feed
@@ -119,7 +137,7 @@ class Cell_:
         self.present = present
         self.t_ns += MS
         self.next_switch_ns = self.t_ns + 100 * MS
-        return self.send(PresenceObs(self.t_ns, present, self.t_ns))
+        return self.send(presence(self.t_ns, present))
 
     def calibrated(self, jc: float = 3.825) -> None:
         self.t_ns += MS

@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 import pytest
-from cellsim import BLOCK, BLOCK_NS, MS, OMEGA_NO_LOAD, Cell_, estimate, ready_cell, spin_up
+from cellsim import BLOCK, BLOCK_NS, MS, OMEGA_NO_LOAD, Cell_, estimate, force, presence, ready_cell, speed, spin_up
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from rbt_driver.core.config import DriverConfig
@@ -21,13 +21,10 @@ from rbt_driver.core.types import (
     CalibrationObs,
     Cell,
     EStopCmd,
-    ForceObs,
     Mode,
     MotorAction,
-    PresenceObs,
     RequestCalibrationFit,
     ResetCmd,
-    SpeedObs,
     StartTestCmd,
     StateAction,
     StopCmd,
@@ -85,10 +82,10 @@ def test_initial_state_and_wheel_switch() -> None:
 
 def test_motor_commands_before_sensors_are_refused() -> None:
     d = Driver(DriverConfig())
-    d.step(PresenceObs(1, False))
+    d.step(presence(1, False))
     reply = d.step(CalibrateCmd(2))[-1]
     assert not reply.accepted and "roller_speed never received" in reply.message  # type: ignore[union-attr]
-    d.step(PresenceObs(3, True))
+    d.step(presence(3, True))
     reply = d.step(StartTestCmd(4, "x", Mode.INSPECTION))[-1]
     assert not reply.accepted and "sensors not alive" in reply.message  # type: ignore[union-attr]
     assert d.state.cell is Cell.IDLE and not d.state.motor_on
@@ -534,7 +531,7 @@ def test_invariants_over_random_sequences(script: list[tuple[str, int]]) -> None
 
 def test_pure_step_matches_the_wrapper() -> None:
     cfg = DriverConfig()
-    events = [PresenceObs(1, True), SpeedObs(2, Stream.ROLLER, 0.0), SpeedObs(3, Stream.IDLER, 0.0), ForceObs(4),
+    events = [presence(1, True), speed(2, Stream.ROLLER, 0.0), speed(3, Stream.IDLER, 0.0), force(4),
               StartTestCmd(5, "a", Mode.INSPECTION), Tick(6)]
     d = Driver(cfg)
     s = initial_state()

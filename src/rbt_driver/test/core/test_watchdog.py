@@ -9,11 +9,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from cellsim import MS, Cell_, estimate, ready_cell
+from cellsim import MS, Cell_, estimate, force, presence, ready_cell, speed
 from rbt_driver.core.config import DriverConfig
 from rbt_driver.core.errors import ConfigError
 from rbt_driver.core.machine import Liveness, initial_state, silence_limit_ns, step
-from rbt_driver.core.types import Cell, ForceObs, Mode, PresenceObs, ResetCmd, SpeedObs, StartTestCmd, Stream, Tick
+from rbt_driver.core.types import Cell, Mode, ResetCmd, StartTestCmd, Stream, Tick
 
 S = 1_000_000_000
 
@@ -135,12 +135,13 @@ def test_estimate_limit_relative_to_its_block_period() -> None:
 
 
 def test_receive_times_without_stamps_use_the_configured_limit() -> None:
+    # unstamped messages (header stamp 0): no period can be learned from the stamps
     cfg = DriverConfig(presence_timeout_s=0.3)
     s = initial_state(0)
     for k in range(5):
-        s, _ = step(cfg, s, PresenceObs(k * 100 * MS, False))
-        s, _ = step(cfg, s, SpeedObs(k * 100 * MS, Stream.ROLLER, 0.0))
-        s, _ = step(cfg, s, ForceObs(k * 100 * MS))
+        s, _ = step(cfg, s, presence(k * 100 * MS, False, stamp_ns=0))
+        s, _ = step(cfg, s, speed(k * 100 * MS, Stream.ROLLER, 0.0, stamp_ns=0))
+        s, _ = step(cfg, s, force(k * 100 * MS, stamp_ns=0))
     assert silence_limit_ns(cfg, Stream.PRESENCE, s.live) == 300 * MS
     s, _ = step(cfg, s, Tick(400 * MS + 1))
     assert s.cell is Cell.WAITING_FOR_WHEEL

@@ -30,7 +30,7 @@ from collections.abc import Iterator
 from typing import Any
 
 import yaml
-from rbt_common.errors import ConfigError
+from rbt_common.errors import BlockError, ConfigError
 
 from rbt_estimator.core.calibration import calibrate_run, identify_drive, with_calibration
 from rbt_estimator.core.config import EstimatorConfig, config_from_mapping, load_config
@@ -100,8 +100,8 @@ def _blocks(bag: Any) -> Iterator[Any]:
             elif kind == "motor":
                 yield convert.motor_event(msg)
             else:
-                yield convert.presence(msg)
-        except InputError as exc:
+                yield convert.presence_sample(msg)
+        except BlockError as exc:
             print(f"estimate: skipped a malformed {m.topic} message: {exc}", file=sys.stderr)
 
 

@@ -33,19 +33,19 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import rclpy
 from rbt_common.cell import CellConfig, cell_from_tree
+from rbt_common.errors import BlockError
+from rbt_common.errors import ConfigError as CellConfigError
 from rbt_common.fields import FieldSpec
+from rbt_tools.node_runner import run_node
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-from rclpy._rclpy_pybind11 import RCLError
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from rbt_estimator.core.calibration import calibrate_run, identify_drive, with_calibration
 from rbt_estimator.core.config import EstimatorConfig, EstimatorTuning, config_from_cell
-from rbt_estimator.core.errors import EstimatorError
+from rbt_estimator.core.errors import ConfigError, EstimatorError
 from rbt_estimator.core.estimator import Estimator, blocks_in_interval
 from rbt_estimator.core.store import load_calibration, save_calibration
 from rbt_estimator.core.types import IDLER, ROLLER, CalibrationRecord, EstimateBlock
@@ -184,7 +184,7 @@ class EstimatorNode(Node):
             self._last_roller_wall = time.monotonic()
         try:
             block = convert.speed_block(msg, sensor)
-        except EstimatorError as exc:
+        except BlockError as exc:
             self.get_logger().warn(f"{sensor} message rejected: {exc}", throttle_duration_sec=LOG_THROTTLE_S)
             return
         self._feed(block)
@@ -192,13 +192,13 @@ class EstimatorNode(Node):
     def _on_force(self, msg: Any) -> None:
         try:
             block = convert.force_block(msg)
-        except EstimatorError as exc:
+        except BlockError as exc:
             self.get_logger().warn(f"load-cell message rejected: {exc}", throttle_duration_sec=LOG_THROTTLE_S)
             return
         self._feed(block)
 
     def _on_presence(self, msg: Any) -> None:
-        self._feed(convert.presence(msg))
+        self._feed(convert.presence_sample(msg))
 
     def _on_motor(self, msg: Any) -> None:
         self._feed(convert.motor_event(msg))
@@ -357,24 +357,10 @@ class EstimatorNode(Node):
                                    throttle_duration_sec=LOG_THROTTLE_S)
 
 
-def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = EstimatorNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except RCLError:
-        # SIGINT/SIGTERM can invalidate the context while a callback is inside publish(): a clean stop.
-        if rclpy.ok():
-            raise
-    finally:
-        if node is not None:
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+def main(args: list[str] | None = None) -> int:
+    # exit 2 on a missing or invalid cell key / tuning parameter (the message names it)
+    return run_node("estimator", EstimatorNode, args=args, config_errors=(CellConfigError, ConfigError))
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())

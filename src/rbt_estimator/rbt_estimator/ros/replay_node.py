@@ -26,8 +26,9 @@ import rclpy.utilities
 from rbt_bag.errors import BagError
 from rbt_bag.qos import DURABILITY, RELIABILITY
 from rbt_bag.reader import Bag, open_bag
+from rbt_tools.node_runner import run_node
+from rbt_tools.stamps import set_stamp
 from rclpy.duration import Duration
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
@@ -70,6 +71,7 @@ class Replayer(Node):
         unknown = [t for t in selected if t not in topics]
         if unknown:
             raise BagError(f"topics {unknown} are not in the bag; it has {sorted(topics)}")
+        self.failed: BagError | None = None  # a bag that could not be read to its end
         self.pubs: dict[str, Any] = {}
         for name in selected:
             info = topics[name]
@@ -91,7 +93,7 @@ class Replayer(Node):
     def _publish_clock(self, bag_time_ns: int) -> None:
         if self.clock_pub is not None:
             msg = Clock()
-            msg.clock.sec, msg.clock.nanosec = divmod(bag_time_ns, 1_000_000_000)
+            set_stamp(msg.clock, bag_time_ns)
             self.clock_pub.publish(msg)
 
     def play_once(self) -> bool:
@@ -143,43 +145,46 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _play(node: Replayer) -> None:
+    args = node.args
+    if args.wait_for_subscribers_s > 0:
+        node.wait_for_subscribers(args.wait_for_subscribers_s)
+    node.get_logger().info(f"replaying {node.bag.message_count} messages of {len(node.pubs)} topics "
+                           f"from {args.bag} at rate {args.rate:g}{' (loop)' if args.loop else ''}")
+    try:
+        while node.play_once() and args.loop:
+            pass
+    except BagError as exc:
+        node.failed = exc
+        return
+    if rclpy.ok():
+        node.wait_acked(args.ack_timeout_s)
+        node.get_logger().info(f"done: {node.published} messages published")
+
+
+def _report(node: Replayer) -> int:
+    if node.failed is not None:
+        print(f"replay: {node.failed}", file=sys.stderr)
+        return 1
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     raw = sys.argv if argv is None else argv
-    rclpy.init(args=raw)
     args = build_parser().parse_args(rclpy.utilities.remove_ros_args(raw)[1:])
     if not args.rate > 0 or args.start_offset_s < 0 or (args.clock is not None and not args.clock > 0):
         print("replay: --rate and --clock must be > 0, --start-offset-s >= 0", file=sys.stderr)
-        rclpy.try_shutdown()
         return 2
     try:
         bag = open_bag(args.bag)
     except BagError as exc:
         print(f"replay: {exc}", file=sys.stderr)
-        rclpy.try_shutdown()
         return 1
-    node: Replayer | None = None
-    try:
-        node = Replayer(bag, args)
-        if args.wait_for_subscribers_s > 0:
-            node.wait_for_subscribers(args.wait_for_subscribers_s)
-        node.get_logger().info(f"replaying {bag.message_count} messages of {len(node.pubs)} topics "
-                               f"from {args.bag} at rate {args.rate:g}{' (loop)' if args.loop else ''}")
-        while node.play_once() and args.loop:
-            pass
-        if rclpy.ok():
-            node.wait_acked(args.ack_timeout_s)
-            node.get_logger().info(f"done: {node.published} messages published")
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except BagError as exc:
-        print(f"replay: {exc}", file=sys.stderr)
-        return 1
+    try:  # exit 1 on bag errors (topics not in the bag, a bag that cannot be read)
+        return run_node("replay", lambda: Replayer(bag, args), args=raw, spin=_play, on_exit=_report,
+                        startup_errors=(BagError,))
     finally:
         bag.close()
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
 
 
 if __name__ == "__main__":
