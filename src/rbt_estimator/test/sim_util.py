@@ -15,7 +15,10 @@ from rbt_estimator.core.inertia import identify_jc
 from rbt_estimator.core.types import EstimateBlock, ForceBlock, SpeedBlock
 
 ROOT = Path(__file__).resolve().parents[3]
-PARAMS = ROOT / "src/rbt_sim_plant/config/paper_table1.yaml"
+#: the paper's cell configuration (what the estimator and the fitter read) and plant model (simulator only)
+CELL = ROOT / "src/rbt_common/config/cells/paper_tester.yaml"
+PLANT = ROOT / "src/rbt_sim_plant/config/plant/paper_plant.yaml"
+PARAMS = CELL  # the estimator's parameter file
 
 
 def sim_available() -> bool:
@@ -23,16 +26,20 @@ def sim_available() -> bool:
         from rbt_sim_plant.core.simulator import simulate  # noqa: F401
     except ImportError:
         return False
-    return PARAMS.exists()
+    return PLANT.exists()
 
 
 def param_tree(coarse: bool = False) -> dict[str, Any]:
-    doc = yaml.safe_load(PARAMS.read_text())
-    tree = copy.deepcopy(doc["/**"]["ros__parameters"])
+    """``{cell: ..., plant: ...}``: the estimator reads the cell section, the simulator both
+    (rbt_sim_plant params_from_dict)."""
+    def section(path: Path, name: str) -> dict[str, Any]:
+        return copy.deepcopy(yaml.safe_load(path.read_text())["/**"]["ros__parameters"][name])
+
+    tree = {"cell": section(CELL, "cell"), "plant": section(PLANT, "plant")}
     if coarse:  # the coarse-sensor suite: 1024 counts/rev, load cell sigma 10 N
-        tree["sensors"]["roller_encoder"]["counts_per_rev"] = 1024
-        tree["sensors"]["idler_encoder"]["counts_per_rev"] = 1024
-        tree["sensors"]["load_cell"]["noise_sigma_n"] = 10.0
+        tree["cell"]["roller_encoder_counts_per_rev"] = 1024
+        tree["cell"]["idler_encoder_counts_per_rev"] = 1024
+        tree["plant"]["sensors"]["load_cell"]["noise_sigma_n"] = 10.0
     return tree
 
 
