@@ -17,7 +17,6 @@ from rbt_estimator.fit import models as M  # noqa: N812
 from rbt_estimator.fit.pipeline import FitOptions, process_bag
 from rbt_estimator.fit.report import build_report, run_batch_bags
 
-PARAMS = Path(__file__).resolve().parents[4] / "src/rbt_sim_plant/config/paper_table1.yaml"
 JC_TRUE = 3.825  # docs/model.md: J_ring + 2 J_r
 MU_P, SLIP_PEAK = 0.7, 0.09145
 
@@ -25,7 +24,7 @@ MU_P, SLIP_PEAK = 0.7, 0.09145
 @pytest.fixture(scope="module")
 def batch(demo_bags: dict[str, Path], tmp_path_factory: pytest.TempPathFactory) -> tuple[dict, Path]:
     out = tmp_path_factory.mktemp("report")
-    opts = FitOptions(params_file=PARAMS)
+    opts = FitOptions()
     bags = [str(demo_bags[c]) for c in ("paper_spinup_no_wheel", "paper_100", "paper_25", "paper_2p5")]
     outcomes = run_batch_bags(bags, opts, out, workers=2)
     return build_report(outcomes, opts, out), out
@@ -40,7 +39,7 @@ def test_combined_best_fit_meets_the_targets(batch: tuple[dict, Path]) -> None:
     report, _ = batch
     assert len(report["combined"]) == 1
     c = report["combined"][0]
-    assert len(c["tests"]) == 3
+    assert len(c["tests"]) == 3 and c["basis"].startswith("same recorded tire")
     e = c["truth"]["fits"][c["best_fit"]]
     assert e["rms_vs_true_curve"] < 0.01
     assert abs(e["peak_mu_tire"] / MU_P - 1.0) < 0.01
@@ -54,6 +53,7 @@ def test_combined_best_fit_meets_the_targets(batch: tuple[dict, Path]) -> None:
 def test_paper_100_alone_meets_the_targets(batch: tuple[dict, Path]) -> None:
     report, _ = batch
     t = next(t for t in report["tests"] if t["id"] == "paper_100-1")
+    assert t["status"] == "complete" and "locked" in t["status_reason"]
     e = t["truth"]["fits"][t["best_fit"]]
     assert e["rms_vs_true_curve"] < 0.01
     assert abs(e["peak_rel_error"]) < 0.01 and abs(e["slip_at_peak_rel_error"]) < 0.10
@@ -66,6 +66,14 @@ def test_paper_100_alone_meets_the_targets(batch: tuple[dict, Path]) -> None:
     assert t["peak_mu"] < 0.75  # uncorrected: the roller inertia hides ~0.1 (the paper's point)
     assert t["mu_tire_peak"] == pytest.approx(0.7, rel=0.01)
     assert t["mu_tire_sliding"] == pytest.approx(0.5, abs=0.005)  # locked wheel: mu_s
+    # the headline is the best identified fit's peak, with its interval; the raw maximum is secondary
+    assert t["peak"]["model"] == t["best_fit"] and t["peak"]["source"] == "fit"
+    assert t["slip_at_peak"] == pytest.approx(t["fits"][t["best_fit"]]["slip_at_peak"], rel=1e-12)
+    assert t["slip_at_peak"] == pytest.approx(SLIP_PEAK, rel=0.10)
+    lo, hi = t["peak"]["mu_tire_ci95"]
+    assert lo < t["mu_tire_peak"] < hi and hi - lo < 0.01  # a locked-wheel sweep pins mu_p to < 1 %
+    assert t["raw_maximum"]["mu_tire"] is not None and "secondary" in t["raw_maximum"]["note"]
+    assert t["verdict"]["severity"] == "pass" and t["verdict"]["value_source"].startswith("fitted peak")
 
 
 def test_calibration_from_the_spinup_bag(batch: tuple[dict, Path], demo_bags: dict[str, Path]) -> None:
@@ -85,9 +93,10 @@ def test_calibration_from_the_spinup_bag(batch: tuple[dict, Path], demo_bags: di
     # a 3 s no-wheel spin-up at 1 kHz: thousands of usable samples, a sigma well below the 0.3 % target
     assert cal["sample_count"] > 1000
     assert 0.0 < cal["inertia_jc_stddev"] < 3e-3 * JC_TRUE
-    assert sorted(cal["used_by_tests"]) == ["paper_100-1", "paper_25-1", "paper_2p5-1"]
+    assert sorted(cal["used_by_tests"]) == ["paper_100/rbt/paper_100-1", "paper_25/rbt/paper_25-1",
+                                            "paper_2p5/rbt/paper_2p5-1"]
     for tid in cal["used_by_tests"]:
-        t = next(t for t in report["tests"] if t["id"] == tid)
+        t = next(t for t in report["tests"] if t["key"] == tid)
         tc = t["calibration"]
         assert tc["source"].startswith("batch") and tc["source_kind"] == "batch"
         assert tc["source_bag"] == spin_bag
@@ -99,9 +108,11 @@ def test_report_files(batch: tuple[dict, Path]) -> None:
     _report, out = batch
     doc = json.loads((out / "report.json").read_text())
     for t in doc["tests"]:
-        for k in ("id", "wheel_load_n", "normal_force_n", "peak_mu", "peak_mu_corrected", "slip_at_peak",
-                  "mu_tire_peak", "mu_tire_sliding", "fits", "truth"):
+        for k in ("id", "key", "wheel_load_n", "normal_force_n", "peak_mu", "peak_mu_corrected", "slip_at_peak",
+                  "mu_tire_peak", "mu_tire_sliding", "fits", "truth", "status", "peak", "raw_maximum", "climb_out",
+                  "verdict", "tir"):
             assert k in t, k
+        assert t["truth"]["true_curve_source"].startswith("bag metadata rbt.plant_yaml")
         for f in t["fits"].values():
             assert {"params", "rms", "curve"} <= set(f) and len(f["curve"]["slip"]) == len(f["curve"]["mu_tire"])
     for names in doc["plots"].values():
@@ -111,6 +122,10 @@ def test_report_files(batch: tuple[dict, Path]) -> None:
     html = (out / "report.html").read_text()
     assert html.count("data:image/png;base64,") >= 10
     assert (out / "combined-1_magic_formula.tir").is_file()
+    # the 2.5 % hold never passes the peak: no .tir of its own, and the report says why
+    t = next(t for t in doc["tests"] if t["id"] == "paper_2p5-1")
+    assert t["tir"]["file"] is None and "peak" in t["tir"]["reason"]
+    assert t["mu_tire_peak"] is None and t["slip_at_peak"] is None and t["peak"]["reason"]
 
 
 def test_bad_bag_is_skipped(demo_bags: dict[str, Path], tmp_path: Path) -> None:
@@ -127,18 +142,67 @@ def test_bad_bag_is_skipped(demo_bags: dict[str, Path], tmp_path: Path) -> None:
     assert [t["id"] for t in doc["tests"]] == ["paper_100-1"]
 
 
+def test_nothing_judged_is_no_verdict_and_a_nonzero_exit(demo_bags: dict[str, Path], tmp_path: Path) -> None:
+    """A spin-up bag alone (no test): exit 4, 'no verdict'; every bag unreadable: exit 1, 'no verdict';
+    a test without any calibration: its corrected efficiency is unknown, not judged (exit 4)."""
+    from rbt_estimator.offline.fit_cli import EXIT_NOTHING_JUDGED, main
+
+    common = ["--workers", "1", "--no-plots", "--no-progress", "--models", "julien"]
+    rc = main([str(demo_bags["paper_spinup_no_wheel"]), "--out", str(tmp_path / "a"), *common])
+    doc = json.loads((tmp_path / "a/report.json").read_text())
+    assert rc == EXIT_NOTHING_JUDGED and doc["tests"] == [] and doc["verdicts"]["overall"] == "no verdict"
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    (bad / "x.mcap").write_bytes(b"not an mcap file")
+    rc = main([str(bad), "--out", str(tmp_path / "b"), *common])
+    doc = json.loads((tmp_path / "b/report.json").read_text())
+    assert rc == 1 and doc["verdicts"]["overall"] == "no verdict" and len(doc["errors"]) == 1
+    # paper_2p5 alone: no spin-up, no --jc, no calibration topic -> no Jc
+    rc = main([str(demo_bags["paper_2p5"]), "--out", str(tmp_path / "c"), *common])
+    doc = json.loads((tmp_path / "c/report.json").read_text())
+    (t,) = doc["tests"]
+    assert rc == EXIT_NOTHING_JUDGED and not t["corrected"] and t["peak_mu_corrected"] is None
+    assert t["verdict"]["severity"] == "no verdict" and "calibration" in t["verdict"]["reason"]
+    assert doc["verdicts"]["overall"] == "no verdict"
+
+
+def test_a_bag_without_a_cell_configuration_is_refused(demo_bags: dict[str, Path], tmp_path: Path) -> None:
+    """The bag's cell record removed: refused with the reason (never the paper's tester); with
+    --cell it is fitted."""
+    from rbt_bag.reader import open_bag
+    from rbt_bag.writer import BagWriter
+    from rbt_estimator.offline.fit_cli import main
+
+    src = demo_bags["paper_100"]
+    out = tmp_path / "nocell"
+    with open_bag(src) as bag:
+        meta = {k: v for k, v in bag.custom_data.items() if k != "rbt.cell_yaml"}
+        with BagWriter(out, custom_metadata=meta) as w:
+            for name, info in bag.topics().items():
+                w.add_topic(name, info.msgtype, qos=info.offered_qos_profiles or None)
+            for m in bag.messages():
+                pub = getattr(m, "publish_time_ns", None)
+                w.write(m.topic, m.data, m.log_time_ns, m.log_time_ns if pub is None else pub)
+    common = ["--workers", "1", "--no-plots", "--no-progress", "--models", "julien", "--jc", str(JC_TRUE)]
+    assert main([str(out), "--out", str(tmp_path / "r"), *common]) == 1
+    doc = json.loads((tmp_path / "r/report.json").read_text())
+    assert "records no cell configuration" in doc["errors"][0]["error"] and "--cell" in doc["errors"][0]["error"]
+    cell = Path(__file__).resolve().parents[4] / "src/rbt_common/config/cells/paper_tester.yaml"
+    assert main([str(out), "--out", str(tmp_path / "r2"), "--cell", str(cell), *common]) == 0
+
+
 def test_bag_estimate_mode_needs_the_topic(demo_bags: dict[str, Path]) -> None:
     from rbt_estimator.fit.errors import BagContentError
 
     with pytest.raises(BagContentError, match="estimate"):
-        process_bag(demo_bags["paper_100"], FitOptions(params_file=PARAMS, use_bag_estimate=True))
+        process_bag(demo_bags["paper_100"], FitOptions(use_bag_estimate=True))
 
 
 def test_fit_of_one_test_is_fast_enough_to_use(demo_bags: dict[str, Path]) -> None:
     """Not a benchmark (benchmarks/bench_fit.py measures); a sanity check that fitting terminates
     with converged fits and a finite curve."""
-    runs = process_bag(demo_bags["paper_100"], FitOptions(params_file=PARAMS, inertia_jc_kg_m2=JC_TRUE))
-    fits = runs[0].fits["paper_100-1"]
+    runs = process_bag(demo_bags["paper_100"], FitOptions(inertia_jc_kg_m2=JC_TRUE))
+    fits = runs[0].fits["paper_100/rbt/paper_100-1"]
     assert set(fits) == set(M.MODEL_NAMES)
     assert all(np.all(np.isfinite(f.curve()[1])) for f in fits.values())
 
