@@ -82,7 +82,7 @@ def test_core_does_not_import_rclpy() -> None:
 
 
 def _shared_file_with_estimator_section(tmp_path: Path, est: dict) -> Path:
-    src = Path(__file__).resolve().parents[3] / "rbt_sim_plant/config/paper_table1.yaml"
+    src = Path(__file__).resolve().parents[3] / "rbt_common/config/cells/paper_tester.yaml"
     doc = yaml.safe_load(src.read_text(encoding="utf-8"))
     doc["/**"]["ros__parameters"]["estimator"] = est
     p = tmp_path / "shared.yaml"
@@ -91,17 +91,11 @@ def _shared_file_with_estimator_section(tmp_path: Path, est: dict) -> Path:
 
 
 def test_estimator_section_in_the_shared_file(tmp_path: Path) -> None:
-    """One file for the plant and the estimator (the `estimate` CLI reads it with load_config)."""
+    """One file for the cell configuration and the estimator (the `estimate` CLI reads it with load_config)."""
     p = _shared_file_with_estimator_section(tmp_path, {"q_load_nm2_s": 2000.0, "sensor_timeout_s": 0.2})
     c = load_config(p)
     assert c.q_load_nm2_s == 2000.0 and c.sensor_timeout_s == 0.2
-    assert c.roller_radius_m == 0.12  # the shared tester keys still apply
-    try:
-        from rbt_sim_plant.core.params import load_params, params_from_dict
-    except ImportError:
-        return
-    tree = yaml.safe_load(p.read_text(encoding="utf-8"))["/**"]["ros__parameters"]
-    assert params_from_dict(tree) == load_params(p)  # the plant ignores the estimator's section
+    assert c.roller_radius_m == 0.12  # the shared cell keys still apply
 
 
 def test_unknown_estimator_key_is_rejected(tmp_path: Path) -> None:
