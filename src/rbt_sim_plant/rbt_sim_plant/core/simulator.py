@@ -57,7 +57,7 @@ from rbt_sim_plant.core.params import PlantParams
 from rbt_sim_plant.core.scenario import BrakeProfile, Scenario
 from rbt_sim_plant.core.sensors import Encoder, LoadCell
 
-__all__ = ["PlantSimulator", "SampleBlock", "SimResult", "concat_blocks", "simulate"]
+__all__ = ["SIGNAL_FIELDS", "PlantSimulator", "SampleBlock", "SampledSignals", "SimResult", "concat_blocks", "simulate"]
 
 F64 = npt.NDArray[np.float64]
 I64 = npt.NDArray[np.int64]
@@ -74,39 +74,8 @@ BATCH_CHUNK_SAMPLES = 10_000
 
 
 @dataclass(frozen=True)
-class SampleBlock:
-    """Consecutive DAQ samples: measurements and truth (field meanings as in SimResult)."""
-
-    first_index: int
-    t_s: F64
-    roller_count: I64
-    roller_omega_meas_rad_s: F64
-    idler_count: I64
-    idler_omega_meas_rad_s: F64
-    load_cell_force_meas_n: F64
-    wheel_present_meas: B8
-    roller_omega_rad_s: F64
-    roller_alpha_rad_s2: F64
-    wheel_omega_rad_s: F64
-    idler_omega_rad_s: F64
-    slip: F64
-    friction_force_n: F64
-    brake_torque_nm: F64
-    load_cell_force_n: F64
-    motor_torque_nm: F64
-    wheel_present: B8
-    motor_enabled: B8
-
-    def __len__(self) -> int:
-        return int(self.t_s.shape[0])
-
-
-_ARRAY_FIELDS = tuple(f.name for f in fields(SampleBlock) if f.name != "first_index")
-
-
-@dataclass(frozen=True)
-class SimResult:
-    """A whole run on the DAQ grid (sign conventions of rbt_msgs/msg/PlantTruth).
+class SampledSignals:
+    """The signals of consecutive DAQ samples (sign conventions of rbt_msgs/msg/PlantTruth).
 
     Measurements: ``roller_count``/``idler_count`` cumulative encoder counts, ``*_omega_meas_rad_s``
     speeds from count differences, ``load_cell_force_meas_n`` the ADC reading,
@@ -115,7 +84,7 @@ class SimResult:
     ``slip`` (0 without a wheel), ``friction_force_n`` (Fx on both rollers, positive braking),
     ``brake_torque_nm`` (applied by the brake; while the wheel is locked the brake holds with up
     to this torque), ``load_cell_force_n`` (Eq. 38), ``motor_torque_nm`` (electromagnetic, motor
-    shaft), ``wheel_present``, ``motor_enabled``.
+    shaft), ``wheel_present``, ``motor_enabled``. ``t_s`` is the time from the scenario start.
     """
 
     t_s: F64
@@ -136,6 +105,25 @@ class SimResult:
     motor_torque_nm: F64
     wheel_present: B8
     motor_enabled: B8
+
+
+SIGNAL_FIELDS = tuple(f.name for f in fields(SampledSignals))
+
+
+@dataclass(frozen=True)
+class SampleBlock(SampledSignals):
+    """Consecutive DAQ samples of a run (what one ``advance`` produces)."""
+
+    first_index: int  # sample index of the first sample from the scenario start
+
+    def __len__(self) -> int:
+        return int(self.t_s.shape[0])
+
+
+@dataclass(frozen=True)
+class SimResult(SampledSignals):
+    """A whole run on the DAQ grid: the signals of all its samples and the run's constants."""
+
     sample_period_s: float
     wheel_load_n: float
     normal_force_n: float
@@ -147,7 +135,7 @@ class SimResult:
 
 def concat_blocks(blocks: list[SampleBlock], params: PlantParams) -> SimResult:
     arrays: dict[str, Any] = {}
-    for name in _ARRAY_FIELDS:
+    for name in SIGNAL_FIELDS:
         parts = [getattr(b, name) for b in blocks]
         arrays[name] = np.concatenate(parts) if parts else np.zeros(0)
     c = params.cell
