@@ -326,7 +326,9 @@ def _graph_run(source: str, seconds: float, tmp: Path) -> dict[str, Any]:
             cpu_idle0, t_idle0 = _cpu_s(node.pid), time.monotonic()
             if source == "live":
                 src = start_node("rbt_sim_plant", "sim_plant", log_dir=logs, namespace=ns,
-                                 parameters={"duration_s": 0.0})
+                                 params_file=ROOT / "src/rbt_common/config/cells/paper_tester.yaml",
+                                 parameters={"duration_s": 0.0, "plant_file": str(
+                                     ROOT / "src/rbt_sim_plant/config/plant/paper_plant.yaml")})
             else:
                 bag = tmp / "replay_bag"
                 if not bag.exists():

@@ -21,7 +21,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-for sub in ("src/rbt_sim_plant", "src/rbt_bag"):
+for sub in ("src/rbt_sim_plant", "src/rbt_bag", "src/rbt_common"):
     if str(ROOT / sub) not in sys.path:
         sys.path.insert(0, str(ROOT / sub))
 
@@ -38,12 +38,11 @@ def _median_x(fn, duration_s: float) -> float:  # type: ignore[no-untyped-def]
 
 
 def run() -> list[dict[str, object]]:
-    from rbt_sim_plant.core.params import load_params
+    from rbt_sim_plant.core.params import load_params, shipped_cell_file, shipped_plant_file
     from rbt_sim_plant.core.scenario import load_scenario
     from rbt_sim_plant.core.simulator import simulate
-    from rbt_sim_plant.offline.simulate_cli import default_params_file
 
-    params = load_params(default_params_file())
+    params = load_params(shipped_cell_file(), shipped_plant_file())
     sc = load_scenario("paper_100")
     rows: list[dict[str, object]] = []
     simulate(params, sc, 0)  # warm-up (imports, tire table)
@@ -76,7 +75,7 @@ def _cli_rows(tmp: Path, duration_s: float) -> list[dict[str, object]]:
             "t2 = time.perf_counter(); print(rc, t1 - t0, t2 - t1)")
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join([str(ROOT / "src/rbt_sim_plant"), str(ROOT / "src/rbt_bag"),
-                                         env.get("PYTHONPATH", "")])
+                                         str(ROOT / "src/rbt_common"), env.get("PYTHONPATH", "")])
     imports, calls = [], []
     for i in range(RUNS):
         out = subprocess.run([sys.executable, "-c", code, str(tmp / f"cold{i}")], env=env, check=True,
@@ -115,7 +114,9 @@ def _live_node_rows(seconds: float = 4.0) -> list[dict[str, object]]:
         probe.node.create_subscription(PlantTruth, f"{ns}/sim/truth",
                                        lambda m: recv.append((int(m.first_index), time.monotonic())), 1000)
         plant = start_node("rbt_sim_plant", "sim_plant", log_dir=logs, namespace=ns,
-                           parameters={"duration_s": 0.0, "use_scenario_brake": False})
+                           params_file=ROOT / "src/rbt_common/config/cells/paper_tester.yaml",
+                           parameters={"plant_file": str(ROOT / "src/rbt_sim_plant/config/plant/paper_plant.yaml"),
+                                       "duration_s": 0.0, "use_scenario_brake": False})
         with running(plant):
             probe.wait_for(lambda: len(recv) >= 1, 30.0, "first sim/truth block")
             n = int(seconds * 100)
