@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from rbt_common.stamps import s_to_ns, to_sec_nanosec
 
 from rbt_sim_plant.core.params import PlantParams
 from rbt_sim_plant.core.simulator import SampleBlock
@@ -39,7 +40,8 @@ SENSOR_QOS_DEPTH = 100
 
 
 def stamp(ns: int) -> dict[str, int]:
-    return {"sec": ns // 1_000_000_000, "nanosec": ns % 1_000_000_000}
+    sec, nanosec = to_sec_nanosec(ns)
+    return {"sec": sec, "nanosec": nanosec}
 
 
 def header(ns: int, frame_id: str) -> dict[str, Any]:
@@ -59,7 +61,7 @@ class SwitchState:
         vals = block.wheel_present_meas.tolist()
         ts = block.t_s.tolist()
         for t, v in zip(ts, vals, strict=True):
-            ns = time_offset_ns + round(t * 1e9)
+            ns = time_offset_ns + s_to_ns(t)
             due = self.last_pub_ns is None or ns - self.last_pub_ns >= self.period_ns
             if v != self.last_value or due:
                 out.append((ns, bool(v)))
@@ -73,7 +75,7 @@ def block_messages(block: SampleBlock, params: PlantParams, time_offset_ns: int,
     """(relative topic, stamp_ns, fields) of every message one block produces, in publish order."""
     if len(block) == 0:
         return []
-    ns = time_offset_ns + round(float(block.t_s[0]) * 1e9)
+    ns = time_offset_ns + s_to_ns(float(block.t_s[0]))
     T = params.sample_period_s
     c = params.cell
     out: list[tuple[str, int, dict[str, Any]]] = [

@@ -24,6 +24,8 @@ from pathlib import Path
 from typing import Any
 
 from rbt_common.cell import cell_to_yaml
+from rbt_common.stamps import s_to_ns
+from rbt_tools.stamps import time_msg
 
 from rbt_sim_plant.core.errors import ConfigError, PlantError, SimulationError
 from rbt_sim_plant.core.params import PlantParams, load_params, plant_to_yaml, shipped_cell_file, shipped_plant_file
@@ -72,7 +74,7 @@ class _MsgFactory:
         self.jc = params.inertia_jc_kg_m2
 
     def header(self, ns: int, frame_id: str) -> Any:
-        return self.Header(stamp=self.Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000), frame_id=frame_id)
+        return self.Header(stamp=time_msg(ns, self.Time), frame_id=frame_id)
 
     def block(self, c: SampleBlock, a: int, b: int, ns: int, with_truth: bool) -> list[tuple[str, Any]]:
         """Messages of samples [a, b) of chunk ``c`` (one block) stamped ``ns``, in publish order."""
@@ -155,7 +157,7 @@ def write_bag(params: PlantParams, scenario: Scenario, out: Path, seed: int = 0,
             names[rel] = f"{ns_prefix}/{rel}"
             writer.add_topic(names[rel], msgtype, qos=qos)
         sim = PlantSimulator(params, scenario, seed)
-        switch = SwitchState(period_ns=round(params.sensors.wheel_switch.publish_period_s * 1e9))
+        switch = SwitchState(period_ns=s_to_ns(params.sensors.wheel_switch.publish_period_s))
         fac = _MsgFactory(ts, params)
         serialize = ts.serialize_cdr
         write = writer.write
@@ -167,7 +169,7 @@ def write_bag(params: PlantParams, scenario: Scenario, out: Path, seed: int = 0,
             n = len(chunk)
             # block stamps exactly as topics.block_messages: offset + round(t of first sample * 1e9)
             starts = list(range(0, n, bs))
-            stamps = [offset + round(t * 1e9) for t in chunk.t_s[::bs].tolist()]
+            stamps = [offset + s_to_ns(t) for t in chunk.t_s[::bs].tolist()]
             events = switch.events(chunk, offset)  # sample by sample: the same as block by block
             ev = 0
             for i, a in enumerate(starts):

@@ -57,7 +57,9 @@ from rbt_common.cell import SECTION as CELL_SECTION
 from rbt_common.cell import CellConfig, cell_from_tree
 from rbt_common.errors import ConfigError
 from rbt_common.fields import FieldSpec
+from rbt_common.stamps import s_to_ns
 from rbt_tools.node_runner import run_node
+from rbt_tools.stamps import set_stamp
 from rcl_interfaces.msg import (
     FloatingPointRange,
     IntegerRange,
@@ -170,7 +172,7 @@ class SimPlantNode(Node):
         c = self._params.cell
         self._faults = SensorFaults((c.load_cell_range_min_n, c.load_cell_range_max_n))
         self._block_s = c.block_size * c.sample_period_s
-        self._switch = SwitchState(period_ns=round(self._params.sensors.wheel_switch.publish_period_s * 1e9))
+        self._switch = SwitchState(period_ns=s_to_ns(self._params.sensors.wheel_switch.publish_period_s))
         self._offset_ns = self.get_clock().now().nanoseconds if self._rtf == 1.0 else 0
         self._t0 = time.monotonic()
         self._blocks = 0
@@ -271,9 +273,8 @@ class SimPlantNode(Node):
                     continue
                 self._pubs[topic].publish(to_msg(topic, fields_))
             if self._clock_pub is not None:
-                t_ns = round(self._sim.time_s * 1e9)
                 clk = Clock()
-                clk.clock.sec, clk.clock.nanosec = t_ns // 1_000_000_000, t_ns % 1_000_000_000
+                set_stamp(clk.clock, s_to_ns(self._sim.time_s))
                 self._clock_pub.publish(clk)
 
     def timing_stats(self) -> dict[str, float]:
