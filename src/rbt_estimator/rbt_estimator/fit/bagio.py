@@ -152,6 +152,11 @@ def read_bag(path: str | Path) -> BagData:
                 d.setdefault("inertia_jc", []).append(np.full(len(msg.slip), float(msg.inertia_jc)))
                 est_grid[ns].append((_stamp_ns(msg.header), len(msg.slip), float(msg.sample_period)))
             elif rel == CALIBRATION:
+                try:  # the whole record (load-cell noise, drive characteristic) when the bag's type has it
+                    st.calibrations.append(convert.calibration_from_msg(msg))
+                    continue
+                except AttributeError:  # an older InertiaCalibration: the fields it has
+                    pass
                 st.calibrations.append(CalibrationRecord(
                     float(msg.inertia_jc), float(msg.inertia_jc_stddev), int(msg.sample_count),
                     float(msg.residual_rms), str(msg.method), bool(msg.valid), str(msg.message),

@@ -169,7 +169,7 @@ def test_tir_is_complete_and_reproduces_the_fit(report: tuple[dict[str, Any], Pa
     assert t["tir"]["file"] and t["tir"]["assumed"] == ["VERTICAL_STIFFNESS", "VERTICAL_DAMPING"]
     f = read_tir_file(out / t["tir"]["file"])
     assert f.use_mode == 1 and f.unloaded_radius_m == pytest.approx(0.365)
-    assert f.params.FNOMIN == pytest.approx(t["normal_force_n"], rel=1e-9)
+    assert pytest.approx(t["normal_force_n"], rel=1e-9) == f.params.FNOMIN
     assert f.kpumin == pytest.approx(-min(t["slip_range"][1], 1.0), rel=1e-6)  # the data's slip range (<= 1)
     s = np.linspace(0.0, 1.0, 501)
     np.testing.assert_allclose(mu(s, f.params, t["normal_force_n"]),

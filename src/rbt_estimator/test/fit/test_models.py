@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from rbt_common.tire import BrushParams, BurckhardtParams, JulienParams, MagicFormulaParams, mu
 from rbt_estimator.fit import models as M  # noqa: N812
 from rbt_estimator.fit.errors import FitError
-from rbt_common.tire import BrushParams, BurckhardtParams, JulienParams, MagicFormulaParams, mu
 
 N = 5350.4  # docs/model.md: N = W / cos(beta/2) for Table 1
 SIGMA = 0.003  # mu noise of the synthetic points (about the corrected estimator's, 5 N load cell)

@@ -26,7 +26,7 @@ S = 1_000_000_000
 T_OFF_S = 3.6
 # TESTING from before the brake onset (2.0 s) to the motor switch-off, as the controller signals it
 STATES = [(0, 2, "", "motor on"), (int(1.5 * S), 3, "", "speed reached"),
-          (int(1.95 * S), STATE_TESTING, "T-25", "start_test tire_modelling"),
+          (int(1.95 * S), STATE_TESTING, "T-25", "test T-25 started (tire-modelling mode)"),
           (int(T_OFF_S * S), 6, "T-25", "stop requested")]
 
 
@@ -41,32 +41,36 @@ def sim_off() -> Any:
     return simulate(params_from_dict(sim_util.param_tree()), scn, 0)
 
 
-def _fit(bag: Path, out: Path, jc: float) -> dict[str, Any]:
-    rc = fit_main([str(bag), "--out", str(out), "--params", str(sim_util.PARAMS), "--workers", "1", "--no-plots",
-                   "--no-progress", "--jc", str(jc), "--models", "julien"])
+def _fit(bag: Path, out: Path, spinup: Path) -> dict[str, Any]:
+    """Calibrated by the spin-up bag (Jc and the drive characteristic: the drive-model filter, whose
+    drive torque steps at a motor switch); the sensor bag records no cell: --cell."""
+    rc = fit_main([str(spinup), str(bag), "--out", str(out), "--cell", str(sim_util.CELL_FILE), "--workers", "1",
+                   "--no-plots", "--no-progress", "--models", "julien"])
     assert rc == 0
     report: dict[str, Any] = json.loads((out / "report.json").read_text())
     return report
 
 
-def test_fit_uses_motor_commands_of_the_bag(sim_off: Any, tmp_path: Path) -> None:
+def test_fit_uses_motor_commands_of_the_bag(sim_off: Any, tmp_path: Path, demo_bags: dict[str, Path]) -> None:
     r = sim_off
     mu_true = r.friction_force_n / r.wheel_load_n
     window = (r.t_s >= 1.95) & (r.t_s <= T_OFF_S)
     true_peak = float(np.max(mu_true[window]))
     assert true_peak == pytest.approx(0.801, abs=0.002)  # docs/model.md E9: mu_p N/W = 0.7 / cos(beta/2)
-    peaks = {}
+    peaks, heads = {}, {}
     for with_cmd in (True, False):
         bag = tmp_path / f"bag_{with_cmd}"
         write_sensor_bag(r, bag, motor_commands=with_cmd, cell_states=STATES)
         st = read_bag(bag).stations["/rbt"]
         # the initial state (on) and the switch off; None = no motor/command topic
         assert st.motor_commands == (2 if with_cmd else None)
-        report = _fit(bag, tmp_path / f"r_{with_cmd}", float(r.inertia_jc_kg_m2))
+        report = _fit(bag, tmp_path / f"r_{with_cmd}", demo_bags["paper_spinup_no_wheel"])
         (t,) = report["tests"]
+        assert t["mode"] == "tire-modelling" and t["status"] == "complete"
         assert t["id"] == "T-25" and t["window"]["end_reason"] == "stop requested"
         assert t["motor_commands"] == (2 if with_cmd else None)
-        peaks[with_cmd] = t["peak_mu_corrected"]
+        peaks[with_cmd] = t["raw_maximum"]["mu_corrected"]
+        heads[with_cmd] = t["peak_mu_corrected"]
     # with the events: zero-phase mu_corrected error near the switch is <= 0.0063 (docs/estimator.md,
     # paper_25 seed 0, 200 ms before the switch) and ~0.0025 RMS elsewhere, so the window's peak is
     # within 0.01 of the truth's
@@ -74,3 +78,7 @@ def test_fit_uses_motor_commands_of_the_bag(sim_off: Any, tmp_path: Path) -> Non
     # without them the step is smeared into the window's end and over-reads the peak (~0.05 on a
     # session bag); 0.03 = well above the 0.01 bound, so the test detects the missing events
     assert peaks[False] - true_peak > 0.03, (peaks, true_peak)
+    # the headline peak is the fitted one: a smeared last sample does not move it (both within the
+    # 1 % peak target of the fit's acceptance numbers)
+    for with_cmd in (True, False):
+        assert heads[with_cmd] == pytest.approx(true_peak, rel=0.01), (heads, true_peak)

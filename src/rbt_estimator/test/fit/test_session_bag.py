@@ -23,7 +23,7 @@ MU_P, SLIP_PEAK = 0.7, 0.09145  # docs/model.md: Table 1 tire peak and slip at t
 S = 1_000_000_000
 # (stamp, state, test_id, reason): the brake ramp of paper_100 starts at 2.0 s, the wheel locks ~2.6 s
 STATES = [(0, 2, "", "motor on"), (int(1.5 * S), 3, "", "speed reached"),
-          (int(1.95 * S), STATE_TESTING, "T-0042", "start_test tire_modelling"),
+          (int(1.95 * S), STATE_TESTING, "T-0042", "test T-0042 started (tire-modelling mode)"),
           (int(3.6 * S), 6, "T-0042", "stop requested")]
 
 
@@ -61,14 +61,13 @@ def session_bag(demo_bags: dict[str, Path], tmp_path_factory: pytest.TempPathFac
     d = tmp_path_factory.mktemp("session")
     _with_cell_state(demo_bags["paper_100"], d / "with_state", STATES)
     out = d / "session_bag"
-    assert estimate_main([str(d / "with_state"), "--out", str(out), "--params", str(PARAMS),
+    assert estimate_main([str(d / "with_state"), "--out", str(out),
                           "--calibration-bag", str(demo_bags["paper_spinup_no_wheel"])]) == 0
     return out
 
 
 def _fit(bag: Path, out: Path, *extra: str) -> dict[str, Any]:
-    rc = fit_main([str(bag), "--out", str(out), "--params", str(PARAMS), "--workers", "1", "--no-plots",
-                   "--no-progress", *extra])
+    rc = fit_main([str(bag), "--out", str(out), "--workers", "1", "--no-plots", "--no-progress", *extra])
     assert rc == 0
     return json.loads((out / "report.json").read_text())
 
@@ -79,8 +78,8 @@ def test_session_bag_tests_from_cell_state(session_bag: Path, tmp_path: Path, mo
     report = _fit(session_bag, tmp_path / "r", *extra)
     assert [t["id"] for t in report["tests"]] == ["T-0042"]  # CellState.test_id, not a detected id
     t = report["tests"][0]
-    assert t["window"]["source"] == "cell/state"
-    assert t["window"]["end_reason"] == "stop requested"
+    assert t["window"]["source"] == "cell/state" and t["mode"] == "tire-modelling"
+    assert t["window"]["end_reason"] == "stop requested" and t["status"] == "complete"
     # the window is the TESTING interval (1.95-3.6 s after the first sample at 0): the first and
     # last estimator samples inside it, 1 ms grid
     assert t["window"]["start_s"] == pytest.approx(1.95, abs=1.5e-3)
@@ -116,40 +115,42 @@ def test_windows_from_states_pairs_testing_intervals() -> None:
         ("a", 100, 300, "slip cut-off 27.4 %"), ("bag-2", 500, 800, "sensor timeout")]
 
 
-def test_truth_curve_from_the_bags_own_parameters(tmp_path: Path) -> None:
-    """A bag simulated with another tire (mu_p 0.85) and fitted with the shipped file (mu_p 0.7) at
-    hand: the truth comparison uses the bag's rbt.params_yaml, and the report says so."""
-    import dataclasses
+def test_truth_curve_from_the_bags_own_parameters(demo_bags: dict[str, Path], tmp_path: Path) -> None:
+    """A bag simulated with another tire (mu_p 0.85): the truth comparison uses the bag's own
+    rbt.plant_yaml tire, and the report says so (the paper's 0.7 curve would be off by 21 %).
+    Calibrated by the spin-up bag (Jc and the drive characteristic: the drive-model filter)."""
+    from fit_sim import simulate_bag
 
-    from rbt_sim_plant.core.params import load_params
-    from rbt_sim_plant.core.scenario import load_scenario
-    from rbt_sim_plant.offline.simulate_cli import write_bag
-
-    base = load_params(PARAMS)
-    tire = dataclasses.replace(base.tire, curve=dataclasses.replace(base.tire.curve, mu_peak=0.85))
-    write_bag(dataclasses.replace(base, tire=tire), load_scenario("paper_100"), tmp_path / "b85", seed=1)
-    report = _fit(tmp_path / "b85", tmp_path / "r", "--jc", str(JC_TRUE), "--models", "julien")
+    bag = simulate_bag(tmp_path / "b85", "paper_100", plant_overrides={"tire": {"julien": {"mu_peak": 0.85}}})
+    assert fit_main([str(demo_bags["paper_spinup_no_wheel"]), str(bag), "--out", str(tmp_path / "r"), "--workers",
+                     "1", "--no-plots", "--no-progress", "--models", "julien"]) == 0
+    report = json.loads((tmp_path / "r/report.json").read_text())
     t = report["tests"][0]
-    assert t["truth"]["true_curve_source"].startswith("bag metadata rbt.params_yaml")
+    assert t["truth"]["true_curve_source"].startswith("bag metadata rbt.plant_yaml plant.tire")
     e = t["truth"]["fits"]["julien"]
-    assert e["true_peak_mu_tire"] == pytest.approx(0.85, abs=1e-3)  # 1e-4 slip grid: peak value to < 1e-5
-    assert abs(e["peak_rel_error"]) < 0.01  # against the bag's own tire (0.7 would be off by 21 %)
+    assert e["true_peak_mu_tire"] == pytest.approx(0.85, abs=1e-9)  # refined peak of the bag's own curve
+    assert abs(e["peak_rel_error"]) < 0.01
     # the truth's friction force agrees with that curve (the sim's own mu(s)): consistency ~0
     assert t["truth"]["params_consistency_rms"] < 1e-6
 
 
-def test_truth_curve_source_fallbacks(tmp_path: Path) -> None:
-    from rbt_estimator.fit.pipeline import true_tire_for
-    from rbt_common.tire import JulienParams
+def test_no_recorded_plant_no_truth_curve(demo_bags: dict[str, Path], tmp_path: Path) -> None:
+    """sim/truth without a recorded plant model: the forces are compared, the fitted curves are not,
+    and the report says why (never the paper's curve by default)."""
+    from rbt_bag.reader import open_bag
+    from rbt_bag.writer import BagWriter
 
-    text = PARAMS.read_text()
-    tire, src = true_tire_for({}, PARAMS)
-    assert src.startswith(f"params file {PARAMS}") and "holds no plant parameters" in src
-    assert isinstance(tire, JulienParams) and tire.mu_peak == 0.7
-    # a session recorded on the simulator: the recorder's --tester-config text
-    tire, src = true_tire_for({"tester_configuration": text.replace("mu_peak: 0.7 ", "mu_peak: 0.8")}, PARAMS)
-    assert src.startswith("bag metadata tester_configuration") and tire.mu_peak == 0.8  # type: ignore[union-attr]
-    # a real tester's configuration without a tire section: the params file, with the reason
-    no_tire = "/**:\n  ros__parameters:\n    tester: {roller_radius_m: 0.12}\n"
-    _tire, src = true_tire_for({"tester_configuration": no_tire}, PARAMS)
-    assert src.startswith("params file") and "no tire section" in src
+    out = tmp_path / "noplant"
+    with open_bag(demo_bags["paper_100"]) as bag:
+        meta = {k: v for k, v in bag.custom_data.items() if k != "rbt.plant_yaml"}
+        with BagWriter(out, custom_metadata=meta) as w:
+            for name, info in bag.topics().items():
+                w.add_topic(name, info.msgtype, qos=info.offered_qos_profiles or None)
+            for m in bag.messages():
+                pub = getattr(m, "publish_time_ns", None)
+                w.write(m.topic, m.data, m.log_time_ns, m.log_time_ns if pub is None else pub)
+    report = _fit(out, tmp_path / "r", "--jc", str(JC_TRUE), "--models", "julien")
+    tr = report["tests"][0]["truth"]
+    assert tr["true_curve_source"].startswith("no true tire curve") and tr["fits"] == {}
+    assert "no comparison with a true tire curve" in tr["true_curve_note"]
+    assert tr["mu_corrected"]["rms"] is not None  # sim/truth's forces still compared

@@ -63,7 +63,7 @@ def test_missing_cell_key_is_refused_not_defaulted(tmp_path: Path) -> None:
     text = PAPER_CELL.read_text().replace("      beta_rad:", "      # beta_rad:")
     p = tmp_path / "cell.yaml"
     p.write_text(text)
-    with pytest.raises(CellConfigError, match="cell.beta_rad"):
+    with pytest.raises(CellConfigError, match=r"cell\.beta_rad"):
         S.cell_source_from_file(p)
     src, problems = S.cell_from_metadata({"rbt.cell_yaml": text})
     assert src is None and any("beta_rad" in x for x in problems)

@@ -7,10 +7,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from rbt_estimator.fit import verdict as V  # noqa: N812
-from rbt_estimator.fit.errors import RuleSetError, TirFormatError
 from rbt_common.tir import ASSUMED_VERTICAL_DAMPING_N_S_M, TirExtras, parse_tir, read_tir, read_tir_file, write_tir
 from rbt_common.tire import MagicFormulaParams, mu
+from rbt_estimator.fit import verdict as V  # noqa: N812
+from rbt_estimator.fit.errors import RuleSetError, TirFormatError
 
 N = 5350.4
 
