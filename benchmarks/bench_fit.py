@@ -21,11 +21,12 @@ from collections.abc import Callable
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-for sub in ("src/rbt_sim_plant", "src/rbt_bag", "src/rbt_estimator"):
+for sub in ("src/rbt_sim_plant", "src/rbt_bag", "src/rbt_estimator", "src/rbt_common", "src/rbt_tools"):
     if str(ROOT / sub) not in sys.path:
         sys.path.insert(0, str(ROOT / sub))
 
-PARAMS = ROOT / "src/rbt_sim_plant/config/paper_table1.yaml"
+CELL = ROOT / "src/rbt_common/config/cells/paper_tester.yaml"
+PLANT = ROOT / "src/rbt_sim_plant/config/plant/paper_plant.yaml"
 RUNS = 3
 N_BAGS = 20
 JC = 3.825
@@ -56,15 +57,15 @@ def run() -> list[dict[str, object]]:
     rows: list[dict[str, object]] = []
     with tempfile.TemporaryDirectory() as tmp:
         d = Path(tmp)
-        params = load_params(PARAMS)
+        params = load_params(CELL, PLANT)
         scen = load_scenario("paper_100")
         bags = []
         for i in range(N_BAGS):
             write_bag(params, scen, d / f"b{i:02d}", seed=i)
             bags.append(str(d / f"b{i:02d}"))
-        opts = FitOptions(params_file=PARAMS, inertia_jc_kg_m2=JC, calibration_from="bench")
+        opts = FitOptions(inertia_jc_kg_m2=JC, calibration_from="bench")  # the bags record their cell
         runs = process_bag(bags[0], opts)
-        pts = runs[0].points[runs[0].tests[0]["id"]]
+        pts = runs[0].points[runs[0].tests[0]["key"]]
         n_force = runs[0].series.normal_force_n
 
         def fit_one() -> None:
