@@ -28,6 +28,7 @@ YAML (a ROS parameter file; every node and offline tool reads the same file)::
           load_cell_range_min_n: -2500.0
           load_cell_range_max_n: 2500.0
           load_cell_resolution_n: 0.1
+          load_cell_lowpass_cutoff_hz: 0.0
 """
 
 from __future__ import annotations
@@ -68,6 +69,8 @@ class CellConfig:
     load_cell_range_min_n: float = spec("N", "lowest force the load-cell amplifier reports", -1.0e7, 0.0)
     load_cell_range_max_n: float = spec("N", "highest force the load-cell amplifier reports", 0.0, 1.0e7)
     load_cell_resolution_n: float = spec("N", "load-cell ADC step (0 = continuous)", 0.0, 1.0e4)
+    load_cell_lowpass_cutoff_hz: float = spec(
+        "Hz", "first-order low-pass of the load-cell amplifier / DAQ as configured (0 = none)", 0.0, 1.0e5)
 
     def __post_init__(self) -> None:
         validate(self, SECTION + ".")
@@ -97,6 +100,12 @@ class CellConfig:
     @property
     def idler_count_rad(self) -> float:
         return 2.0 * math.pi / self.idler_encoder_counts_per_rev
+
+    @property
+    def load_cell_lowpass_pole(self) -> float:
+        """a of the amplifier's discrete low-pass y_k = a*y_(k-1) + (1-a)*x_k (0: no low-pass)."""
+        f = self.load_cell_lowpass_cutoff_hz
+        return math.exp(-2.0 * math.pi * f / self.sample_rate_hz) if f > 0.0 else 0.0
 
     @property
     def sin_beta(self) -> float:

@@ -18,3 +18,4 @@
       load_cell_range_min_n: -4000.0
       load_cell_range_max_n: 4000.0
       load_cell_resolution_n: 0.2
+      load_cell_lowpass_cutoff_hz: 200.0

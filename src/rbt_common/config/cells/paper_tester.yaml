@@ -18,3 +18,4 @@
       load_cell_range_min_n: -2500.0
       load_cell_range_max_n: 2500.0
       load_cell_resolution_n: 0.1        # ADC step
+      load_cell_lowpass_cutoff_hz: 0.0            # amplifier low-pass (0 = none)

@@ -76,7 +76,9 @@ class EstimatorTuning:
                                    "innovation or a motor event (offline: also before)", 0.0, 10.0, default=0.01)
     tare_min_rest_s: float = spec("s", "standstill needed before a motor switch-on to tare the load cell",
                                   0.0, 60.0, default=0.05)
-    calib_window_s: float = spec("s", "integration window of the Jc fit", 1e-3, 10.0, default=0.15)
+    # 0.3 s: over the hold-out grid (2 motors x 2 testers x 2 sensor sets x 12 seeds) the errors
+    # were within 1.8 sigma and smallest at 0.3 s; 0.15 s gave up to 4 sigma, 0.45 s up to 6 sigma
+    calib_window_s: float = spec("s", "integration window of the Jc fit", 1e-3, 10.0, default=0.3)
     calib_end_fit_half_width_s: float = spec("s", "half width of the local speed fit at window ends", 1e-3, 1.0,
                                              default=0.01)
     calib_min_delta_omega_rad_s: float = spec("rad/s", "minimum speed change of a usable spin-up", 0.0, 1e4,
@@ -113,6 +115,9 @@ class EstimatorConfig(EstimatorTuning):
     drive_damping_nm_s_rad: float = spec(
         "N m s/rad", "drive torque-speed slope at the roller, identified (T_drive = T0 - slope*omega)",
         0.0, 1.0e7, default=0.0)
+    load_cell_lowpass_pole: float = spec(
+        "-", "a of the load-cell amplifier's low-pass y_k = a*y_(k-1) + (1-a)*x_k (cell configuration; 0 = none)",
+        0.0, 0.999999, default=0.0)
     tester_digest: str = ""
 
     def __post_init__(self) -> None:
@@ -171,7 +176,7 @@ def config_from_cell(cell: CellConfig, tuning: EstimatorTuning | None = None, *,
         wheel_load_n=cell.wheel_load_n, beta_rad=cell.beta_rad, load_cell_range_n=cell.load_cell_range_n,
         load_cell_sigma_n=prior if load_cell_sigma_n is None else load_cell_sigma_n,
         drive_inertia_kg_m2=drive_inertia_kg_m2, drive_damping_nm_s_rad=drive_damping_nm_s_rad,
-        tester_digest=cell.digest(), **tv)
+        load_cell_lowpass_pole=cell.load_cell_lowpass_pole, tester_digest=cell.digest(), **tv)
 
 
 def config_from_mapping(tree: Mapping[str, Any], **overrides: Any) -> EstimatorConfig:

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
+from scipy import signal
 
 from rbt_estimator.core.config import EstimatorConfig
 from rbt_estimator.core.errors import IdentificationError
@@ -101,8 +102,14 @@ def identify_jc(samples: InertiaSamples, config: EstimatorConfig) -> tuple[float
     sigma_u = config.load_cell_sigma_n * config.lever_arm_m
     rows: list[tuple[float, float, float, float]] = []
     used = 0
+    a_lp = config.load_cell_lowpass_pole
     for start, stop in _runs(usable):
         theta = samples.angle_rad[start:stop]
+        if a_lp > 0.0 and len(theta):
+            # the load cell reads through the amplifier's low-pass H: L*F = H[Jc*alpha + ...]; H is
+            # linear, so the same H on the angle keeps the balance exact (a 200 Hz amplifier otherwise
+            # biased Jc by +0.6 % on a fast induction-motor spin-up)
+            theta = theta[0] + signal.lfilter([1.0 - a_lp], [1.0, -a_lp], theta - theta[0])
         tq = samples.torque_nm[start:stop]
         m = stop - start
         if m < w + 1:

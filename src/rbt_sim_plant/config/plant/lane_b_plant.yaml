@@ -48,7 +48,6 @@
         load_cell:
           noise_sigma_n: 8.0             # 1 sigma (a 4 kN cell)
           bias_n: 4.0                    # zero offset of the amplifier
-          lowpass_cutoff_hz: 200.0       # amplifier bandwidth
         wheel_switch:
           delay_s: 0.02                  # the switch closes 20 ms after the wheel arrives
           publish_period_s: 0.1

@@ -41,7 +41,6 @@
         load_cell:
           noise_sigma_n: 5.0             # 1 sigma (not in the paper)
           bias_n: 0.0
-          lowpass_cutoff_hz: 0.0         # 0: no sensor low-pass
         wheel_switch:
           delay_s: 0.0
           publish_period_s: 0.1          # live node: state re-published every 0.1 s

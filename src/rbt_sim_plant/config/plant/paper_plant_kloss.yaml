@@ -42,7 +42,6 @@
         load_cell:
           noise_sigma_n: 5.0
           bias_n: 0.0
-          lowpass_cutoff_hz: 0.0
         wheel_switch:
           delay_s: 0.0
           publish_period_s: 0.1

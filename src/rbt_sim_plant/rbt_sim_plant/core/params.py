@@ -35,7 +35,7 @@ Plant-model file (a ROS parameter file; every key required unless marked)::
           sensors:
             roller_encoder: {timing_jitter_s}
             idler_encoder: {timing_jitter_s}
-            load_cell: {noise_sigma_n, bias_n, lowpass_cutoff_hz}
+            load_cell: {noise_sigma_n, bias_n}
             wheel_switch: {delay_s, publish_period_s}
           integrator: {substeps, method: bdf2 | euler, slip_speed_floor_m_s}
 
@@ -256,11 +256,10 @@ class EncoderParams:
 
 @dataclass(frozen=True)
 class LoadCellParams:
-    """What the load cell adds to the true force (its range and ADC step are the cell's)."""
+    """What the load cell adds to the true force (its range, ADC step and low-pass are the cell's)."""
 
     noise_sigma_n: float = spec("N", "1-sigma Gaussian noise", 0.0, 1e4)
     bias_n: float = spec("N", "constant offset", -1e5, 1e5)
-    lowpass_cutoff_hz: float = spec("Hz", "first-order sensor bandwidth (0: none)", 0.0, 1e5)
 
     def __post_init__(self) -> None:
         validate(self, _P + "sensors.load_cell.")
@@ -392,6 +391,7 @@ _LEGACY_CELL_KEYS = {
     "sensors.load_cell.range_min_n": "load_cell_range_min_n",
     "sensors.load_cell.range_max_n": "load_cell_range_max_n",
     "sensors.load_cell.resolution_n": "load_cell_resolution_n",
+    "sensors.load_cell.lowpass_cutoff_hz": "load_cell_lowpass_cutoff_hz",
 }
 _CELL_FIELDS = frozenset(f.name for f in fields(CellConfig))
 #: the one plant key that shares a name with a cell key: the true load against the tester's input

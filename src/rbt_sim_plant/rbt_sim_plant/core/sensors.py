@@ -53,15 +53,16 @@ class Encoder:
 
 
 class LoadCell:
-    """The load cell: range and ADC step of the cell configuration, noise/bias/low-pass of the plant."""
+    """The load cell: range, ADC step and amplifier low-pass of the cell configuration (configured
+    settings), noise and bias of the plant."""
 
     def __init__(self, p: LoadCellParams, range_n: tuple[float, float], resolution_n: float, period_s: float,
-                 rng: np.random.Generator) -> None:
+                 rng: np.random.Generator, lowpass_cutoff_hz: float = 0.0) -> None:
         self._p = p
         self._range_min_n, self._range_max_n = range_n
         self._resolution_n = resolution_n
         self._rng = rng
-        self._alpha = 1.0 - math.exp(-TWO_PI * p.lowpass_cutoff_hz * period_s) if p.lowpass_cutoff_hz > 0 else 1.0
+        self._alpha = 1.0 - math.exp(-TWO_PI * lowpass_cutoff_hz * period_s) if lowpass_cutoff_hz > 0 else 1.0
         self._y: float | None = None
 
     def sample(self, force_n: F64) -> F64:

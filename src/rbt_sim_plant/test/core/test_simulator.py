@@ -376,9 +376,9 @@ def test_sensors(run100: SimResult) -> None:
 
 
 def test_encoder_jitter_and_lowpass() -> None:
-    pj = with_plant(dataclasses.replace(P, cell=P.cell.replace(load_cell_resolution_n=0.0)),
-                    {"sensors": {"roller_encoder": {"timing_jitter_s": 2e-5},
-                                 "load_cell": {"noise_sigma_n": 0.0, "lowpass_cutoff_hz": 20.0}}})
+    pj = with_plant(dataclasses.replace(P, cell=P.cell.replace(load_cell_resolution_n=0.0,
+                                                                load_cell_lowpass_cutoff_hz=20.0)),
+                    {"sensors": {"roller_encoder": {"timing_jitter_s": 2e-5}, "load_cell": {"noise_sigma_n": 0.0}}})
     r = simulate(pj, load_scenario("paper_spinup_no_wheel"), 1)
     assert np.all(np.isfinite(r.roller_omega_meas_rad_s))
     # first-order low-pass at 20 Hz lags the truth by ~1/(2 pi 20) = 8 ms: while the spin-up force
