@@ -154,3 +154,18 @@ def test_no_recorded_plant_no_truth_curve(demo_bags: dict[str, Path], tmp_path: 
     assert tr["true_curve_source"].startswith("no true tire curve") and tr["fits"] == {}
     assert "no comparison with a true tire curve" in tr["true_curve_note"]
     assert tr["mu_corrected"]["rms"] is not None  # sim/truth's forces still compared
+
+
+def test_repeated_test_ids_get_one_verdict_each(demo_bags: dict[str, Path], tmp_path: Path) -> None:
+    """Two TESTING intervals of paper_100 with the same CellState.test_id: two tests, two unique keys,
+    two verdicts (a verdict keyed by the id alone would lose one)."""
+    states = [(int(1.95 * S), STATE_TESTING, "T-1", "test T-1 started (inspection mode)"),
+              (int(2.2 * S), 6, "T-1", "stop requested"),
+              (int(2.25 * S), STATE_TESTING, "T-1", "test T-1 started (inspection mode)"),
+              (int(3.6 * S), 6, "T-1", "stop requested")]
+    _with_cell_state(demo_bags["paper_100"], tmp_path / "b", states)
+    report = _fit(tmp_path / "b", tmp_path / "r", "--jc", str(JC_TRUE), "--models", "julien")
+    assert [t["id"] for t in report["tests"]] == ["T-1", "T-1"]
+    keys = [t["key"] for t in report["tests"]]
+    assert len(set(keys)) == 2 and set(report["verdicts"]["efficiency"]) == set(keys)
+    assert all(t["verdict"]["test"] == t["key"] for t in report["tests"])
