@@ -36,7 +36,8 @@ from typing import Any
 
 from rbt_common.errors import BlockError
 from rbt_tools.node_runner import run_node
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rbt_tools.params import descriptor
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -155,13 +156,7 @@ class DriverNode(Node):
 
     @staticmethod
     def _descriptor(name: str) -> ParameterDescriptor:
-        spec = FIELD_SPECS[name]
-        d = ParameterDescriptor(description=f"[{spec.unit}] {spec.description}", read_only=True)
-        if spec.integer:
-            d.integer_range = [IntegerRange(from_value=int(spec.low), to_value=int(spec.high), step=1)]
-        else:
-            d.floating_point_range = [FloatingPointRange(from_value=float(spec.low), to_value=float(spec.high))]
-        return d
+        return descriptor(FIELD_SPECS[name], read_only=True)
 
     # ------------------------------------------------------------------ event loop
     def _now(self) -> int:

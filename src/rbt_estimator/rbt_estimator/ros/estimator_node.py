@@ -38,7 +38,8 @@ from rbt_common.errors import BlockError
 from rbt_common.errors import ConfigError as CellConfigError
 from rbt_common.fields import FieldSpec
 from rbt_tools.node_runner import run_node
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rbt_tools.params import descriptor
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -159,11 +160,7 @@ class EstimatorNode(Node):
 
     @staticmethod
     def _descriptor(spec: FieldSpec) -> ParameterDescriptor:
-        if spec.integer:
-            return ParameterDescriptor(description=f"[{spec.unit}] {spec.description}", integer_range=[
-                IntegerRange(from_value=int(spec.low), to_value=int(spec.high), step=1)])
-        return ParameterDescriptor(description=f"[{spec.unit}] {spec.description}", floating_point_range=[
-            FloatingPointRange(from_value=float(spec.low), to_value=float(spec.high))])
+        return descriptor(spec)
 
     # ------------------------------------------------------------------ callbacks
     def _feed(self, block: Any) -> None:

@@ -59,10 +59,10 @@ from rbt_common.errors import ConfigError
 from rbt_common.fields import FieldSpec
 from rbt_common.stamps import s_to_ns
 from rbt_tools.node_runner import run_node
+from rbt_tools.params import descriptor
 from rbt_tools.stamps import set_stamp
 from rcl_interfaces.msg import (
     FloatingPointRange,
-    IntegerRange,
     ParameterDescriptor,
     SetParametersResult,
 )
@@ -92,12 +92,7 @@ BRAKE_SCENARIO = "brake_scenario"
 
 
 def _cell_descriptor(s: FieldSpec) -> ParameterDescriptor:
-    d = ParameterDescriptor(description=f"[{s.unit}] {s.description} (cell configuration)", read_only=True)
-    if s.integer:
-        d.integer_range = [IntegerRange(from_value=int(s.low), to_value=int(s.high), step=1)]
-    else:
-        d.floating_point_range = [FloatingPointRange(from_value=float(s.low), to_value=float(s.high))]
-    return d
+    return descriptor(s, read_only=True, note="(cell configuration)")
 
 
 def declare_cell(node: Node) -> CellConfig:
