@@ -244,6 +244,7 @@ def _node_path_rows(cfg: Any, live: list[Any], n: int) -> list[dict[str, object]
     except ImportError:
         return [{"name": "node message path", "value": "", "unit": "", "note": "needs the ROS environment"}]
     from builtin_interfaces.msg import Time
+    from rbt_tools.stamps import set_stamp
     from std_msgs.msg import Header
 
     classes = {"BrakeEstimate": BrakeEstimate, "Header": Header, "Time": Time,
@@ -253,7 +254,7 @@ def _node_path_rows(cfg: Any, live: list[Any], n: int) -> list[dict[str, object]
         if hasattr(blk, "sensor"):
             m = SpeedSamples()
             m.first_index, m.sample_period = blk.first_index, blk.sample_period_s
-            m.header.stamp.sec, m.header.stamp.nanosec = blk.stamp_ns // 10**9, blk.stamp_ns % 10**9
+            set_stamp(m.header.stamp, blk.stamp_ns)
             m.angular_velocity = estimator_node._float_array(blk.omega_rad_s)
             m.count = blk.count.tolist()
             m.counts_per_revolution = blk.counts_per_rev
@@ -261,7 +262,7 @@ def _node_path_rows(cfg: Any, live: list[Any], n: int) -> list[dict[str, object]
         else:
             f = ForceSamples()
             f.first_index, f.sample_period = blk.first_index, blk.sample_period_s
-            f.header.stamp.sec, f.header.stamp.nanosec = blk.stamp_ns // 10**9, blk.stamp_ns % 10**9
+            set_stamp(f.header.stamp, blk.stamp_ns)
             f.force = estimator_node._float_array(blk.force_n)
             msgs.append(("force", f))
 

@@ -41,6 +41,7 @@ import yaml
 from rbt_bag.errors import BagError
 from rbt_bag.recording import QosChoice, Recording, TopicSelection, choose_qos, incompatible_with
 from rbt_bag.writer import DEFAULT_CHUNK_SIZE_BYTES, BagWriter
+from rbt_common.stamps import to_sec_nanosec
 from rbt_tools.node_runner import run_node
 from rclpy.duration import Duration
 from rclpy.event_handler import SubscriptionEventCallbacks
@@ -58,8 +59,8 @@ def qos_to_dict(profile: QoSProfile) -> dict[str, Any]:
     """rclpy QoSProfile -> rbt_bag profile dict (rosbag2 v8 integers)."""
 
     def dur(d: Duration) -> dict[str, int]:
-        ns = int(d.nanoseconds)
-        return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
+        sec, nsec = to_sec_nanosec(int(d.nanoseconds))
+        return {"sec": sec, "nsec": nsec}
 
     return {
         "history": int(profile.history.value), "depth": int(profile.depth),

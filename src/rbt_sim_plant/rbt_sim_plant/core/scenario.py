@@ -66,6 +66,11 @@ __all__ = [
 
 @dataclass(frozen=True)
 class MotorEvent:
+    """A scripted motor switch of the scenario at ``t_s`` [s] from the scenario start.
+
+    A plant input in scenario time, not the estimator's ``rbt_common.blocks.MotorEvent`` (a clock
+    stamp [ns] of a motor command): the live plant takes motor/command messages instead."""
+
     t_s: float
     enabled: bool
 
