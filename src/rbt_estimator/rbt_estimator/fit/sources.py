@@ -128,7 +128,8 @@ def resolve_cell(custom: Mapping[str, str], given: CellSource | None, bag: str) 
         return given, notes
     if recorded is None:
         why = "; ".join(problems) if problems else "no metadata key " + " or ".join(k for k, _ in BAG_CELL_KEYS)
-        raise CellConfigError(f"{bag}: the bag records no cell configuration ({why}); pass --cell FILE "
+        what = "records no usable cell configuration" if problems else "records no cell configuration"
+        raise CellConfigError(f"{bag}: the bag {what} ({why}); pass --cell FILE "
                               "(a parameter file with a cell: section, e.g. the cell's own configuration); "
                               "nothing falls back to the paper's tester")
     return recorded, notes + problems
