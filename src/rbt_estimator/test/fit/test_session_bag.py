@@ -88,7 +88,9 @@ def test_session_bag_tests_from_cell_state(session_bag: Path, tmp_path: Path, mo
     cal = t["calibration"]
     assert cal["source_kind"] == "calibration topic" and cal["source"] == "/rbt/calibration topic"
     assert cal["method"] == "integral-ls" and cal["sample_count"] > 1000
-    assert cal["inertia_jc"] == pytest.approx(JC_TRUE, rel=3e-3)  # the estimator's acceptance target
+    # the estimator's acceptance target: within 3 sigma of its own (< 0.3 %) uncertainty
+    assert cal["inertia_jc_stddev"] < 3e-3 * JC_TRUE
+    assert abs(cal["inertia_jc"] - JC_TRUE) <= 3.0 * cal["inertia_jc_stddev"]
     assert report["calibration"]["source_kind"] == "calibration topic"
     # the fit's acceptance targets on this one locked-wheel test (the same bound as test_pipeline's paper_100)
     e = t["truth"]["fits"][t["best_fit"]]

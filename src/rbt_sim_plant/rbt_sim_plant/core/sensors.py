@@ -57,7 +57,7 @@ class LoadCell:
     settings), noise and bias of the plant."""
 
     def __init__(self, p: LoadCellParams, range_n: tuple[float, float], resolution_n: float, period_s: float,
-                 rng: np.random.Generator, lowpass_cutoff_hz: float = 0.0) -> None:
+                 rng: np.random.Generator, *, lowpass_cutoff_hz: float = 0.0) -> None:
         self._p = p
         self._range_min_n, self._range_max_n = range_n
         self._resolution_n = resolution_n

@@ -252,7 +252,7 @@ class PlantSimulator:
         self._enc_r = Encoder(c.roller_encoder_counts_per_rev, se.roller_encoder, self._T, r_roll)
         self._enc_i = Encoder(c.idler_encoder_counts_per_rev, se.idler_encoder, self._T, r_idl)
         self._lc = LoadCell(se.load_cell, (c.load_cell_range_min_n, c.load_cell_range_max_n),
-                            c.load_cell_resolution_n, self._T, r_lc, c.load_cell_lowpass_cutoff_hz)
+                            c.load_cell_resolution_n, self._T, r_lc, lowpass_cutoff_hz=c.load_cell_lowpass_cutoff_hz)
         self._switch_delay = se.wheel_switch.delay_s
         # state
         self._k = 0  # index of the next sample to record
