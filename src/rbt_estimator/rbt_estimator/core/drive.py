@@ -41,14 +41,7 @@ import numpy as np
 import numpy.typing as npt
 
 from rbt_estimator.core.errors import IdentificationError
-from rbt_estimator.core.types import (
-    STATUS_GAP,
-    STATUS_INVALID_INPUT,
-    STATUS_SATURATED,
-    STATUS_SENSOR_TIMEOUT,
-    STATUS_STREAM_MISSING,
-    EstimateBlock,
-)
+from rbt_estimator.core.types import STATUS_NOT_MEASURED, STATUS_SATURATED, EstimateBlock
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -71,7 +64,7 @@ MIN_STEADY_SAMPLES = 20
 MIN_BRAKING_SAMPLES = 100
 #: J_d is accepted when its relative 1-sigma uncertainty is below this
 MAX_RELATIVE_SIGMA = 0.05
-_BAD = STATUS_INVALID_INPUT | STATUS_GAP | STATUS_STREAM_MISSING | STATUS_SENSOR_TIMEOUT | STATUS_SATURATED
+_BAD = STATUS_NOT_MEASURED | STATUS_SATURATED
 
 
 @dataclass(frozen=True)

@@ -12,14 +12,7 @@ from rbt_common.stamps import NS_PER_S, sample_stamps_ns
 from rbt_estimator.core.config import EstimatorConfig
 from rbt_estimator.core.errors import InputError
 from rbt_estimator.core.inertia import InertiaSamples
-from rbt_estimator.core.types import (
-    STATUS_GAP,
-    STATUS_INVALID_INPUT,
-    STATUS_SATURATED,
-    STATUS_SENSOR_TIMEOUT,
-    STATUS_STREAM_MISSING,
-    EstimateBlock,
-)
+from rbt_estimator.core.types import STATUS_NOT_MEASURED, STATUS_SATURATED, EstimateBlock
 
 _EMPTY_F = np.zeros(0)
 _EMPTY_U = np.zeros(0, dtype=np.uint32)
@@ -30,7 +23,7 @@ def inertia_samples(blocks: Sequence[EstimateBlock], config: EstimatorConfig) ->
     status = np.concatenate([b.sample_status for b in blocks]) if blocks else _EMPTY_U
     wheel = np.concatenate([b.wheel_present for b in blocks]) if blocks else np.zeros(0, bool)
     sat = (status & STATUS_SATURATED) != 0
-    bad = (status & (STATUS_INVALID_INPUT | STATUS_GAP | STATUS_STREAM_MISSING | STATUS_SENSOR_TIMEOUT)) != 0
+    bad = (status & STATUS_NOT_MEASURED) != 0
     dt = blocks[0].sample_period_s if blocks else 1e-3
     return InertiaSamples(dt, np.concatenate([b.roller_angle_rad for b in blocks]) if blocks else _EMPTY_F,
                           np.concatenate([b.load_torque_nm for b in blocks]) if blocks else _EMPTY_F,

@@ -32,6 +32,7 @@ __all__ = [
     "STATUS_INVALID_INPUT",
     "STATUS_LOW_SPEED",
     "STATUS_NEGATIVE_SPEED",
+    "STATUS_NOT_MEASURED",
     "STATUS_NOT_CALIBRATED",
     "STATUS_OK",
     "STATUS_OUT_OF_ORDER",
@@ -67,6 +68,9 @@ STATUS_NEGATIVE_SPEED = 256
 STATUS_WARMUP = 512
 STATUS_STREAM_MISSING = 1024
 STATUS_TRANSIENT = 2048  # the model is wrong for a moment (large innovation, motor event): core/tare.py
+
+#: flags of a sample whose inputs were not measured as such (identification skips it)
+STATUS_NOT_MEASURED = STATUS_INVALID_INPUT | STATUS_GAP | STATUS_STREAM_MISSING | STATUS_SENSOR_TIMEOUT
 
 
 @dataclass(frozen=True)
