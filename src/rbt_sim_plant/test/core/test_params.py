@@ -178,6 +178,7 @@ def test_missing_key_refused_by_name(dotted: str) -> None:
         ("sensors.roller_encoder.counts_per_rev", 4096, "roller_encoder_counts_per_rev"),
         ("sensors.load_cell.range_max_n", 2500.0, "load_cell_range_max_n"),
         ("sensors.load_cell.resolution_n", 0.1, "load_cell_resolution_n"),
+        ("sensors.load_cell.lowpass_cutoff_hz", 0.0, "load_cell_lowpass_cutoff_hz"),
         ("vehicle.lever_arm_m", 0.5, "lever_arm_m"),
         ("wheel_load_n", 4675.0, "wheel_load_n"),  # at the top of plant: the cell's key, not vehicle.*
     ],
