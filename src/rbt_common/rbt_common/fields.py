@@ -28,6 +28,7 @@ YAML_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 
 __all__ = [
     "FieldSpec",
+    "check",
     "get_dotted",
     "read_yaml_tree",
     "section_values",
@@ -72,6 +73,16 @@ def spec_of(cls: type[Any], name: str) -> FieldSpec | None:
     raise KeyError(name)
 
 
+def check(key: str, value: object, s: FieldSpec) -> None:
+    """Raise ParameterError naming ``key`` unless ``value`` satisfies ``s`` (a bool is not a number)."""
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(float(value)):
+        raise ParameterError(key, value, s.allowed())
+    if s.integer and float(value) != int(value):
+        raise ParameterError(key, value, s.allowed())
+    if not s.low <= float(value) <= s.high:
+        raise ParameterError(key, value, s.allowed())
+
+
 def validate(obj: Any, prefix: str = "") -> None:
     """Check every field of dataclass ``obj``: numbers against their spec, bools are bools.
 
@@ -86,12 +97,7 @@ def validate(obj: Any, prefix: str = "") -> None:
             if isinstance(f.default, bool) and not isinstance(value, bool):
                 raise ParameterError(key, value, "must be true or false")
             continue
-        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(float(value)):
-            raise ParameterError(key, value, s.allowed())
-        if s.integer and float(value) != int(value):
-            raise ParameterError(key, value, s.allowed())
-        if not s.low <= float(value) <= s.high:
-            raise ParameterError(key, value, s.allowed())
+        check(key, value, s)
 
 
 def unwrap(tree: Mapping[str, Any]) -> Mapping[str, Any]:

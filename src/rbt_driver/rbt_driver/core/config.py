@@ -13,7 +13,9 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
-import yaml
+from rbt_common.errors import ConfigError as CommonConfigError
+from rbt_common.errors import ParameterError
+from rbt_common.fields import FieldSpec, check, get_dotted, read_yaml_tree, unwrap
 
 from rbt_driver.core.errors import ConfigError
 
@@ -24,17 +26,6 @@ GUIDELINE_SLIP_CUTOFF_MIN = 0.24
 GUIDELINE_SLIP_CUTOFF_MAX = 0.30
 #: German guideline: minimum roller surface speed under load for M1/N1 (2 km/h for other classes).
 GUIDELINE_MIN_SPEED_M1_N1_M_S = 4.0 * KMH
-
-
-@dataclass(frozen=True)
-class FieldSpec:
-    """Unit, description and allowed closed range of one numeric config field (ROS descriptors)."""
-
-    unit: str
-    description: str
-    low: float
-    high: float
-    integer: bool = False
 
 
 FIELD_SPECS: dict[str, FieldSpec] = {
@@ -123,15 +114,10 @@ class DriverConfig:
                 if not isinstance(value, bool):
                     raise ConfigError(f"{f.name} = {value!r}: must be true or false")
                 continue
-            spec = FIELD_SPECS[f.name]
-            if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(float(value)):
-                raise ConfigError(f"{f.name} = {value!r} is not a finite number "
-                                  f"(allowed [{spec.low:g}, {spec.high:g}] {spec.unit})")
-            if spec.integer and float(value) != int(value):
-                raise ConfigError(f"{f.name} = {value!r} must be an integer in [{spec.low:g}, {spec.high:g}]")
-            if not spec.low <= float(value) <= spec.high:
-                raise ConfigError(f"{f.name} = {value!r} is outside the allowed range "
-                                  f"[{spec.low:g}, {spec.high:g}] {spec.unit}")
+            try:
+                check(f.name, value, FIELD_SPECS[f.name])
+            except ParameterError as exc:
+                raise ConfigError(str(exc)) from exc
         if self.slip_cutoff_min > self.slip_cutoff_max:
             raise ConfigError(f"slip_cutoff_min = {self.slip_cutoff_min!r} > slip_cutoff_max = "
                               f"{self.slip_cutoff_max!r}: the allowed cut-off range is empty")
@@ -162,24 +148,6 @@ class DriverConfig:
 _TESTER_KEYS = {"cell.roller_radius_m": "roller_radius_m", "cell.beta_rad": "beta_rad"}
 
 
-def _get(tree: Mapping[str, Any], dotted: str) -> Any:
-    node: Any = tree
-    for part in dotted.split("."):
-        if not isinstance(node, Mapping) or part not in node:
-            return None
-        node = node[part]
-    return node
-
-
-def _unwrap(params: Mapping[str, Any]) -> Mapping[str, Any]:
-    tree: Mapping[str, Any] = params
-    for wrapper in ("/**", "ros__parameters"):
-        inner = tree.get(wrapper) if isinstance(tree, Mapping) else None
-        if isinstance(inner, Mapping):
-            tree = inner
-    return tree
-
-
 def config_from_mapping(*trees: Mapping[str, Any], **overrides: Any) -> DriverConfig:
     """Build the config from parameter trees (``/**: ros__parameters:`` wrapped or not), later wins.
 
@@ -190,12 +158,12 @@ def config_from_mapping(*trees: Mapping[str, Any], **overrides: Any) -> DriverCo
     names = {f.name for f in fields(DriverConfig)}
     values: dict[str, Any] = {}
     for raw in trees:
-        tree = _unwrap(raw)
+        tree = unwrap(raw)
         for key, name in _TESTER_KEYS.items():
-            v = _get(tree, key)
+            v = get_dotted(tree, key)
             if v is not None:
                 values[name] = float(v)
-        drv = _get(tree, "driver")
+        drv = get_dotted(tree, "driver")
         if drv is None:
             continue
         if not isinstance(drv, Mapping):
@@ -210,14 +178,8 @@ def config_from_mapping(*trees: Mapping[str, Any], **overrides: Any) -> DriverCo
 
 def load_config(*paths: str | Path, **overrides: Any) -> DriverConfig:
     """Read parameter YAML files (e.g. the plant's paper_table1.yaml and driver.yaml), later wins."""
-    trees: list[Mapping[str, Any]] = []
-    for path in paths:
-        try:
-            text = Path(path).read_text(encoding="utf-8")
-        except OSError as exc:
-            raise ConfigError(f"cannot read parameter file {path}: {exc}") from exc
-        data = yaml.safe_load(text)
-        if not isinstance(data, Mapping):
-            raise ConfigError(f"parameter file {path} does not hold a mapping")
-        trees.append(data)
+    try:
+        trees = [read_yaml_tree(p) for p in paths]
+    except CommonConfigError as exc:
+        raise ConfigError(str(exc)) from exc
     return config_from_mapping(*trees, **overrides)

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+from rbt_common.errors import ConfigError as CommonConfigError
+
 
 class DriverError(Exception):
     """Base class of all driver-core errors."""
 
 
-class ConfigError(DriverError, ValueError):
+class ConfigError(DriverError, CommonConfigError):
     """An invalid configuration value (the message names the field, the value and the range)."""
 
 

@@ -17,7 +17,7 @@ Services (node-private, i.e. ``/rbt/driver/...``):
 * ``~/stop`` (Trigger), ``~/emergency_stop`` (Trigger), ``~/reset`` (Trigger, leaves FAULT or
   EMERGENCY_STOP once the cause is gone).
 
-Parameters: ``tester.roller_radius_m``, ``tester.beta_rad`` (shared with the plant file) and
+Parameters: ``cell.roller_radius_m``, ``cell.beta_rad`` (of the cell configuration; required) and
 ``driver.<field>`` for every DriverConfig field (units and ranges in the descriptors);
 ``watchdog_rate_hz`` (200: sensor-timeout detection granularity); ``results_dir`` ('' = none:
 else one JSON record per test). All decisions are in ``rbt_driver.core.machine``; each callback
@@ -40,6 +40,7 @@ from rbt_tools.params import descriptor
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rclpy.duration import Duration
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
@@ -87,7 +88,8 @@ ESTOP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=Re
                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
 RESULT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
-SHARED = {"tester.roller_radius_m": "roller_radius_m", "tester.beta_rad": "beta_rad"}
+#: keys of the cell configuration the driver needs (rbt_common CellConfig; required, no default)
+SHARED = {"cell.roller_radius_m": "roller_radius_m", "cell.beta_rad": "beta_rad"}
 
 
 class DriverNode(Node):
@@ -136,10 +138,14 @@ class DriverNode(Node):
     # ------------------------------------------------------------------ parameters
     def _declare_config(self) -> DriverConfig:
         default = DriverConfig()
-        tree: dict[str, Any] = {"tester": {}, "driver": {}}
+        tree: dict[str, Any] = {"cell": {}, "driver": {}}
         for key, name in SHARED.items():
-            tree["tester"][key.split(".")[1]] = self.declare_parameter(
-                key, float(getattr(default, name)), self._descriptor(name)).value
+            desc = self._descriptor(name)
+            desc.read_only = True
+            given = self.declare_parameter(key, Parameter.Type.DOUBLE, desc).value
+            if given is None:
+                raise ConfigError(f"{key}: missing (the cell configuration is required: --params-file <cell file>)")
+            tree["cell"][key.split(".")[1]] = float(given)
         for f in fields(DriverConfig):
             if f.name in SHARED.values():
                 continue

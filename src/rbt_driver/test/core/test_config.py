@@ -41,12 +41,13 @@ def test_a_wider_rule_set_allows_other_cutoffs() -> None:
 
 
 @pytest.mark.parametrize(("field", "value", "match"), [
-    ("sensor_timeout_s", 0.0, r"sensor_timeout_s = 0.0 is outside the allowed range \[0.005, 60\] s"),
-    ("lockup_time_limit_s", math.nan, r"lockup_time_limit_s = nan is not a finite number"),
-    ("slip_confirm_samples", 2.5, r"slip_confirm_samples = 2.5 must be an integer"),
-    ("max_test_duration_s", True, r"max_test_duration_s = True is not a finite number"),
+    # the shared message of rbt_common.fields: key = value: what is allowed
+    ("sensor_timeout_s", 0.0, r"sensor_timeout_s = 0.0: must be a finite number in \[0.005, 60\] s"),
+    ("lockup_time_limit_s", math.nan, r"lockup_time_limit_s = nan: must be a finite number"),
+    ("slip_confirm_samples", 2.5, r"slip_confirm_samples = 2.5: must be an integer in \[1, 1000\]"),
+    ("max_test_duration_s", True, r"max_test_duration_s = True: must be a finite number"),
     ("require_calibration_for_tire_modelling", 1, r"must be true or false"),
-    ("lockup_slip", 0.2, r"lockup_slip = 0.2 is outside"),
+    ("lockup_slip", 0.2, r"lockup_slip = 0.2: must be a finite number in \[0.5, 1\]"),
 ])
 def test_invalid_values(field: str, value: object, match: str) -> None:
     with pytest.raises(ConfigError, match=match):

@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 from rbt_common.errors import BlockError
+from rbt_common.errors import ConfigError as CommonConfigError
 
 
 class EstimatorError(Exception):
     """Base class of all estimator errors."""
 
 
-class ConfigError(EstimatorError, ValueError):
+class ConfigError(EstimatorError, CommonConfigError):
     """A configuration value is outside its allowed range (the message names field, value, range)."""
 
 
