@@ -90,6 +90,17 @@ class DriveInertia:
     samples: int
 
 
+def _inflation(sample_period_s: float) -> float:
+    """Neighbouring samples' errors are correlated (filtered signals are not white): sigmas of the
+    one-parameter fits are inflated by sqrt(samples per CORRELATION_TIME_S) - a conservative sigma."""
+    return math.sqrt(max(1.0, CORRELATION_TIME_S / sample_period_s))
+
+
+def _slope_sigma(resid: FloatArray, x: FloatArray, inflate: float) -> float:
+    """1-sigma of the least-squares slope of y = k*x from its residuals."""
+    return math.sqrt(float(resid @ resid) / max(1, len(x) - 1) / float(x @ x)) * inflate
+
+
 def _concat(blocks: Sequence[EstimateBlock], name: str) -> FloatArray:
     return np.concatenate([np.asarray(getattr(b, name), dtype=np.float64) for b in blocks]) if blocks else \
         np.zeros(0)
@@ -165,11 +176,8 @@ def free_acceleration(blocks: Sequence[EstimateBlock], jc_kg_m2: float, zero_nm:
     y = alpha[sel]
     a1 = float(x @ y / (x @ x))
     resid = y - a1 * x
-    # neighbouring samples' errors are correlated (the filtered speed is not white): inflate by the
-    # number of samples per ~10 ms - a conservative sigma
-    dt = blocks[0].sample_period_s
-    inflate = math.sqrt(max(1.0, 0.01 / dt))
-    a1_sigma = math.sqrt(float(resid @ resid) / max(1, n - 1) / float(x @ x)) * inflate
+    inflate = _inflation(blocks[0].sample_period_s)
+    a1_sigma = _slope_sigma(resid, x, inflate)
     if not (math.isfinite(a1) and a1 > 0.0):
         raise IdentificationError("not_identifiable", f"drive slope {a1:g} 1/s: the drive does not slow with speed")
     omega_sigma = float(np.std(omega[k_steady:k_end])) / math.sqrt(k_end - k_steady) * inflate
@@ -204,9 +212,7 @@ def drive_inertia(blocks: Sequence[EstimateBlock], alpha_rad_s2: FloatArray, jc_
     y = jc_kg_m2 * af[sel] - torque[sel]
     jd = float(x @ y / (x @ x))
     resid = y - jd * x
-    dt = blocks[0].sample_period_s
-    inflate = math.sqrt(max(1.0, 0.01 / dt))
-    sigma = math.sqrt(float(resid @ resid) / max(1, n - 1) / float(x @ x)) * inflate
+    sigma = _slope_sigma(resid, x, _inflation(blocks[0].sample_period_s))
     if not (math.isfinite(jd) and jd > 0.0):
         raise IdentificationError("not_identifiable", f"the braking data give J_d = {jd:g} kg m^2, not physical")
     if sigma > MAX_RELATIVE_SIGMA * jd:
