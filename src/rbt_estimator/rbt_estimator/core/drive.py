@@ -46,6 +46,8 @@ from rbt_estimator.core.types import STATUS_NOT_MEASURED, STATUS_SATURATED, Esti
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
 
+#: time over which the errors of filtered samples are correlated (for honest sigmas)
+CORRELATION_TIME_S = 0.01
 #: fewest rest samples for a load-cell noise estimate (sigma to ~10 % at 1 sigma)
 MIN_REST_SAMPLES = 50
 #: fewest spin-up samples for the free-acceleration line (a stiff induction motor passes its linear
