@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -11,11 +11,14 @@ import numpy as np
 
 def write_sensor_bag(r: Any, path: Path, block: int = 10, presence_every: int = 100,
                      motor_commands: bool = False, *,
-                     cell_states: Sequence[tuple[int, int, str, str]] = ()) -> None:
+                     cell_states: Sequence[tuple[int, int, str, str]] = (),
+                     custom_metadata: Mapping[str, str] | None = None) -> None:
     """motor_commands: also /rbt/motor/command (MotorCommand) at every change of the plant's
     motor_enabled truth, stamped at the first sample with the new state (tests only: the product
     gets the commands from the cell controller). cell_states: (stamp ns, state, test_id, reason)
-    written to /rbt/cell/state (CellState) as the cell controller publishes them."""
+    written to /rbt/cell/state (CellState) as the cell controller publishes them. custom_metadata:
+    the bag's custom data (e.g. sim_util.records(): the rbt.cell_yaml / rbt.plant_yaml records of
+    `simulate --out`; none by default, a bag that records no configuration)."""
     from rbt_bag.qos import qos_profile
     from rbt_bag.types import typestore
     from rbt_bag.writer import BagWriter
@@ -25,7 +28,7 @@ def write_sensor_bag(r: Any, path: Path, block: int = 10, presence_every: int = 
     Time, Header = T["builtin_interfaces/msg/Time"], T["std_msgs/msg/Header"]
     Speed, Force = T["rbt_msgs/msg/SpeedSamples"], T["rbt_msgs/msg/ForceSamples"]
     Pres = T["rbt_msgs/msg/PresenceSwitch"]
-    w = BagWriter(path)
+    w = BagWriter(path, custom_metadata=dict(custom_metadata or {}))
     q = [qos_profile("reliable", "transient_local", "keep_last", 100)]
     for name, typ in (("/rbt/sensors/roller_speed", "rbt_msgs/msg/SpeedSamples"),
                       ("/rbt/sensors/idler_speed", "rbt_msgs/msg/SpeedSamples"),

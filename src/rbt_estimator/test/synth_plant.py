@@ -5,7 +5,14 @@ sample, a soft Julien-like tire curve, the paper motor (Tm - Cm*w), the load cel
 (noisy), and floor-quantised encoder counts. Good enough to exercise the estimator; the accuracy
 targets are checked against the real simulator in test_accuracy_sim.py.
 """
+from pathlib import Path
+
 import numpy as np
+from rbt_common.cell import load_cell
+from rbt_estimator.core.config import EstimatorConfig, config_from_cell
+
+#: this plant's geometry, wheel load and load-cell range are the paper tester's cell configuration
+CELL_FILE = Path(__file__).resolve().parents[3] / "src/rbt_common/config/cells/paper_tester.yaml"
 
 G = 24.67
 JM = 0.01
@@ -25,6 +32,19 @@ MUP = 0.7
 MUS = 0.5
 K = 40953.0
 SLIDE_WIDTH = 0.3  # slip range over which the force falls from the peak to sliding
+
+
+def estimator_config(drive_model: bool = True) -> EstimatorConfig:
+    """The estimator's configuration for this plant: the paper cell, and (drive_model) this plant's
+    drive as a calibration record gives it to the filter (core/calibration.with_calibration): J_d =
+    Jm G^2, slope b = Cm G^2 (the motor law Tm - Cm w_m seen at the roller), load-cell sigma 5 N
+    (what fl_meas adds). The values are set directly so that these tests check the filter alone;
+    identifying them from data is tested in test_calibration.py and test_holdout.py."""
+    cell = load_cell(CELL_FILE)
+    if not drive_model:
+        return config_from_cell(cell, load_cell_sigma_n=5.0)
+    return config_from_cell(cell, drive_inertia_kg_m2=JM * G**2, drive_damping_nm_s_rad=CM * G**2,
+                            load_cell_sigma_n=5.0)
 
 
 def mu_curve(i: float) -> float:

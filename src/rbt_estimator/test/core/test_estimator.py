@@ -13,10 +13,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from rbt_estimator.core import lti
 from rbt_estimator.core import types as rt
-from rbt_estimator.core.config import EstimatorConfig
 from rbt_estimator.core.estimator import Estimator, flush, initial_state, run_batch, smooth, step
 
-CFG = EstimatorConfig()
+CFG = sp.estimator_config()  # the paper cell + the synthetic plant's drive (as a calibration gives it)
 
 
 @pytest.fixture(scope="module")

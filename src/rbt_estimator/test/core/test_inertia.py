@@ -7,13 +7,12 @@ import math
 import numpy as np
 import pytest
 import synth_plant as sp
-from rbt_estimator.core.config import EstimatorConfig
 from rbt_estimator.core.errors import IdentificationError
 from rbt_estimator.core.inertia import InertiaSamples, calibrate, identify_jc
 from rbt_estimator.core.store import load_calibration, save_calibration
 from rbt_estimator.core.types import CalibrationRecord
 
-CFG = EstimatorConfig()
+CFG = sp.estimator_config(drive_model=False)  # the Jc fit uses the raw angle and torque: no filter model
 Q = 2 * math.pi / 4096
 
 
@@ -49,8 +48,11 @@ def test_refuses_with_a_wheel(spinups: list[dict]) -> None:
     assert exc.value.reason == "wheel_present"
 
 
-def test_refuses_steady_speed(spinups: list[dict]) -> None:
-    o = {k: v[1000:] for k, v in spinups[0].items()}  # from 1 s: steady within 0.1 %
+def test_refuses_steady_speed() -> None:
+    # from 1 s (7 time constants J/(Cm G^2) = 0.14 s): steady within 0.1 %; 3 s of it give 10 windows
+    # of calib_window_s, enough for the fit, so the refusal is the missing speed change
+    o = {k: v[1000:] for k, v in sp.simulate("spinup", t_end=4.0, seed=0).items()}
+    assert len(o["t"]) // round(CFG.calib_window_s / 1e-3) >= 5
     with pytest.raises(IdentificationError) as exc:
         identify_jc(_samples(o), CFG)
     assert exc.value.reason in ("too_little_acceleration", "not_identifiable")
