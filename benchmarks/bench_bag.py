@@ -7,7 +7,7 @@
 * ``dds_recording``: the recorder node records 4 topics (roller, idler, load cell, truth) from a
   publisher process at ``FACTOR`` x the cell's nominal rate. Median of REPEATS runs.
 
-The cell's nominal message rate, from the real plant (sim_plant, paper_table1.yaml: 1 kHz sampling,
+The cell's nominal message rate, from the real plant (sim_plant, paper_tester.yaml: 1 kHz sampling,
 10-sample blocks) and the estimator: roller speed, idler speed, load cell (3 x 100 blocks/s) + truth
 (100 blocks/s) + wheel switch (10/s) + estimate (100 blocks/s) = 510 messages/s. FACTOR 5 =
 2550 messages/s, offered here as 4 block topics at 637.5 blocks/s each. Reports messages/s

@@ -14,7 +14,6 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
-        ("share/" + package_name + "/config", glob("config/*.yaml")),
         ("share/" + package_name + "/config/plant", glob("config/plant/*.yaml")),
         ("share/" + package_name + "/scenarios", glob("scenarios/*")),
     ],

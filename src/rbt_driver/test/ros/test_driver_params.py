@@ -31,7 +31,7 @@ def test_shipped_parameters_are_logged(tmp_path: Path, probe: object) -> None:
     from rbt_msgs.msg import CellState, MotorCommand
 
     proc = start_node("rbt_driver", "driver", ["--ros-args", "--params-file",
-                                               str(REPO / "src/rbt_sim_plant/config/paper_table1.yaml"),
+                                               str(REPO / "src/rbt_common/config/cells/paper_tester.yaml"),
                                                "--params-file", str(REPO / "src/rbt_driver/config/driver.yaml")],
                       log_dir=tmp_path, namespace="/rbt_params")
     try:
