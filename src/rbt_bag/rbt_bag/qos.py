@@ -26,6 +26,7 @@ LIVELINESS = {"system_default": 0, "automatic": 1, "manual_by_node": 2, "manual_
 INFINITE_DURATION = {"sec": 9223372036, "nsec": 854775807}
 _ENUMS = {"history": HISTORY, "reliability": RELIABILITY, "durability": DURABILITY, "liveliness": LIVELINESS}
 _DURATIONS = ("deadline", "lifespan", "liveliness_lease_duration")
+_YAML_DUMPER: Any = getattr(yaml, "CSafeDumper", yaml.SafeDumper)  # libyaml's when there
 
 
 def _enum(field: str, value: Any) -> int:
@@ -93,7 +94,7 @@ def dump_offered_qos(profiles: Sequence[Mapping[str, Any]]) -> str:
     """The version-8 ``offered_qos_profiles`` YAML string of a list of profiles ('' for none)."""
     if not profiles:
         return ""
-    text: str = yaml.safe_dump([normalize_qos(p) for p in profiles], default_flow_style=False,
+    text: str = yaml.dump([normalize_qos(p) for p in profiles], Dumper=_YAML_DUMPER, default_flow_style=False,
                                sort_keys=False)
     return text.strip()
 

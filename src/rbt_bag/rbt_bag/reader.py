@@ -21,18 +21,23 @@ from __future__ import annotations
 
 import contextlib
 import heapq
+import itertools
 import os
 import re
 import struct
 import warnings
 import zlib
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
-from typing import Any, NamedTuple
+from typing import IO, Any, NamedTuple
 
+import lz4.frame
+import numpy as np
+import numpy.typing as npt
 import yaml
+import zstandard
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from rosbags.interfaces import Connection, ConnectionExtRosbag2, MessageDefinitionFormat
@@ -40,6 +45,7 @@ from rosbags.rosbag2 import Reader
 from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
+from .cdr import Column, decode_columns
 from .errors import BagFormatError, SchemaError, SchemaWarning, TopicError
 from .qos import dump_offered_qos, normalize_qos
 from .writer import CUSTOM_METADATA_RECORD, METADATA_FILENAME, ROSBAG2_METADATA_RECORD
@@ -79,6 +85,8 @@ class TopicInfo:
 
 
 _SPLIT_INDEX = re.compile(r"_(\d+)\.mcap$")
+#: libyaml's loader when PyYAML has it (metadata with a large custom_data parses 10x faster)
+_YAML_LOADER: Any = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 _MAGIC = b"\x89MCAP0\r\n"
 _FOOTER_BYTES = 1 + 8 + 8 + 8 + 4  # opcode, length, summary start, summary offset start, crc
 #: schema encodings rosbags reads (its MCAP reader refuses a file with any other)
@@ -116,7 +124,7 @@ def _mcap_files(path: Path) -> tuple[list[Path], dict[str, Any] | None, bool]:
     meta_path = path / METADATA_FILENAME
     if meta_path.is_file():
         try:
-            loaded = yaml.safe_load(meta_path.read_text(encoding="utf-8"))
+            loaded = yaml.load(meta_path.read_text(encoding="utf-8"), Loader=_YAML_LOADER)
             meta = dict(loaded["rosbag2_bagfile_information"])
         except (yaml.YAMLError, KeyError, TypeError, ValueError) as exc:
             raise BagFormatError(f"{meta_path}: not a rosbag2 metadata file ({exc})") from None
@@ -169,9 +177,20 @@ class _FileFacts:
     """What the mcap library tells about one file beyond rosbags: metadata records, channel hashes."""
 
     custom: dict[str, str] = field(default_factory=dict)
-    rosbag2: dict[str, Any] | None = None
+    serialized_metadata: str | None = None
     ros_distro: str | None = None
     type_hashes: dict[str, str] = field(default_factory=dict)
+
+    @property
+    def rosbag2(self) -> dict[str, Any] | None:
+        """The ``rosbag2`` record's metadata (parsed when asked: a large custom_data is slow YAML)."""
+        if self.serialized_metadata is None:
+            return None
+        try:
+            loaded = yaml.load(self.serialized_metadata, Loader=_YAML_LOADER)
+        except yaml.YAMLError:
+            return None
+        return loaded if isinstance(loaded, dict) else None
 
 
 def _file_facts(fpath: Path) -> _FileFacts:
@@ -203,14 +222,113 @@ def _file_facts(fpath: Path) -> _FileFacts:
                 facts.custom.update(rec.metadata)
             elif rec.name == ROSBAG2_METADATA_RECORD:
                 facts.ros_distro = rec.metadata.get("ROS_DISTRO", facts.ros_distro)
-                if "serialized_metadata" in rec.metadata:
-                    try:
-                        loaded = yaml.safe_load(rec.metadata["serialized_metadata"])
-                    except yaml.YAMLError:
-                        loaded = None
-                    if isinstance(loaded, dict):
-                        facts.rosbag2 = loaded
+                facts.serialized_metadata = rec.metadata.get("serialized_metadata", facts.serialized_metadata)
     return facts
+
+
+_RECORD = struct.Struct("<BQ")
+_MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
+_CHUNK_HEAD = struct.Struct("<BQQQQI")  # opcode, length, start, end, uncompressed size, uncompressed crc
+
+
+def _zstd(data: bytes, size: int) -> bytes:
+    return bytes(zstandard.ZstdDecompressor().decompress(data, max_output_size=size))
+
+
+def _lz4(data: bytes, size: int) -> bytes:
+    return bytes(lz4.frame.decompress(data))
+
+
+def _plain(data: bytes, size: int) -> bytes:
+    return data
+
+
+_DECOMPRESS: dict[str, Callable[[bytes, int], bytes]] = {"": _plain, "zstd": _zstd, "lz4": _lz4}
+
+
+def _chunk_messages(fpath: Path, stream: IO[bytes], index: Any, chans: Mapping[int, tuple[str, str]]
+                    ) -> list[BagMessage]:
+    """The wanted message records of one chunk in record order (CRC and sizes checked)."""
+    stream.seek(index.chunk_start_offset)
+    rec = stream.read(index.chunk_length)
+    op, _length, _start, _end, size, crc = _CHUNK_HEAD.unpack_from(rec, 0)
+    (clen,) = struct.unpack_from("<I", rec, _CHUNK_HEAD.size)
+    pos = _CHUNK_HEAD.size + 4
+    compression = rec[pos:pos + clen].decode("utf-8")
+    pos += clen
+    (dlen,) = struct.unpack_from("<Q", rec, pos)
+    pos += 8
+    if op != 0x06 or pos + dlen > len(rec) or compression not in _DECOMPRESS:
+        raise BagFormatError(f"{fpath}: bad chunk record at offset {index.chunk_start_offset}; the bag "
+                             "is damaged: rebuild its readable part with `recover`")
+    raw = _DECOMPRESS[compression](rec[pos:pos + dlen], size)
+    if len(raw) != size or (crc and zlib.crc32(raw) != crc):
+        raise BagFormatError(f"{fpath}: chunk at offset {index.chunk_start_offset} fails its size/CRC "
+                             "check; the bag is damaged: rebuild its readable part with `recover`")
+    unpack_record, unpack_message = _RECORD.unpack_from, _MESSAGE_HEAD.unpack_from
+    out: list[BagMessage] = []
+    pos, end = 0, len(raw)
+    while pos < end:
+        op, length = unpack_record(raw, pos)
+        body, nxt = pos + 9, pos + 9 + length
+        if nxt > end:
+            raise BagFormatError(f"{fpath}: record overruns its chunk at offset "
+                                 f"{index.chunk_start_offset}; rebuild the bag with `recover`")
+        if op == 0x05:
+            cid, _seq, log_ns, pub_ns = unpack_message(raw, body)
+            c = chans.get(cid)
+            if c is not None:
+                out.append(BagMessage(c[0], c[1], log_ns, pub_ns, raw[body + 22:nxt]))
+        pos = nxt
+    return out
+
+
+def _file_records(fpath: Path, wanted: set[str], topics: Mapping[str, TopicInfo], log_time_order: bool
+                  ) -> Iterator[BagMessage]:
+    """Message records of one file (see :meth:`Bag.records`); a chunk is decompressed when it is
+    reached, so memory holds about one chunk (a few while chunks overlap in time)."""
+    with open(fpath, "rb") as stream:
+        reader = make_reader(stream, validate_crcs=True)
+        summary = reader.get_summary()
+        if summary is None or not summary.chunk_indexes:  # messages outside chunks: the library reads them
+            for schema, chan, msg in reader.iter_messages(topics=wanted, log_time_order=log_time_order):
+                msgtype = schema.name if schema is not None else topics[chan.topic].msgtype
+                yield BagMessage(chan.topic, msgtype, msg.log_time, msg.publish_time, msg.data)
+            return
+        chans: dict[int, tuple[str, str]] = {}
+        for cid, chan in summary.channels.items():
+            if chan.topic in wanted:
+                schema = summary.schemas.get(chan.schema_id)
+                chans[cid] = (chan.topic, schema.name if schema is not None else topics[chan.topic].msgtype)
+        indexes = [c for c in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
+                   if not c.message_index_offsets or any(cid in chans for cid in c.message_index_offsets)]
+        if not log_time_order:
+            for index in indexes:
+                yield from _chunk_messages(fpath, stream, index, chans)
+            return
+        # log-time order; ties keep file order (chunk offset, record index), as the mcap library sorts
+        by_time = sorted(indexes, key=lambda c: (c.message_start_time, c.chunk_start_offset))
+        disjoint = all(a.message_end_time < b.message_start_time or (
+            a.message_end_time == b.message_start_time and a.chunk_start_offset < b.chunk_start_offset)
+            for a, b in itertools.pairwise(by_time))
+        if disjoint:  # the usual case: chunks one after the other in time, sorted inside
+            for index in by_time:
+                msgs = _chunk_messages(fpath, stream, index, chans)
+                if any(a.log_time_ns > b.log_time_ns for a, b in itertools.pairwise(msgs)):
+                    msgs.sort(key=lambda m: m.log_time_ns)  # stable: ties in record order
+                yield from msgs
+            return
+        # overlapping chunks: a heap of chunk starts and messages, chunks opened when reached
+        heap: list[tuple[int, int, int, int, Any]] = [(c.message_start_time, 0, c.chunk_start_offset, 0, c)
+                                                     for c in indexes]
+        heapq.heapify(heap)
+        while heap:
+            _log_ns, is_message, offset, _k, item = heapq.heappop(heap)
+            if is_message:
+                yield item
+                continue
+            for j, m in enumerate(_chunk_messages(fpath, stream, item, chans)):
+                heapq.heappush(heap, (m.log_time_ns, 1, offset, j, m))
 
 
 def _qos_dicts(conn: Connection) -> list[dict[str, Any]]:
@@ -295,6 +413,18 @@ def build_typestore(msgtype: str, encoding: str, text: str) -> tuple[Typestore |
     if missing:
         return None, f"{encoding} schema does not define {', '.join(missing)}"
     return store, ""
+
+
+@dataclass(frozen=True)
+class TopicColumns:
+    """Topics read in one pass and decoded column-wise (see :meth:`Bag.read_columns`)."""
+
+    topics: list[str]
+    #: index into ``topics`` of every message, in log-time order over all of them
+    order: npt.NDArray[np.int64]
+    log_time_ns: dict[str, npt.NDArray[np.int64]]
+    #: topic -> field path -> column (:mod:`rbt_bag.cdr`)
+    columns: dict[str, dict[str, Column]]
 
 
 class Bag:
@@ -394,7 +524,7 @@ class Bag:
         """``rosbag2_bagfile_information`` from metadata.yaml, else from the last file's record."""
         if self.metadata_yaml is not None:
             return self.metadata_yaml
-        return next((f.rosbag2 for f in reversed(self._facts) if f.rosbag2 is not None), None)
+        return next((m for f in reversed(self._facts) if (m := f.rosbag2) is not None), None)
 
     @property
     def ros_distro(self) -> str | None:
@@ -426,20 +556,28 @@ class Bag:
         start_ns: int | None = None,
         end_ns: int | None = None,
     ) -> Iterator[BagMessage]:
-        """Raw messages through rosbags, in log-time order over all files; ``end_ns`` exclusive.
+        """Raw messages through rosbags in log-time order (a split bag's files one after the other,
+        as rosbags reads them; :meth:`records` merges them); ``end_ns`` exclusive.
 
         Every requested topic is read, decodable or not; ``publish_time_ns`` is None.
         """
-        wanted = set(self._check_topics(topics))
+        for conn, log_ns, data in self._raw(self._check_topics(topics), start_ns, end_ns):
+            yield BagMessage(conn.topic, conn.msgtype, log_ns, None, data)
+
+    def _raw(self, topics: Iterable[str], start_ns: int | None = None, end_ns: int | None = None
+             ) -> Iterator[tuple[Connection, int, bytes]]:
+        """rosbags' (connection, log time, data) of ``topics``, merged over the readers."""
+        wanted = set(topics)
         groups: list[Iterator[tuple[Connection, int, bytes]]] = []
         for reader in self._readers:
             conns = [c for c in reader.connections if c.topic in wanted]
             if conns:  # rosbags reads every connection when given none
                 groups.append(reader.messages(connections=conns, start=start_ns, stop=end_ns))
+        if not groups:
+            return
         merged = groups[0] if len(groups) == 1 else heapq.merge(*groups, key=lambda x: x[1])
         try:
-            for conn, log_ns, data in merged:
-                yield BagMessage(conn.topic, conn.msgtype, log_ns, None, data)
+            yield from merged
         except BagFormatError:
             raise
         except Exception as exc:
@@ -447,17 +585,46 @@ class Bag:
                 raise
             raise _damage_error(self.path, "read its messages", exc) from exc
 
-    def records(self, topics: Iterable[str] | None = None) -> Iterator[BagMessage]:
-        """The stored message records with their publish times, file by file in file order (what a
-        faithful copy writes); through the mcap library, chunk CRCs checked."""
+    def read_columns(self, topics: Iterable[str] | None = None) -> TopicColumns:
+        """The decodable requested topics (others skipped with a :class:`SchemaWarning`) read in one
+        pass and decoded column-wise (:func:`rbt_bag.cdr.decode_columns`: numpy views on the CDR
+        arrays, rosbags for what has no column layout)."""
+        names = self.readable(topics)
+        index = {t: k for k, t in enumerate(names)}
+        datas: list[list[bytes]] = [[] for _ in names]
+        logs: list[list[int]] = [[] for _ in names]
+        order: list[int] = []
+        for conn, log_ns, data in self._raw(names):
+            k = index[conn.topic]
+            order.append(k)
+            datas[k].append(data)
+            logs[k].append(log_ns)
+        columns: dict[str, dict[str, Column]] = {}
+        for k, name in enumerate(names):
+            msgtype = self._topics[name].msgtype
+            try:
+                columns[name] = decode_columns(self._stores[name], msgtype, datas[k])
+            except Exception as exc:
+                if not _is_damage(exc):
+                    raise
+                raise _damage_error(self.path, f"decode the {msgtype} messages of {name}", exc) from exc
+        return TopicColumns(names, np.asarray(order, dtype=np.int64),
+                            {t: np.asarray(logs[k], dtype=np.int64) for k, t in enumerate(names)}, columns)
+
+    def records(self, topics: Iterable[str] | None = None, *, log_time_order: bool = True) -> Iterator[BagMessage]:
+        """The stored message records with their publish times (what a faithful copy writes; rosbags
+        does not read publish times), in log-time order over all files (ties: file order), or with
+        ``log_time_order=False`` file by file as stored. Chunks are located through the mcap
+        library's summary and checked against their CRC; a file without chunk indexes is read by the
+        mcap library record by record."""
         wanted = set(self._check_topics(topics))
         try:
-            for fpath in self.files:
-                with open(fpath, "rb") as stream:
-                    reader = make_reader(stream, validate_crcs=True)
-                    for schema, chan, msg in reader.iter_messages(topics=wanted, log_time_order=False):
-                        msgtype = schema.name if schema is not None else self._topics[chan.topic].msgtype
-                        yield BagMessage(chan.topic, msgtype, msg.log_time, msg.publish_time, msg.data)
+            per_file = [_file_records(f, wanted, self._topics, log_time_order) for f in self.files]
+            if log_time_order and len(per_file) > 1:
+                yield from heapq.merge(*per_file, key=lambda m: m.log_time_ns)
+            else:
+                for it in per_file:
+                    yield from it
         except BagFormatError:
             raise
         except Exception as exc:
@@ -522,8 +689,8 @@ class Bag:
         store = self._type_stores.get(msgtype)
         if store is None:
             topics = [t for t, i in self._topics.items() if i.msgtype == msgtype]
-            why = "; ".join(f"{t}: {self._topics[t].problem}" for t in topics) or "no topic has this type"
-            raise SchemaError(f"{self.path}: {msgtype} cannot be decoded ({why})")
+            why = "; ".join(f"topic {t} ({msgtype}) cannot be decoded: {self._topics[t].problem}" for t in topics)
+            raise SchemaError(f"{self.path}: {why or f'no topic has the type {msgtype}'}")
         return store
 
     def deserialize(self, data: bytes | memoryview, msgtype: str, topic: str | None = None) -> Any:

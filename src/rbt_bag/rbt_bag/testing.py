@@ -1,15 +1,22 @@
-"""Test helpers for bag code (here and in the recorder/replay tests): sample messages, equality.
+"""Test helpers for bag code (here and in the recorder/replay/estimate tests): sample messages,
+equality, and rosbag2-style bags written with the mcap library alone (not rbt_bag's writer), carrying
+whatever schemas other tools store.
 
 Not used by the library itself."""
 
 from __future__ import annotations
 
 import random
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
+import yaml
 
-from .types import typestore
+from .qos import DURABILITY, HISTORY, LIVELINESS, RELIABILITY, dump_offered_qos, normalize_qos
+from .types import msg_definition, typestore
 
 SPEED = "rbt_msgs/msg/SpeedSamples"
 FORCE = "rbt_msgs/msg/ForceSamples"
@@ -91,3 +98,88 @@ def assert_msg_equal(a: Any, b: Any) -> None:
             assert (va == vb) or (np.isnan(va) and np.isnan(vb)), (name, va, vb)
         else:
             assert va == vb, (name, va, vb)
+
+
+@dataclass
+class RawTopic:
+    """A channel for :func:`write_rosbag2`: schema as stored (any encoding/text) and raw messages."""
+
+    name: str
+    msgtype: str
+    schema_encoding: str  # 'ros2msg', 'ros2idl' or '' (rosbag2: no definition found)
+    schema: str
+    #: (log time ns, CDR bytes) with publish time = log time - 1 (0 at 0), or (log, publish, bytes)
+    messages: Sequence[tuple[int, bytes] | tuple[int, int, bytes]]
+    qos: Sequence[Mapping[str, Any]] = field(default_factory=list)
+    type_hash: str = ""
+
+    @staticmethod
+    def of(name: str, msgtype: str, messages: Sequence[tuple[int, bytes] | tuple[int, int, bytes]],
+           qos: Sequence[Mapping[str, Any]] = ()) -> RawTopic:
+        """A topic with the full ros2msg schema text of an installed/known type."""
+        return RawTopic(name, msgtype, "ros2msg", msg_definition(msgtype), messages, list(qos))
+
+
+def _v9_qos(profiles: Sequence[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """Version-9 metadata: enum policies by name (rosbag2 Jazzy writes them so)."""
+    names = {k: {v: n for n, v in table.items()} for k, table in
+             (("history", HISTORY), ("reliability", RELIABILITY), ("durability", DURABILITY),
+              ("liveliness", LIVELINESS))}
+    out = []
+    for p in profiles:
+        d = normalize_qos(p)
+        out.append({k: names[k][v] if k in names else v for k, v in d.items()})
+    return out
+
+
+def write_rosbag2(path: Path, topics: Sequence[RawTopic], metadata_version: int | None = 9,
+                  custom_data: Mapping[str, str] | None = None) -> Path:
+    """A bag directory ``path`` with ``path.name + '_0.mcap'`` written by ``mcap.writer.Writer`` (profile
+    ros2, zstd chunks) and, unless ``metadata_version`` is None, a rosbag2 metadata.yaml of version 8
+    (QoS as a YAML string) or 9 (QoS as a list, policies by name). Returns the .mcap path."""
+    from mcap.writer import CompressionType, Writer
+
+    path.mkdir(parents=True)
+    mcap_path = path / f"{path.name}_0.mcap"
+    events: list[tuple[int, int, int, int, bytes]] = []
+    with open(mcap_path, "wb") as f:
+        w = Writer(f, chunk_size=4096, compression=CompressionType.ZSTD)
+        w.start(profile="ros2", library="rbt_bag.testing (mcap library)")
+        for k, t in enumerate(topics):
+            sid = w.register_schema(t.msgtype, t.schema_encoding, t.schema.encode("utf-8"))
+            qos_text = dump_offered_qos(list(t.qos)) if metadata_version != 9 else \
+                yaml.safe_dump(_v9_qos(t.qos), sort_keys=False).strip() if t.qos else ""
+            meta = {"offered_qos_profiles": qos_text}
+            if t.type_hash:
+                meta["topic_type_hash"] = t.type_hash
+            cid = w.register_channel(t.name, "cdr", sid, meta)
+            for m in t.messages:
+                log, pub, data = (m[0], max(m[0] - 1, 0), m[1]) if len(m) == 2 else m
+                events.append((log, k, cid, pub, data))
+        events.sort(key=lambda e: (e[0], e[1]))
+        for seq, (ns, _k, cid, pub, data) in enumerate(events):
+            w.add_message(cid, ns, data, pub, seq)
+        w.finish()  # type: ignore[no-untyped-call]
+    if metadata_version is None:
+        return mcap_path
+    times = [e[0] for e in events]
+    start = min(times) if times else 0
+    duration = (max(times) - start) if times else 0
+    info = {
+        "version": metadata_version, "storage_identifier": "mcap",
+        "duration": {"nanoseconds": duration}, "starting_time": {"nanoseconds_since_epoch": start},
+        "message_count": len(events),
+        "topics_with_message_count": [
+            {"topic_metadata": {"name": t.name, "type": t.msgtype, "serialization_format": "cdr",
+                                "offered_qos_profiles": (_v9_qos(t.qos) if metadata_version == 9
+                                                         else dump_offered_qos(list(t.qos))),
+                                "type_description_hash": t.type_hash},
+             "message_count": len(t.messages)} for t in topics],
+        "compression_format": "", "compression_mode": "",
+        "relative_file_paths": [mcap_path.name],
+        "files": [{"path": mcap_path.name, "starting_time": {"nanoseconds_since_epoch": start},
+                   "duration": {"nanoseconds": duration}, "message_count": len(events)}],
+        "custom_data": dict(custom_data or {}), "ros_distro": "jazzy",
+    }
+    (path / "metadata.yaml").write_text(yaml.safe_dump({"rosbag2_bagfile_information": info}, sort_keys=False))
+    return mcap_path

@@ -60,6 +60,8 @@ _NS_PER_S = 1_000_000_000
 _COMPRESSIONS = {"zstd": "zstd", "lz4": "lz4", "none": "", "": ""}
 assert set(_COMPRESSIONS.values()) <= set(COMPRESSIONS)
 _DISK_FULL_ERRNOS = (errno.ENOSPC, errno.EDQUOT)
+#: libyaml's safe dumper when PyYAML has it (a large custom_data dumps several times faster)
+_YAML_DUMPER: Any = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
 
 
 class RawFile(Protocol):
@@ -230,8 +232,10 @@ class BagWriter:
         custom_metadata: rosbag2 ``custom_data`` (str -> str), also stored in every MCAP file.
         chunk_interval_s: close a chunk once its messages span this much log time [s] (None: size only).
         opener: opens a new file for writing (tests inject failing files); default exclusive, unbuffered.
-        recorded_by: stored as ``custom_data['rbt.recorded_by']`` (e.g. ``'offline estimate'``); None:
-            :func:`default_recorded_by`; '': not stored. A value in ``custom_metadata`` wins.
+        recorded_by: stored as ``custom_data['rbt.recorded_by']`` (e.g. ``'offline estimate'``), replacing
+            one in ``custom_metadata`` (copied from another bag, it names that bag's writer); None: the
+            one in ``custom_metadata``, else :func:`default_recorded_by`; '': only the one in
+            ``custom_metadata``, if any.
 
     ``ros_distro`` (metadata.yaml and the MCAP ``rosbag2`` record) is ``$ROS_DISTRO`` of the writing
     process, '' when it is unset: an offline tool does not claim a ROS distribution it never used.
@@ -257,11 +261,14 @@ class BagWriter:
         )
         self.path = Path(path)
         self._opener: Opener = opener or _default_opener
-        by = default_recorded_by() if recorded_by is None else recorded_by
-        self._custom: dict[str, str] = {RECORDED_BY_KEY: by} if by else {}
-        self._custom.update(self.config.custom_metadata)
+        self._custom: dict[str, str] = dict(self.config.custom_metadata)
+        if recorded_by:
+            self._custom[RECORDED_BY_KEY] = recorded_by
+        elif recorded_by is None and RECORDED_BY_KEY not in self._custom:
+            self._custom[RECORDED_BY_KEY] = default_recorded_by()
         self.ros_distro = ros_distro()
         self._chunk_interval_ns = (None if chunk_interval_s is None else chunk_interval_s * _NS_PER_S)
+        self._splits = split_size_bytes is not None or split_duration_s is not None
         self._topics: dict[str, _Topic] = {}
         self._stats: dict[str, TopicStats] = {}
         self._files: list[_FileInfo] = []
@@ -514,9 +521,6 @@ class BagWriter:
             raise exc
         raise err from exc
 
-    @property
-    def _splits(self) -> bool:
-        return self.config.split_size_bytes is not None or self.config.split_duration_s is not None
 
     def _split_due(self, current: _FileInfo, log_time_ns: int) -> bool:
         cfg = self.config
@@ -559,7 +563,7 @@ class BagWriter:
 
     def _finish_file(self) -> None:
         assert self._mcap is not None and self._sink is not None
-        serialized = yaml.safe_dump(self.metadata(), default_flow_style=False, sort_keys=False)
+        serialized = yaml.dump(self.metadata(), Dumper=_YAML_DUMPER, default_flow_style=False, sort_keys=False)
         self._mcap.add_metadata(ROSBAG2_METADATA_RECORD, {"serialized_metadata": serialized.strip(),
                                                           "ROS_DISTRO": self.ros_distro})
         self._mcap.finish()
@@ -581,8 +585,8 @@ class BagWriter:
         self._sink = None
 
     def _write_metadata_yaml(self) -> None:
-        text = yaml.safe_dump({"rosbag2_bagfile_information": self.metadata()}, default_flow_style=False,
-                              sort_keys=False)
+        text = yaml.dump({"rosbag2_bagfile_information": self.metadata()}, Dumper=_YAML_DUMPER,
+                         default_flow_style=False, sort_keys=False)
         final = self.path / METADATA_FILENAME
         tmp = self.path / (METADATA_FILENAME + ".tmp")
         try:

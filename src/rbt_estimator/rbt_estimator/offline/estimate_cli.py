@@ -24,11 +24,17 @@ Exit codes: 0 done, 1 bad input (unreadable bag, missing sensor topics, no cell 
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import functools
 import math
+import os
 import sys
-from collections.abc import Iterator
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
 from rbt_common.errors import BlockError, ConfigError
 
@@ -37,7 +43,16 @@ from rbt_estimator.core.config import EstimatorConfig, config_from_mapping, load
 from rbt_estimator.core.errors import EstimatorError, InputError
 from rbt_estimator.core.estimator import reestimate, run_batch, split_blocks
 from rbt_estimator.core.store import load_calibration, save_calibration
-from rbt_estimator.core.types import IDLER, ROLLER, CalibrationRecord, EstimateBlock, MotorEvent
+from rbt_estimator.core.types import (
+    IDLER,
+    ROLLER,
+    CalibrationRecord,
+    EstimateBlock,
+    ForceBlock,
+    MotorEvent,
+    PresenceSample,
+    SpeedBlock,
+)
 from rbt_estimator.ros import convert
 
 TOPIC_ROLLER = "sensors/roller_speed"
@@ -57,10 +72,7 @@ CELL_YAML_KEY = "rbt.cell_yaml"
 
 def bag_custom_data(path: str) -> dict[str, str]:
     """The bag's custom metadata (empty when it has none)."""
-    from rbt_bag.reader import open_bag
-
-    with open_bag(path) as bag:
-        return dict(bag.custom_data)
+    return dict(_read_bag(path).custom_data)
 
 
 def resolve_cell(cell_file: str | None, bag_path: str) -> tuple[EstimatorConfig, str]:
@@ -86,23 +98,131 @@ def _topic_kind(name: str) -> str | None:
     return None
 
 
-def _blocks(bag: Any) -> Iterator[Any]:
+def _blocks(bag: Any) -> list[Any]:
+    """The estimator inputs of a bag in log-time order (speed and force blocks, presence samples,
+    motor events): the sensor topics read in one pass and decoded column-wise (rbt_bag.cdr, numpy
+    views on the CDR arrays). A topic whose stored schema cannot decode it is skipped, said on stderr."""
+    from rbt_bag.errors import SchemaWarning
+
     kinds = {name: _topic_kind(name) for name in bag.topics()}
     wanted = [n for n, k in kinds.items() if k is not None]
-    for m in bag.messages(topics=wanted):
-        kind = kinds[m.topic]
-        msg = bag.deserialize(m.data, m.msgtype)
+    for name, info in bag.unreadable_topics().items():
+        if name in wanted:
+            print(f"estimate: skipped topic {name} ({info.msgtype}): {info.problem}", file=sys.stderr)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", SchemaWarning)  # said above
+        data = bag.read_columns(wanted)
+    its = [iter(_topic_blocks(kinds[t], t, data.columns[t])) for t in data.topics]
+    return [b for b in (next(its[k]) for k in data.order.tolist()) if b is not None]
+
+
+def _topic_blocks(kind: str | None, topic: str, cols: dict[str, Any]) -> list[Any]:
+    """The blocks of one topic's columns (the fields rbt_tools.sensor_blocks converts, row by row);
+    None for a malformed message (said on stderr)."""
+    n = len(cols["header.stamp.sec"])
+    stamps = (np.asarray(cols["header.stamp.sec"], dtype=np.int64) * 1_000_000_000
+              + np.asarray(cols["header.stamp.nanosec"], dtype=np.int64)).tolist()
+
+    def col(name: str, default: float = math.nan) -> list[Any]:
+        c = cols.get(name)
+        return [default] * n if c is None else (c.tolist() if isinstance(c, np.ndarray) else list(c))
+
+    rows: Any
+    if kind in (ROLLER, IDLER):
+        make: Any = functools.partial(SpeedBlock, kind)
+        rows = zip(stamps, col("first_index"), col("sample_period"), cols["angular_velocity"], cols["count"],
+                   col("counts_per_revolution"), strict=True)
+    elif kind == "force":
+        make = ForceBlock
+        rows = zip(stamps, col("first_index"), col("sample_period"), cols["force"], col("range_min"),
+                   col("range_max"), strict=True)
+    elif kind == "motor":
+        make = MotorEvent
+        rows = zip(stamps, [bool(v) for v in col("enable")], strict=True)
+    else:
+        make = PresenceSample
+        rows = zip(stamps, [bool(v) for v in col("present")], strict=True)
+    out: list[Any] = []
+    for row in rows:
         try:
-            if kind in (ROLLER, IDLER):
-                yield convert.speed_block(msg, kind)
-            elif kind == "force":
-                yield convert.force_block(msg)
-            elif kind == "motor":
-                yield convert.motor_event(msg)
-            else:
-                yield convert.presence_sample(msg)
+            out.append(make(*row))
         except BlockError as exc:
-            print(f"estimate: skipped a malformed {m.topic} message: {exc}", file=sys.stderr)
+            print(f"estimate: skipped a malformed {topic} message: {exc}", file=sys.stderr)
+            out.append(None)
+    return out
+
+
+@dataclass
+class _BagInputs:
+    """What a run needs of an input bag, read once: custom metadata, estimator inputs, motor topic,
+    and the open bag (the output copies it: opening parses the metadata, rosbags' YAML is slow)."""
+
+    bag: Any
+    custom_data: dict[str, str]
+    blocks: list[Any] | None = None
+    has_motor: bool = False
+
+
+#: input bags read in this process: path -> (file signature, inputs); a rewritten bag is read again
+_INPUTS: dict[str, tuple[tuple[Any, ...], _BagInputs]] = {}
+_MAX_INPUTS = 4
+
+
+def _signature(path: str) -> tuple[Any, ...]:
+    p = Path(path)
+    files = sorted(p.iterdir()) if p.is_dir() else [p]
+    stats = [(f.name, f.stat()) for f in files]
+    return tuple((name, st.st_size, st.st_mtime_ns) for name, st in stats)
+
+
+def _read_bag(path: str, with_blocks: bool = False) -> _BagInputs:
+    """The inputs of the bag at ``path``, each part read at most once per process and bag state."""
+    from rbt_bag.reader import open_bag
+
+    key = os.path.realpath(path)
+    try:
+        sig = _signature(path)
+    except OSError:
+        sig = ()
+    cached = _INPUTS.get(key)
+    if cached is not None and cached[0] == sig and sig:
+        inputs = cached[1]
+    else:
+        if cached is not None:
+            _drop_input(key)
+        inputs = _BagInputs(open_bag(path), {})
+        inputs.custom_data = dict(inputs.bag.custom_data)
+        _INPUTS[key] = (sig, inputs)
+        while len(_INPUTS) > _MAX_INPUTS:
+            _drop_input(next(iter(_INPUTS)))
+    if with_blocks and inputs.blocks is None:
+        _check_topics(inputs.bag, path)
+        inputs.has_motor = any(_topic_kind(n) == "motor" for n in inputs.bag.topics())
+        inputs.blocks = _blocks(inputs.bag)
+    return inputs
+
+
+def _drop_input(key: str) -> None:
+    _sig, inputs = _INPUTS.pop(key)
+    inputs.bag.close()
+
+
+def _open_input(path: str) -> Any:
+    """The input bag for the copy: the one read before (taken out of the cache), else opened; the
+    caller closes it."""
+    from rbt_bag.reader import open_bag
+
+    key = os.path.realpath(path)
+    cached = _INPUTS.pop(key, None)
+    try:
+        sig = _signature(path)
+    except OSError:
+        sig = ()
+    if cached is not None and cached[0] == sig and sig:
+        return cached[1].bag
+    if cached is not None:
+        cached[1].bag.close()
+    return open_bag(path)
 
 
 def _check_topics(bag: Any, path: str) -> None:
@@ -115,14 +235,10 @@ def _check_topics(bag: Any, path: str) -> None:
 def run_bag(path: str, config: EstimatorConfig) -> tuple[list[EstimateBlock], int, int | None]:
     """The causal core over a bag's sensor topics and motor commands (Jc unknown); also the roller
     block size and the number of motor commands (None: the bag has no motor/command topic)."""
-    from rbt_bag.reader import open_bag
-
-    with open_bag(path) as bag:
-        _check_topics(bag, path)
-        has_motor = any(_topic_kind(n) == "motor" for n in bag.topics())
-        blocks = list(_blocks(bag))
+    inputs = _read_bag(path, with_blocks=True)
+    blocks = inputs.blocks or []
     sizes = [len(b) for b in blocks if getattr(b, "sensor", None) == ROLLER]
-    n_motor = sum(isinstance(b, MotorEvent) for b in blocks) if has_motor else None
+    n_motor = sum(isinstance(b, MotorEvent) for b in blocks) if inputs.has_motor else None
     return run_batch(config, blocks), (max(set(sizes), key=sizes.count) if sizes else 10), n_motor
 
 
@@ -133,11 +249,7 @@ def identify(blocks: list[EstimateBlock], config: EstimatorConfig, source: str) 
 
 def read_inputs(path: str) -> list[Any]:
     """The input blocks of a bag (sensor blocks, motor events, presence)."""
-    from rbt_bag.reader import open_bag
-
-    with open_bag(path) as bag:
-        _check_topics(bag, path)
-        return list(_blocks(bag))
+    return list(_read_bag(path, with_blocks=True).blocks or [])
 
 
 def _namespace_of(bag: Any) -> str:
@@ -147,62 +259,149 @@ def _namespace_of(bag: Any) -> str:
     return ""
 
 
-def write_output(in_path: str, out_path: str, blocks: list[EstimateBlock], record: CalibrationRecord) -> int:
-    """Copy IN_BAG and add estimate + calibration; returns the number of estimate messages."""
+_ESTIMATE_TYPE = "rbt_msgs/msg/BrakeEstimate"
+#: BrakeEstimate sequence field <- EstimateBlock array, as convert.estimate_msg maps them (checked below)
+_ESTIMATE_ARRAYS = {"roller_angular_acceleration": "roller_alpha_rad_s2", "slip": "slip",
+                    "brake_force": "brake_force_n", "brake_force_corrected": "brake_force_corrected_n", "mu": "mu",
+                    "mu_corrected": "mu_corrected", "mu_tire": "mu_tire",
+                    "roller_angular_velocity": "roller_omega_rad_s", "idler_angular_velocity": "idler_omega_rad_s"}
+
+
+def _classes(store: Any) -> dict[str, Any]:
+    return {"BrakeEstimate": store.types[_ESTIMATE_TYPE],
+            "InertiaCalibration": store.types["rbt_msgs/msg/InertiaCalibration"],
+            "Header": store.types["std_msgs/msg/Header"], "Time": store.types["builtin_interfaces/msg/Time"]}
+
+
+def _last_sample_ns(stamp_ns: Any, n: Any, period_s: float) -> Any:
+    """Stamp of the last sample of a message (its log and publish time)."""
+    return stamp_ns + np.rint((n - 1) * period_s * 1e9).astype(np.int64)
+
+
+def _rows_of(a: Any, starts: Any, length: int) -> Any:
+    """The slices a[s:s + length] for s in starts as the rows of a 2-D array (one reshape when consecutive)."""
+    a = np.asarray(a)
+    if len(starts) == 1 or bool(np.all(np.diff(starts) == length)):
+        first = int(starts[0])
+        return a[first:first + len(starts) * length].reshape(len(starts), length)
+    return np.stack([a[s:s + length] for s in starts.tolist()])
+
+
+def _estimate_columns(store: Any, blocks: list[EstimateBlock], size: int | None) -> tuple[list[bytes], list[int]]:
+    """BrakeEstimate CDR and last-sample stamps of ``blocks`` cut into messages of ``size`` samples
+    aligned on first_index % size == 0 (core.split_blocks' cut; None: one message per block), encoded
+    column-wise (rbt_bag.cdr) from slices of the blocks' arrays."""
+    from rbt_bag.cdr import encode_columns
+
+    datas: list[bytes] = []
+    ends: list[int] = []
+    for b in blocks:
+        n = len(b)
+        if not n:
+            continue
+        if size is None:
+            starts = np.zeros(1, dtype=np.int64)
+        else:
+            c0 = min(n, size - b.first_index % size)
+            starts = np.concatenate([[0], np.arange(c0, n, size)]).astype(np.int64)
+        lengths = np.diff(np.append(starts, n))
+        stamps = b.stamp_ns + np.rint(starts * (b.sample_period_s * 1e9)).astype(np.int64)
+        part_datas: list[bytes] = [b""] * len(starts)
+        for length in np.unique(lengths).tolist():
+            rows = np.flatnonzero(lengths == length)
+            cut = functools.partial(_rows_of, starts=starts[rows], length=length)
+            status = cut(np.asarray(b.sample_status, dtype=np.uint32))
+            st = stamps[rows]
+            cols: dict[str, Any] = {
+                "header.stamp.sec": st // 1_000_000_000, "header.stamp.nanosec": st % 1_000_000_000,
+                "header.frame_id": "roller", "first_index": b.first_index + starts[rows],
+                "sample_period": float(b.sample_period_s), "inertia_jc": float(b.inertia_jc_kg_m2),
+                "status": np.bitwise_or.reduce(status, axis=1) if length else np.zeros(len(rows), np.uint32),
+                "sample_status": status, "load_cell_zero": float(b.load_cell_zero_n),
+                **{f: cut(getattr(b, attr)) for f, attr in _ESTIMATE_ARRAYS.items()}}
+            for r, d in zip(rows.tolist(), encode_columns(store, _ESTIMATE_TYPE, len(rows), cols), strict=True):
+                part_datas[r] = d
+        datas.extend(part_datas)
+        ends.extend(_last_sample_ns(stamps, lengths, b.sample_period_s).tolist())
+    return datas, ends
+
+
+def _estimate_messages(store: Any, blocks: list[EstimateBlock], size: int | None) -> tuple[list[bytes], list[int]]:
+    """(CDR, last-sample stamp) of every BrakeEstimate to write: column-wise when its first message is
+    byte-identical to convert.estimate_msg + rosbags' serialize_cdr of core.split_blocks' first piece
+    (the field mapping above is checked, not trusted), else message by message that way."""
+    nonempty = [b for b in blocks if len(b)]
+    if not nonempty:
+        return [], []
+    b0 = nonempty[0]
+    arrays = [f.name for f in dataclasses.fields(b0) if isinstance(getattr(b0, f.name), np.ndarray)]
+    head = dataclasses.replace(b0, **{f: getattr(b0, f)[:len(b0) if size is None else
+                                                        min(len(b0), size - b0.first_index % size)] for f in arrays})
+    piece = head if size is None else split_blocks([head], size)[0]
+    reference = bytes(store.serialize_cdr(convert.estimate_msg(piece, _classes(store)), _ESTIMATE_TYPE))
+    try:
+        datas, ends = _estimate_columns(store, nonempty, size)
+        if datas[0] == reference:
+            return datas, ends
+    except (AttributeError, KeyError, ValueError, TypeError, NotImplementedError):
+        pass  # a field the column mapping does not know: the per-message path below
+    pieces = split_blocks(nonempty, size) if size is not None else nonempty
+    classes = _classes(store)
+    return ([bytes(store.serialize_cdr(convert.estimate_msg(p, classes), _ESTIMATE_TYPE)) for p in pieces],
+            [int(_last_sample_ns(p.stamp_ns, len(p), p.sample_period_s)) for p in pieces])
+
+
+def write_output(in_path: str, out_path: str, blocks: list[EstimateBlock], record: CalibrationRecord,
+                 block_size: int | None = None) -> int:
+    """Copy IN_BAG (its stored records as they are, every topic with its stored schema) and add
+    estimate + calibration, the estimates cut into messages of ``block_size`` samples (None: one per
+    block); returns the number of estimate messages."""
     from rbt_bag.qos import qos_profile
-    from rbt_bag.reader import open_bag
     from rbt_bag.types import typestore
     from rbt_bag.writer import BagWriter
 
     store = typestore()
-    classes = {"BrakeEstimate": store.types["rbt_msgs/msg/BrakeEstimate"],
-               "InertiaCalibration": store.types["rbt_msgs/msg/InertiaCalibration"],
-               "Header": store.types["std_msgs/msg/Header"],
-               "Time": store.types["builtin_interfaces/msg/Time"]}
-    with open_bag(in_path) as bag:
+    bag = _open_input(in_path)
+    try:
         ns = _namespace_of(bag)
         est_topic, cal_topic = ns + TOPIC_ESTIMATE, ns + TOPIC_CALIBRATION
         if est_topic in bag.topics() or cal_topic in bag.topics():
             raise InputError(f"{in_path} already holds {est_topic} or {cal_topic}: give a bag without them")
+        datas, ends = _estimate_messages(store, blocks, block_size)
         # the input's custom metadata (cell configuration, plant record of a simulation, ...) is carried over
-        writer = BagWriter(out_path, custom_metadata=dict(bag.custom_data))
+        writer = BagWriter(out_path, custom_metadata=dict(bag.custom_data), recorded_by="offline estimate",
+                           chunk_size_bytes=1 << 20, chunk_interval_s=None)  # no crash window to bound offline
         try:
             for name, info in bag.topics().items():
-                writer.add_topic(name, info.msgtype, qos=info.offered_qos_profiles or None, msgdef=info.msgdef)
-            writer.add_topic(est_topic, "rbt_msgs/msg/BrakeEstimate",
-                             qos=[qos_profile("reliable", "volatile", "keep_last", 100)])
+                writer.add_topic(name, info.msgtype, qos=info.offered_qos_profiles or None, msgdef=info.msgdef,
+                                 schema_encoding=info.schema_encoding,
+                                 type_description_hash=info.type_description_hash)
+            writer.add_topic(est_topic, _ESTIMATE_TYPE, qos=[qos_profile("reliable", "volatile", "keep_last", 100)])
             writer.add_topic(cal_topic, "rbt_msgs/msg/InertiaCalibration",
                              qos=[qos_profile("reliable", "transient_local", "keep_last", 1)])
+            write = writer.write
             first_ns = None
-            pending = iter(blocks)
-            nxt = next(pending, None)
-
-            def log_ns(b: EstimateBlock) -> int:
-                return b.stamp_ns + round((len(b) - 1) * b.sample_period_s * 1e9)
-
-            count = 0
+            k, n = 0, len(datas)
             for m in bag.records():  # the stored records as they are (publish times too), file order
                 if first_ns is None:
                     first_ns = m.log_time_ns
-                    cal = store.serialize_cdr(convert.calibration_msg(record, classes),
+                    cal = store.serialize_cdr(convert.calibration_msg(record, _classes(store)),
                                               "rbt_msgs/msg/InertiaCalibration")
-                    writer.write(cal_topic, cal, first_ns, first_ns)
-                while nxt is not None and log_ns(nxt) <= m.log_time_ns:
-                    data = store.serialize_cdr(convert.estimate_msg(nxt, classes), "rbt_msgs/msg/BrakeEstimate")
-                    writer.write(est_topic, data, m.log_time_ns, log_ns(nxt))
-                    count += 1
-                    nxt = next(pending, None)
-                writer.write(m.topic, m.data, m.log_time_ns, m.publish_time_ns)
+                    write(cal_topic, cal, first_ns, first_ns)
+                while k < n and ends[k] <= m.log_time_ns:
+                    write(est_topic, datas[k], m.log_time_ns, ends[k])
+                    k += 1
+                write(m.topic, m.data, m.log_time_ns, m.log_time_ns if m.publish_time_ns is None else m.publish_time_ns)
             last = first_ns or 0
-            while nxt is not None:
-                last = max(last, log_ns(nxt))
-                data = store.serialize_cdr(convert.estimate_msg(nxt, classes), "rbt_msgs/msg/BrakeEstimate")
-                writer.write(est_topic, data, last, log_ns(nxt))
-                count += 1
-                nxt = next(pending, None)
+            while k < n:
+                last = max(last, ends[k])
+                write(est_topic, datas[k], last, ends[k])
+                k += 1
         finally:
             writer.close()
-    return count
+    finally:
+        bag.close()
+    return n
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -251,8 +450,8 @@ def main(argv: list[str] | None = None) -> int:
         filt = with_calibration(config, record)
         if filt is not config:
             blocks, _, _ = run_bag(args.in_bag, filt)
-        out_blocks = split_blocks(reestimate(filt, blocks, jc, zero_phase=not args.causal), block_size)
-        n = write_output(args.in_bag, args.out, out_blocks, record)
+        out_blocks = reestimate(filt, blocks, jc, zero_phase=not args.causal)
+        n = write_output(args.in_bag, args.out, out_blocks, record, block_size)  # cut like the node's blocks
         if args.save_calibration:
             save_calibration(record, args.save_calibration)
     except (EstimatorError, ConfigError, OSError) as exc:
