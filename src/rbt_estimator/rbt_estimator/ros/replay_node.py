@@ -8,22 +8,28 @@ log-time order, each topic with the QoS recorded in the bag (reliable/volatile d
 the bag has none), paced by log time divided by ``--rate``. ``--clock`` publishes ``/clock``
 (rosgraph_msgs/Clock) with the bag time so that nodes with ``use_sim_time`` follow the replay.
 SIGINT/SIGTERM stop it (exit 0).
+
+Each topic is published with the installed class of its type (``pkg/msg/T``; a service's event
+topic ``pkg/srv/T_Event`` with the service's event class). A topic whose type is not installed
+here (package missing, or no such type in it) is skipped with a warning naming topic and type;
+asked for with ``--topics`` it is an error (exit 1), as it is when no topic is left.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import re
 import sys
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import rclpy
 import rclpy.logging
 import rclpy.utilities
-from rbt_bag.errors import BagError
+from rbt_bag.errors import BagError, UnknownTypeError
 from rbt_bag.qos import DURABILITY, RELIABILITY
 from rbt_bag.reader import Bag, open_bag
 from rbt_tools.node_runner import run_node
@@ -56,9 +62,60 @@ def replay_qos(offered: Sequence[Mapping[str, Any]]) -> QoSProfile:
                       durability=DurabilityPolicy.TRANSIENT_LOCAL if tl else DurabilityPolicy.VOLATILE)
 
 
+_INTERFACE_KINDS = ("msg", "srv", "action")
+
+
 def msg_class(msgtype: str) -> Any:
-    pkg, _, name = msgtype.split("/")
-    return getattr(importlib.import_module(f"{pkg}.msg"), name)
+    """The installed Python class of ``pkg/msg/Type``, ``pkg/srv/Type_Event`` (a service's event
+    topic; also ``_Request``/``_Response``) or ``pkg/action/Type_...``.
+
+    Raises:
+        UnknownTypeError: not an interface type name, its package is not installed here, or the
+            package has no such type (the message says which).
+    """
+    parts = msgtype.split("/")
+    if len(parts) != 3 or parts[1] not in _INTERFACE_KINDS or not all(parts):
+        raise UnknownTypeError(f"{msgtype!r} is not a ROS 2 interface type (pkg/msg|srv|action/Name)")
+    pkg, kind, name = parts
+    try:
+        module = importlib.import_module(f"{pkg}.{kind}")
+    except ImportError as exc:
+        raise UnknownTypeError(f"package {pkg} is not installed here ({type(exc).__name__}: {exc})") from None
+    cls = getattr(module, name, None)
+    if cls is None and kind != "msg" and "_" in name:
+        # the parts of a service or action (X_Event, X_Request, X_FeedbackMessage, X_SendGoal_Event)
+        # are classes of the interface's own module, e.g. example_interfaces.srv._add_two_ints
+        base = name.split("_", 1)[0]
+        snake = re.sub(r"([a-z0-9])([A-Z])", r"\1_\2", re.sub(r"(.)([A-Z][a-z]+)", r"\1_\2", base)).lower()
+        try:
+            cls = getattr(importlib.import_module(f"{pkg}.{kind}._{snake}"), name, None)
+        except ImportError:
+            cls = None
+    if cls is None:
+        raise UnknownTypeError(f"{pkg}.{kind} has no {name} (another version of the package?)")
+    return cls
+
+
+def publishable(topics: Mapping[str, str], selected: Sequence[str], explicit: bool,
+                resolve: Callable[[str], Any] = msg_class) -> tuple[dict[str, Any], dict[str, str]]:
+    """Classes of the topics to replay (topic -> msgtype in ``topics``) and the skipped ones with
+    the reason. A topic the user asked for (``explicit``) that cannot be published is an error;
+    of all the bag's topics, those are skipped (and it is an error only when none is left).
+
+    Raises:
+        BagError: names every such topic with its type and why.
+    """
+    classes: dict[str, Any] = {}
+    skipped: dict[str, str] = {}
+    for name in selected:
+        try:
+            classes[name] = resolve(topics[name])
+        except UnknownTypeError as exc:
+            skipped[name] = f"{topics[name]}: {exc}"
+    if skipped and (explicit or not classes):
+        detail = "; ".join(f"{t} ({why})" for t, why in skipped.items())
+        raise BagError(f"cannot replay {detail}" if explicit else f"no topic of the bag can be replayed: {detail}")
+    return classes, skipped
 
 
 class Replayer(Node):
@@ -72,10 +129,12 @@ class Replayer(Node):
         if unknown:
             raise BagError(f"topics {unknown} are not in the bag; it has {sorted(topics)}")
         self.failed: BagError | None = None  # a bag that could not be read to its end
+        classes, skipped = publishable({t: i.msgtype for t, i in topics.items()}, selected, bool(args.topics))
+        for name, why in skipped.items():
+            self.get_logger().warning(f"skipped topic {name} ({why})")
         self.pubs: dict[str, Any] = {}
-        for name in selected:
-            info = topics[name]
-            self.pubs[name] = self.create_publisher(msg_class(info.msgtype), name, replay_qos(info.qos))
+        for name, cls in classes.items():
+            self.pubs[name] = self.create_publisher(cls, name, replay_qos(topics[name].qos))
         self.clock_pub = (self.create_publisher(Clock, "/clock", QoSProfile(depth=10))
                           if args.clock is not None else None)
         self.published = 0
