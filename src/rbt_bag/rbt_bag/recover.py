@@ -146,7 +146,7 @@ class _Recoverer:
         if self.out.has_topic(chan.topic):
             return
         self.out.add_topic(chan.topic, schema.name, chan.metadata.get("offered_qos_profiles", ""),
-                           msgdef=schema.data.decode("utf-8"),
+                           msgdef=schema.data.decode("utf-8"), schema_encoding=schema.encoding,
                            type_description_hash=chan.metadata.get("topic_type_hash", ""))
         self.report.messages_per_topic.setdefault(chan.topic, 0)
 
@@ -161,7 +161,9 @@ def recover(damaged: str | os.PathLike[str], out: str | os.PathLike[str]) -> Rec
     src = Path(damaged)
     files = _input_files(src)
     report = RecoveryReport(source=src, out=Path(out))
-    with BagWriter(out, custom_metadata={"rbt_recovered_from": str(src.resolve())}) as writer:
+    # the damaged bag's own custom data (its rbt.recorded_by too) is copied from its files; this
+    # tool adds only where the data was recovered from
+    with BagWriter(out, custom_metadata={"rbt_recovered_from": str(src.resolve())}, recorded_by="") as writer:
         rec = _Recoverer(writer, report)
         for path in files:
             report.files.append(rec.file(path))

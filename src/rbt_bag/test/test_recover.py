@@ -120,3 +120,32 @@ def test_recover_errors(tmp_path: Path, complete_bag: tuple[Path, list[object]])
     shutil.copytree(bag, tmp_path / "exists")
     with pytest.raises(BagExistsError):
         recover(bag, tmp_path / "exists")
+
+
+def test_recovery_keeps_stored_schemas_and_provenance(tmp_path: Path) -> None:
+    """An empty schema and an IDL schema come back as stored (encoding and text), and the bag says
+    who recorded it (the recorder), not the recover tool."""
+    rng = random.Random(5)
+    idl = "=" * 80 + "\nIDL: v/msg/R\nmodule v { module msg { struct R { double x; }; }; };\n"
+    src = tmp_path / "rec"
+    with BagWriter(src, chunk_size_bytes=2048, recorded_by="ROS node recorder") as w:
+        w.add_topic("/s", SPEED)
+        w.add_topic("/blob", "vendor_msgs/msg/Blob", msgdef="", schema_encoding="")
+        w.add_topic("/idl", "v/msg/R", msgdef=idl, schema_encoding="ros2idl")
+        for i in range(200):
+            w.write("/s", serialize(make_speed(i, rng), SPEED), 10 + i, 10 + i)
+            w.write("/blob", bytes([i % 256]) * 5, 10 + i, 10 + i)
+            w.write("/idl", b"\x00\x01\x00\x00" + bytes(8), 10 + i, 10 + i)
+    data = (src / "rec_0.mcap").read_bytes()
+    damaged = tmp_path / "damaged"
+    damaged.mkdir()
+    (damaged / "damaged_0.mcap").write_bytes(data[: len(data) * 2 // 3])  # killed: no summary, cut
+    report = recover(damaged, tmp_path / "fixed")
+    assert 0 < report.messages < 600
+    with open_bag(tmp_path / "fixed") as fixed:
+        topics = fixed.topics()
+        assert (topics["/blob"].schema_encoding, topics["/blob"].msgdef) == ("", "")
+        assert (topics["/idl"].schema_encoding, topics["/idl"].msgdef) == ("ros2idl", idl)
+        assert fixed.custom_data["rbt.recorded_by"] == "ROS node recorder"
+        assert fixed.custom_data["rbt_recovered_from"].endswith("damaged")
+        assert set(fixed.unreadable_topics()) == {"/blob"}  # the IDL one decodes

@@ -5,6 +5,9 @@ from __future__ import annotations
 import errno
 import os
 import random
+import re
+import sys
+import types
 from pathlib import Path
 from typing import Any
 
@@ -56,8 +59,8 @@ def test_layout_and_metadata_yaml(tmp_path: Path, rng: random.Random) -> None:
     assert isinstance(qos, str)  # version 8: a YAML string, not a list
     assert parse_offered_qos(qos)[0]["depth"] == 100
     custom = dict(info["custom_data"])
-    # provenance: no rclpy in this process, so the writer says it ran offline (and names the program)
-    assert custom.pop("rbt.recorded_by").startswith("offline ")
+    # provenance: the writing program, offline or on a ROS graph (test_provenance_* checks which)
+    assert re.fullmatch(r"(offline|ROS node) \S+", custom.pop("rbt.recorded_by"))
     assert custom == {"test_id": "T-1", "licence": "CC-BY-4.0"}
     assert info["ros_distro"] == os.environ.get("ROS_DISTRO", "")
 
@@ -248,3 +251,51 @@ def test_path_below_a_regular_file_is_a_path_error(tmp_path: Path) -> None:
     (tmp_path / "plain").write_text("x")
     with pytest.raises(BagPathError, match="cannot create bag directory"):
         BagWriter(tmp_path / "plain" / "bag")
+
+
+@pytest.mark.parametrize("distro", ["jazzy", "", None], ids=["jazzy", "empty", "unset"])
+def test_ros_distro_comes_from_the_environment(tmp_path: Path, rng: random.Random, monkeypatch: pytest.MonkeyPatch,
+                                               distro: str | None) -> None:
+    """ros_distro is $ROS_DISTRO of the writing process, '' when empty or unset (never a made-up
+    'jazzy'), in metadata.yaml and in the MCAP rosbag2 record; rosbags and the mcap library read it."""
+    from rosbags.rosbag2 import Reader
+
+    if distro is None:
+        monkeypatch.delenv("ROS_DISTRO", raising=False)
+    else:
+        monkeypatch.setenv("ROS_DISTRO", distro)
+    bag = tmp_path / "d"
+    _write_sample_bag(bag, rng, n=5)
+    expected = distro or ""
+    info = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert info["ros_distro"] == expected
+    with open(bag / "d_0.mcap", "rb") as f:
+        record = next(m for m in make_reader(f, validate_crcs=True).iter_metadata() if m.name == "rosbag2")
+    assert record.metadata["ROS_DISTRO"] == expected
+    assert yaml.safe_load(record.metadata["serialized_metadata"])["ros_distro"] == expected
+    with Reader(bag) as reader:
+        assert reader.ros_distro == expected
+    with AnyReader([bag]) as anyreader:
+        assert sum(1 for _ in anyreader.messages()) == 10
+    with open_bag(bag) as b, open_bag(bag / "d_0.mcap") as bare:
+        assert b.ros_distro == expected and bare.ros_distro == expected
+
+
+@pytest.mark.parametrize("ok", [False, True])
+def test_provenance_says_offline_or_ros_node(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, ok: bool) -> None:
+    """rbt.recorded_by: 'offline <prog>' unless rclpy is initialised in the process ('ROS node <prog>');
+    an explicit recorded_by replaces one copied from another bag's custom data; '' keeps the copied one."""
+    from rbt_bag.writer import RECORDED_BY_KEY
+
+    fake = types.SimpleNamespace(ok=lambda: ok)  # what the writer looks at: rclpy.ok(), never importing rclpy
+    monkeypatch.setitem(sys.modules, "rclpy", fake)
+    monkeypatch.setattr(sys, "argv", ["/opt/tools/simulate", "--out", "x"])
+    with BagWriter(tmp_path / "a") as w:
+        assert w.custom_metadata[RECORDED_BY_KEY] == ("ROS node simulate" if ok else "offline simulate")
+    copied = {RECORDED_BY_KEY: "ROS node recorder", "test_id": "T-2"}
+    with BagWriter(tmp_path / "b", custom_metadata=copied, recorded_by="offline estimate") as w:
+        assert w.custom_metadata == {RECORDED_BY_KEY: "offline estimate", "test_id": "T-2"}
+    with BagWriter(tmp_path / "c", custom_metadata=copied, recorded_by="") as w:
+        assert w.custom_metadata == copied
+    with BagWriter(tmp_path / "d", recorded_by="") as w:
+        assert RECORDED_BY_KEY not in w.custom_metadata
