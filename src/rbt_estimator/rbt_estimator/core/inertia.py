@@ -20,6 +20,7 @@ step) so that the step falls where phi = 0.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 
@@ -39,6 +40,8 @@ METHOD = "integral-ls"
 MAX_CONDITION = 1.0e4
 # Minimum number of windows beyond the number of unknowns (for a residual-based sigma).
 MIN_DOF = 3
+# Shortest integration window a short run may shrink the configured one to.
+MIN_WINDOW_S = 0.1
 # Rest samples needed before the switch-on to locate it, and the step threshold in load-cell sigmas.
 MIN_REST_SAMPLES = 5
 ONSET_SIGMAS = 8.0
@@ -54,15 +57,42 @@ class InertiaSamples:
     usable: BoolArray  # no wheel, not saturated, finite, measured (not gap-filled)
     wheel_present: BoolArray
     saturated: BoolArray
+    # motor on/off event samples: no window straddles one (a torque step between two samples breaks
+    # the discrete balance; seen: Jc errors of 5 sigma on a run with a motor switch-off in a window)
+    event: BoolArray | None = None
 
 
-def _runs(mask: BoolArray) -> list[tuple[int, int]]:
-    """Half-open [start, stop) index ranges where mask is true."""
-    m = np.concatenate(([False], mask.astype(bool), [False]))
+def _runs(mask: BoolArray, cuts: BoolArray | None = None) -> list[tuple[int, int]]:
+    """Half-open [start, stop) index ranges where mask is true; a run also ends before a cut sample."""
+    mask = mask.astype(bool)
+    if cuts is not None and np.any(cuts):
+        mask = mask.copy()
+        starts_at = np.flatnonzero(cuts)
+        # a cut starts a new run: separate it from the sample before by a False gap of zero width
+        out: list[tuple[int, int]] = []
+        bounds = [0, *starts_at.tolist(), len(mask)]
+        for a, b in itertools.pairwise(bounds):
+            out.extend((a + s_, a + e_) for s_, e_ in _runs(mask[a:b]))
+        return out
+    m = np.concatenate(([False], mask, [False]))
     d = np.diff(m.astype(np.int8))
     starts = np.flatnonzero(d == 1)
     stops = np.flatnonzero(d == -1)
     return list(zip(starts.tolist(), stops.tolist(), strict=True))
+
+
+def _noise_variance(samples: InertiaSamples, usable: BoolArray, phi: FloatArray, ddphi: FloatArray,  # noqa: PLR0917
+                    dt: float, jc: float) -> float:
+    """Variance of one window's equation error from the measured noise (the fit's lower bound)."""
+    tq = samples.torque_nm[usable]
+    d = np.diff(tq)
+    if len(d) < 10:
+        return 0.0
+    sigma_u = 1.4826 * float(np.median(np.abs(d - np.median(d)))) / math.sqrt(2.0)
+    th = samples.angle_rad[usable]
+    steps = np.abs(np.diff(th))
+    q = float(np.min(steps[steps > 0])) if np.any(steps > 0) else 0.0  # the count quantum
+    return (sigma_u**2 * float(phi @ phi) + (jc * q) ** 2 / 12.0 * float(ddphi @ ddphi)) * dt * dt
 
 
 def identify_jc(samples: InertiaSamples, config: EstimatorConfig) -> tuple[float, float, float, float, float, int]:
@@ -75,9 +105,15 @@ def identify_jc(samples: InertiaSamples, config: EstimatorConfig) -> tuple[float
     n = len(samples.angle_rad)
     if n == 0:
         raise IdentificationError("too_few_samples", "no samples to identify Jc from")
-    w = max(2, round(config.calib_window_s / dt))
     usable = samples.usable & np.isfinite(samples.angle_rad) & np.isfinite(samples.torque_nm)
     n_usable = int(np.count_nonzero(usable))
+    # the window: calib_window_s, shortened on a short run so that it still yields enough windows
+    # for the fit and its residual sigma (MIN_DOF beyond the unknowns, plus one for the alignment),
+    # never below MIN_WINDOW_S
+    cols_needed = 1 + int(config.calib_fit_offset) + int(config.calib_fit_viscous) + MIN_DOF + 1
+    longest = max((b - a for a, b in _runs(usable, samples.event)), default=0)
+    w_cap = max(round(MIN_WINDOW_S / dt), longest // cols_needed)
+    w = max(2, min(round(config.calib_window_s / dt), w_cap))
     if n_usable < config.calib_min_samples:
         wheel = int(np.count_nonzero(samples.wheel_present))
         sat = int(np.count_nonzero(samples.saturated & ~samples.wheel_present))
@@ -103,7 +139,7 @@ def identify_jc(samples: InertiaSamples, config: EstimatorConfig) -> tuple[float
     rows: list[tuple[float, float, float, float]] = []
     used = 0
     a_lp = config.load_cell_lowpass_pole
-    for start, stop in _runs(usable):
+    for start, stop in _runs(usable, samples.event):
         theta = samples.angle_rad[start:stop]
         if a_lp > 0.0 and len(theta):
             # the load cell reads through the amplifier's low-pass H: L*F = H[Jc*alpha + ...]; H is
@@ -158,6 +194,10 @@ def identify_jc(samples: InertiaSamples, config: EstimatorConfig) -> tuple[float
     resid = y - X @ coef
     dof = len(y) - X.shape[1]
     s2 = float(resid @ resid) / dof
+    # with few windows the residual variance is itself uncertain (chi^2 with dof degrees): it is
+    # bounded below by what the measured noise predicts for every window - the load cell's white
+    # noise against phi and the encoder's quantisation against phi'' (times Jc)
+    s2 = max(s2, _noise_variance(samples, usable, phi, ddphi, dt, float(np.linalg.lstsq(X, y, rcond=None)[0][0])))
     cov = s2 * np.linalg.inv(X.T @ X)
     jc = float(coef[0])
     sigma = math.sqrt(float(cov[0, 0]))
