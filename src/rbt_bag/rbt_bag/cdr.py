@@ -263,6 +263,16 @@ def decode_columns(store: Typestore, msgtype: str, datas: Sequence[bytes]) -> di
             if not rows:
                 continue
         _check_against_rosbags(store, msgtype, datas[rows[0]], items, arr[0])
+        if len(rows) == n:  # the usual case: every message in one layout, in order
+            for it in items:
+                col = arr[it.path]
+                if it.kind == "scalar":
+                    out[it.path] = np.ascontiguousarray(col)
+                elif it.kind == "string":
+                    out[it.path] = [b.decode("utf-8") for b in col.tolist()] if col.dtype.kind == "S" else [""] * n
+                else:
+                    out[it.path] = list(col)
+            continue
         idx = np.asarray(rows)
         for it in items:
             col = arr[it.path]
