@@ -1,0 +1,1 @@
+"""ROS-free cores of rbt_tools (numpy and the standard library only)."""

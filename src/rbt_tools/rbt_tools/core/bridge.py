@@ -1,0 +1,161 @@
+"""What the Foxglove bridge serves, without ROS: its configuration, channel names, service schemas.
+
+``foxglove_bridge`` (rbt_tools/foxglove_bridge.py) is the thin node; this module holds the rules
+it applies, so they are tested with plain pytest:
+
+- :class:`BridgeConfig`: the node's parameters (validated, unit and range in the specs);
+- :func:`served_topic`: which ROS topics of the graph it serves (those in its namespace);
+- :func:`derived_topics`: the per-sample channels and ``test/points`` it adds;
+- :func:`service_part_schemas`: the ``ros2msg`` schema texts of a service's request and response
+  (the ``.srv`` halves, each followed by the definitions of the message types it uses, in the
+  layout rosbag2 and Foxglove read: a line of 80 ``=``, ``MSG: pkg/Type``, the type's text).
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from rbt_common.errors import ParameterError
+from rbt_common.fields import spec, validate
+
+from rbt_tools.core.per_sample import SAMPLE_TOPICS, TEST_POINTS_TOPIC, TEST_POINTS_TYPE
+
+__all__ = [
+    "EXCLUDED_SERVICE_TYPE_PREFIXES",
+    "EXCLUDED_TOPICS",
+    "SCHEMA_SEPARATOR",
+    "BridgeConfig",
+    "derived_topics",
+    "field_types",
+    "relative_name",
+    "served_service",
+    "served_topic",
+    "service_part_schemas",
+    "split_srv",
+]
+
+#: separator of definitions in a ``ros2msg`` schema (rosbag2, Foxglove, rosbags agree)
+SCHEMA_SEPARATOR = "=" * 80
+#: graph-wide topics every node has; never served
+EXCLUDED_TOPICS = frozenset({"/rosout", "/parameter_events"})
+#: services every node has (parameters, type descriptions): not served
+EXCLUDED_SERVICE_TYPE_PREFIXES = ("rcl_interfaces/srv/", "type_description_interfaces/srv/")
+_PRIMITIVES = frozenset({
+    "bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16", "int32", "uint32",
+    "int64", "uint64", "string", "wstring",
+})
+
+
+@dataclass(frozen=True)
+class BridgeConfig:
+    """Parameters of ``foxglove_bridge`` (names as the ROS parameters)."""
+
+    port: int = spec("-", "TCP port of the Foxglove WebSocket server (0: any free port, logged)", 0, 65535,
+                     integer=True, default=8765)
+    test_points_period_s: float = spec("s", "shortest interval between two test/points messages", 0.0, 60.0,
+                                       default=0.2)
+    max_test_points: int = spec("points", "most points a test/points message holds (beyond: thinned by 2)",
+                                2, 1_000_000, integer=True, default=4000)
+    address: str = "127.0.0.1"  # interface the server binds (default: this machine only)
+    services: bool = True  # offer the station's ROS services to Foxglove clients
+
+    def __post_init__(self) -> None:
+        validate(self)
+        if not isinstance(self.address, str) or not self.address.strip():
+            raise ParameterError("address", self.address, "must be a host name or IP address (default 127.0.0.1)")
+
+
+def _prefix(namespace: str) -> str:
+    return namespace.rstrip("/") + "/"
+
+
+def relative_name(name: str, namespace: str) -> str | None:
+    """``name`` relative to ``namespace`` (``/rbt/estimate`` in ``/rbt``: ``estimate``); None outside it."""
+    prefix = _prefix(namespace)
+    return name[len(prefix):] if name.startswith(prefix) else None
+
+
+def derived_topics(namespace: str) -> dict[str, str]:
+    """The channels the bridge adds: absolute topic -> message type."""
+    prefix = _prefix(namespace)
+    out = {prefix + topic: msgtype for topic, msgtype in SAMPLE_TOPICS.values()}
+    out[prefix + TEST_POINTS_TOPIC] = TEST_POINTS_TYPE
+    return out
+
+
+def served_topic(name: str, namespace: str) -> bool:
+    """The bridge serves the ROS topics of its namespace (all topics in ``/``), not its own channels."""
+    if name in EXCLUDED_TOPICS or name in derived_topics(namespace):
+        return False
+    return relative_name(name, namespace) is not None
+
+
+def served_service(name: str, srvtype: str, namespace: str, own_node: str) -> bool:
+    """Services of the namespace, except parameter/type-description services and the bridge's own."""
+    if any(srvtype.startswith(p) for p in EXCLUDED_SERVICE_TYPE_PREFIXES):
+        return False
+    if name.startswith(own_node.rstrip("/") + "/"):
+        return False
+    return relative_name(name, namespace) is not None
+
+
+def split_srv(text: str) -> tuple[str, str]:
+    """The request and response halves of a ``.srv`` file (split at the line ``---``)."""
+    lines = text.splitlines(keepends=True)
+    for k, line in enumerate(lines):
+        if line.strip() == "---":
+            return "".join(lines[:k]), "".join(lines[k + 1:])
+    raise ValueError("a .srv text needs a line '---' between request and response")
+
+
+_FIELD = re.compile(r"^\s*([A-Za-z][\w/]*)(?:<=\d+)?(?:\[[^\]]*\])?\s+[A-Za-z]\w*(\s|$)")
+
+
+def field_types(text: str, package: str) -> list[str]:
+    """Message types (``pkg/msg/Type``) the fields of a ``.msg``-style text use, in order, each once."""
+    out: dict[str, None] = {}
+    for raw in text.splitlines():
+        line = raw.split("#", 1)[0]
+        if not line.strip():
+            continue
+        m = _FIELD.match(line)
+        if m is None or "=" in line:
+            continue  # not a field line, or a constant (``type NAME = value``)
+        base = m.group(1)
+        if base in _PRIMITIVES:
+            continue
+        pkg, _, name = base.rpartition("/")
+        out[f"{pkg or package}/msg/{name}"] = None
+    return list(out)
+
+
+def _sections(definition: str, msgtype: str) -> list[tuple[str, str]]:
+    """(``pkg/Type``, text) of every type in a full ``ros2msg`` definition of ``msgtype``."""
+    parts = definition.split(SCHEMA_SEPARATOR + "\n")
+    pkg, _, name = msgtype.split("/")
+    out = [(f"{pkg}/{name}", parts[0])]
+    for part in parts[1:]:
+        head, _, body = part.partition("\n")
+        out.append((head.removeprefix("MSG: ").strip(), body))
+    return out
+
+
+def service_part_schemas(srv_text: str, srvtype: str,
+                         msg_definition: Callable[[str], str]) -> tuple[str, str]:
+    """(request, response) ``ros2msg`` schema texts of service type ``pkg/srv/Name``.
+
+    ``msg_definition(pkg/msg/Type)`` gives the full definition of a message type with its
+    dependencies (``rbt_bag.types.msg_definition``).
+    """
+    package = srvtype.split("/", 1)[0]
+    out: list[str] = []
+    for half in split_srv(srv_text):
+        sections: dict[str, str] = {}
+        for dep in field_types(half, package):
+            for name, body in _sections(msg_definition(dep), dep):
+                sections.setdefault(name, body)
+        text = half if (not half or half.endswith("\n")) else half + "\n"
+        out.append(text + "".join(f"{SCHEMA_SEPARATOR}\nMSG: {name}\n{body}" for name, body in sections.items()))
+    return out[0], out[1]
