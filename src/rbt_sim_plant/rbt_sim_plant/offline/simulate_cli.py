@@ -10,8 +10,11 @@ with the same content; message stamps and log times are ``time offset + sample t
 rbt_sim_plant/topics.py). Its custom metadata records both configurations as resolved ROS
 parameter files, ``rbt.cell_yaml`` (section ``cell:``) and ``rbt.plant_yaml`` (section
 ``plant:``; :func:`rbt_sim_plant.core.params.params_from_records` reads them back), plus
-``rbt.source``, ``rbt.scenario``, ``rbt.seed`` and ``rbt.time_offset_ns``. Deterministic: the
-same parameters, scenario and seed give the same messages. Exit codes: 0 done, 2 bad
+``rbt.source``, ``rbt.scenario``, ``rbt.seed`` and ``rbt.time_offset_ns``. Time base: the stamp of
+the scenario start is ``--time-offset-ns``, else the scenario's ``time_offset_ns`` when it sets one,
+else the wall clock when the command starts, so Foxglove, PlotJuggler and ``ros2 bag info`` show
+real dates (``--time-offset-ns 0`` gives the old 1970 stamps). Deterministic: the same
+parameters, scenario, seed and time offset give the same messages. Exit codes: 0 done, 2 bad
 parameters/scenario/arguments, 1 any other failure.
 """
 
@@ -206,7 +209,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0, help="seed of the sensor noise (default 0)")
     ap.add_argument("--namespace", default="/rbt", help="topic prefix (default /rbt)")
     ap.add_argument("--time-offset-ns", type=int, default=None,
-                    help="stamp of the scenario start in integer ns (default: the scenario's, 0)")
+                    help="stamp of the scenario start in integer ns (default: the scenario's time_offset_ns if it "
+                         "sets one, else the wall clock at start; a fixed value makes bags identical run to run)")
     ap.add_argument("--no-truth", action="store_true", help="leave out sim/truth")
     args = ap.parse_args(argv)
     if args.params is not None:
@@ -220,8 +224,11 @@ def main(argv: list[str] | None = None) -> int:
         if scenario.duration_s <= 0.0:
             print(f"simulate: scenario {scenario.name!r} is open-ended (duration_s = 0)", file=sys.stderr)
             return 2
+        offset = args.time_offset_ns
+        if offset is None:  # a real time base: the wall clock at start (unless the scenario fixes one)
+            offset = scenario.time_offset_ns or time.time_ns()
         counts = write_bag(params, scenario, args.out, args.seed, namespace=args.namespace,
-                           time_offset_ns=args.time_offset_ns, with_truth=not args.no_truth)
+                           time_offset_ns=offset, with_truth=not args.no_truth)
     except (PlantError, ConfigError) as exc:
         print(f"simulate: {exc}", file=sys.stderr)
         return 2

@@ -24,8 +24,10 @@ def _decoded(path: Path) -> dict[str, list[tuple[int, object]]]:
 
 def test_bag_topics_content_and_determinism(tmp_path: Path) -> None:
     a, b = tmp_path / "a", tmp_path / "b"
-    assert main(["--scenario", "paper_spinup_no_wheel", "--out", str(a), "--seed", "5"]) == 0
-    assert main(["--scenario", "paper_spinup_no_wheel", "--out", str(b), "--seed", "5"]) == 0
+    # a fixed time base (without it the stamps start at the wall clock: test_simulate_time_base)
+    fixed = ["--time-offset-ns", "0"]
+    assert main(["--scenario", "paper_spinup_no_wheel", "--out", str(a), "--seed", "5", *fixed]) == 0
+    assert main(["--scenario", "paper_spinup_no_wheel", "--out", str(b), "--seed", "5", *fixed]) == 0
     assert (a / "metadata.yaml").is_file()
     da, db = _decoded(a), _decoded(b)
     assert set(da) == {"/rbt/sensors/roller_speed", "/rbt/sensors/idler_speed", "/rbt/sensors/load_cell",
