@@ -28,6 +28,7 @@ setup(
             "recover = rbt_driver.offline.recover_cli:main",
             "driver = rbt_driver.ros.driver_node:main",
             "session = rbt_driver.ros.session_runner:main",
+            "daq = rbt_driver.ros.daq_node:main",
 
         ],
     },

@@ -30,6 +30,8 @@ setup(
         "console_scripts": [
             "sim_plant = rbt_sim_plant.ros.sim_plant_node:main",
             "simulate = rbt_sim_plant.offline.simulate_cli:main",
+            "plc_emulator = rbt_sim_plant.emulator.plc_emulator:main",
+            "plc_bench = rbt_sim_plant.ros.bench_node:main",
         ],
     },
 )
