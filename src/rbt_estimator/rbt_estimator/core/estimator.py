@@ -207,17 +207,18 @@ def _emit(state: EstimatorState, final: bool) -> tuple[EstimatorState, list[Esti
     # outputs
     outs, sample_status = compute_outputs(cfg, state.inertia_jc_kg_m2, xr, xi, rf.filt.model.C, flags, idler_ok)
     wheel = align.presence_at(state.presence, t) | (np.abs(np.nan_to_num(xi[:, 1])) > cfg.calib_max_idler_speed_rad_s)
-    # split into contiguous blocks at restarts (index jumps)
+    # split into contiguous blocks at restarts (index jumps) and where a new tare starts (a block's
+    # load_cell_zero_n is then the zero of every one of its samples)
     first_index = (r.next_index or 0) - len(r.t_ns)
     idx = first_index + np.arange(k)
-    cuts = [0, *np.flatnonzero(restart[1:] | (np.diff(idx) != 1)).__add__(1).tolist(), k]
+    cuts = [0, *np.flatnonzero(restart[1:] | (np.diff(idx) != 1) | (np.diff(zero) != 0)).__add__(1).tolist(), k]
     blocks: list[EstimateBlock] = []
     seg = state.segment
     for a, b in itertools.pairwise(cuts):
         if b <= a:
             continue
-        if restart[a] or state.emitted_index is None or (a == 0 and state.segment < 0):
-            seg += 1
+        if restart[a] or (a == 0 and (state.emitted_index is None or state.segment < 0)):
+            seg += 1  # a new filter segment (a tare cut is not one)
         sl = slice(a, b)
         blocks.append(EstimateBlock(
             stamp_ns=int(t[a]), first_index=int(idx[a]), sample_period_s=r.period_s, segment=seg,

@@ -53,7 +53,9 @@ def apply_tare(ts: TareState, t_ns: IntArray, angle_rad: FloatArray, force_n: Fl
     zero = np.empty(n)
     prev = np.concatenate(([ts.last_angle_rad], angle_rad[:-1])) if n else angle_rad
     still = (angle_rad == prev) & valid & np.isfinite(force_n)
-    starts = [0, *np.flatnonzero(event).tolist(), n]
+    # pieces between events; an event on the first sample starts the first piece (listed once: it
+    # must consume one entry of `enabled`, not two)
+    starts = [0, *[i for i in np.flatnonzero(event).tolist() if i > 0], n]
     z, z_t, s, c, on = ts.zero_n, ts.zero_stamp_ns, ts.rest_sum_n, ts.rest_count, ts.motor_on
     k_event = 0
     for a, b in itertools.pairwise(starts):
@@ -66,7 +68,9 @@ def apply_tare(ts: TareState, t_ns: IntArray, angle_rad: FloatArray, force_n: Fl
         zero[a:b] = z
         if b > a and on is not True:
             m = still[a:b]
-            s += float(np.sum(force_n[a:b][m]))
+            # sequential sum (add.accumulate), not np.sum's pairwise one: the same bits whatever the
+            # chunking of the record (streaming == batch)
+            s = float(np.add.accumulate(np.concatenate(([s], force_n[a:b][m])))[-1])
             c += int(np.count_nonzero(m))
     last = float(angle_rad[-1]) if n else ts.last_angle_rad
     return TareState(z, z_t, s, c, last, on), zero
