@@ -108,11 +108,13 @@ def run() -> list[dict[str, object]]:
                 raise RuntimeError(f"estimate exited {rc}: {err.getvalue()}")
 
         estimate()  # warm-up
-        t_ref, ref_runs = _median(lambda: _rosbags_read(bag))
-        t_cli, cli_runs = _median(estimate)
-        # the two interleaved once more: a machine shared by others drifts between blocks of runs
-        t_ref2, _ = _median(lambda: _rosbags_read(bag), 3)
-        t_ref = statistics.median([*ref_runs, t_ref2])
+        # interleaved pairs: a machine shared with others drifts between blocks of runs
+        ref_runs, cli_runs = [], []
+        for _ in range(RUNS):
+            ref_runs.append(_median(lambda: _rosbags_read(bag), 1)[0])
+            cli_runs.append(_median(estimate, 1)[0])
+        t_ref, t_cli = statistics.median(ref_runs), statistics.median(cli_runs)
+        ratio = statistics.median(c / r for c, r in zip(cli_runs, ref_runs, strict=True))
 
         config, _src = estimate_cli.resolve_cell(str(CELL), str(bag))
         _forget(estimate_cli)
@@ -139,13 +141,13 @@ def run() -> list[dict[str, object]]:
 
     what = f"{DURATION_S:g} s simulate bag, {n_msgs} messages, {n_samples} samples"
     rows.append({"name": "rosbags read + deserialize", "value": round(t_ref, 4), "unit": "s",
-                 "note": f"median of {len(ref_runs) + 3}, AnyReader + deserialize of every message; {what}; "
-                         f"runs {ms(ref_runs)}"})
+                 "note": f"median of {RUNS}, AnyReader + deserialize of every message; {what}; runs {ms(ref_runs)}"})
     rows.append({"name": "estimate end to end", "value": round(t_cli, 4), "unit": "s",
                  "note": f"median of {RUNS}, main() in process (--cell, --calibration): read, decode, core, "
                          f"encode, copy, close; {n_samples / t_cli / 1e6:.2f} M samples/s; runs {ms(cli_runs)}"})
-    rows.append({"name": "estimate / rosbags", "value": round(t_cli / t_ref, 2), "unit": "x",
-                 "note": "target <= 2"})
+    rows.append({"name": "estimate / rosbags", "value": round(ratio, 2), "unit": "x",
+                 "note": f"median over {RUNS} interleaved pairs (ratio of the medians {t_cli / t_ref:.2f}); "
+                         "target <= 2"})
     rows.append({"name": "estimate core (run_batch + reestimate)", "value": round(n_samples / t_core / 1e6, 2),
                  "unit": "M samples/s", "note": f"median of {RUNS} on the bag's {len(blocks)} input blocks, no bag "
                                                 f"I/O; target >= 1; runs {ms(core_runs)}"})

@@ -15,11 +15,13 @@ from __future__ import annotations
 
 import struct
 import zlib
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
 
 import lz4.frame
+import numpy as np
+import numpy.typing as npt
 import zstandard
 
 MAGIC = b"\x89MCAP0\r\n"
@@ -30,6 +32,9 @@ OP_METADATA, OP_METADATA_INDEX, OP_SUMMARY_OFFSET, OP_DATA_END = 0x0C, 0x0D, 0x0
 #: opcode, record length, channel id, sequence, log time, publish time (then the data)
 _MESSAGE = struct.Struct("<BQHIQQ")
 _MESSAGE_FIXED = 2 + 4 + 8 + 8
+_MESSAGE_DTYPE = np.dtype([("op", "u1"), ("length", "<u8"), ("channel", "<u2"), ("sequence", "<u4"),
+                           ("log", "<u8"), ("publish", "<u8")])  # packed: the same 31 bytes as _MESSAGE
+assert _MESSAGE_DTYPE.itemsize == struct.calcsize("<BQHIQQ")
 _RECORD_HEAD = struct.Struct("<BQ")
 _U16, _U32, _U64 = struct.Struct("<H"), struct.Struct("<I"), struct.Struct("<Q")
 _FOOTER_HEAD = struct.Struct("<BQQQ")  # opcode, length (20), summary start, summary offset start
@@ -170,6 +175,55 @@ class McapFileWriter:
             self.close_chunk()
             return True
         return False
+
+    def add_messages(self, channel_ids: npt.NDArray[np.int64], log_times_ns: npt.NDArray[np.int64],
+                     datas: Sequence[bytes], publish_times_ns: npt.NDArray[np.int64],
+                     sequences: npt.NDArray[np.int64]) -> None:
+        """Append many message records; the same file as :meth:`add_message` one by one (chunks
+        close where they would), with the record headers and the message index built by numpy."""
+        n = len(datas)
+        if not n:
+            return
+        if int(log_times_ns.min()) < 0 or int(publish_times_ns.min()) < 0:
+            raise ValueError("MCAP times are unsigned: a log or publish time < 0")
+        sizes = np.fromiter(map(len, datas), dtype=np.int64, count=n) + _MESSAGE.size
+        heads = np.empty(n, dtype=_MESSAGE_DTYPE)
+        heads["op"] = OP_MESSAGE
+        heads["length"] = sizes - 9
+        heads["channel"] = channel_ids
+        heads["sequence"] = sequences & 0xFFFFFFFF
+        heads["log"] = log_times_ns
+        heads["publish"] = publish_times_ns
+        head_bytes = heads.tobytes()
+        step = _MESSAGE.size
+        a = 0
+        while a < n:
+            # the chunk closes after the first message that takes it over chunk_size (as add_message)
+            fill = len(self._chunk) + np.cumsum(sizes[a:])
+            over = np.flatnonzero(fill > self._chunk_size)
+            b = a + (int(over[0]) + 1 if len(over) else n - a)
+            offsets = fill[: b - a] - sizes[a:b]  # record offsets in the chunk
+            parts: list[bytes] = []
+            for i in range(a, b):
+                parts.append(head_bytes[i * step:(i + 1) * step])
+                parts.append(datas[i])
+            self._chunk += b"".join(parts)
+            logs = log_times_ns[a:b]
+            cids = channel_ids[a:b]
+            for cid in dict.fromkeys(cids.tolist()):  # first appearance: the order add_message indexes in
+                sel = cids == cid
+                flat = np.stack([logs[sel], offsets[sel]], axis=1).ravel().tolist()
+                self._chunk_index.setdefault(cid, []).extend(flat)
+            lo, hi = int(logs.min()), int(logs.max())
+            if self._chunk_messages:
+                self._chunk_start_ns = min(self._chunk_start_ns, lo)
+                self._chunk_end_ns = max(self._chunk_end_ns, hi)
+            else:
+                self._chunk_start_ns, self._chunk_end_ns = lo, hi
+            self._chunk_messages += b - a
+            if len(self._chunk) > self._chunk_size:
+                self.close_chunk()
+            a = b
 
     def add_metadata(self, name: str, data: Mapping[str, str]) -> None:
         """A metadata record, written at once (between chunks; the open chunk stays open)."""

@@ -246,9 +246,10 @@ def _plain(data: bytes, size: int) -> bytes:
 _DECOMPRESS: dict[str, Callable[[bytes, int], bytes]] = {"": _plain, "zstd": _zstd, "lz4": _lz4}
 
 
-def _chunk_messages(fpath: Path, stream: IO[bytes], index: Any, chans: Mapping[int, tuple[str, str]]
-                    ) -> list[BagMessage]:
-    """The wanted message records of one chunk in record order (CRC and sizes checked)."""
+def _chunk_columns(fpath: Path, stream: IO[bytes], index: Any, chans: Mapping[int, tuple[str, str]]
+                   ) -> tuple[list[int], list[int], list[int], list[bytes]]:
+    """Channel ids, log times, publish times and data of the wanted message records of one chunk, in
+    record order (CRC and sizes checked)."""
     stream.seek(index.chunk_start_offset)
     rec = stream.read(index.chunk_length)
     op, _length, _start, _end, size, crc = _CHUNK_HEAD.unpack_from(rec, 0)
@@ -266,7 +267,10 @@ def _chunk_messages(fpath: Path, stream: IO[bytes], index: Any, chans: Mapping[i
         raise BagFormatError(f"{fpath}: chunk at offset {index.chunk_start_offset} fails its size/CRC "
                              "check; the bag is damaged: rebuild its readable part with `recover`")
     unpack_record, unpack_message = _RECORD.unpack_from, _MESSAGE_HEAD.unpack_from
-    out: list[BagMessage] = []
+    cids: list[int] = []
+    logs: list[int] = []
+    pubs: list[int] = []
+    datas: list[bytes] = []
     pos, end = 0, len(raw)
     while pos < end:
         op, length = unpack_record(raw, pos)
@@ -276,42 +280,84 @@ def _chunk_messages(fpath: Path, stream: IO[bytes], index: Any, chans: Mapping[i
                                  f"{index.chunk_start_offset}; rebuild the bag with `recover`")
         if op == 0x05:
             cid, _seq, log_ns, pub_ns = unpack_message(raw, body)
-            c = chans.get(cid)
-            if c is not None:
-                out.append(BagMessage(c[0], c[1], log_ns, pub_ns, raw[body + 22:nxt]))
+            if cid in chans:
+                cids.append(cid)
+                logs.append(log_ns)
+                pubs.append(pub_ns)
+                datas.append(raw[body + 22:nxt])
         pos = nxt
-    return out
+    return cids, logs, pubs, datas
+
+
+def _chunk_messages(fpath: Path, stream: IO[bytes], index: Any, chans: Mapping[int, tuple[str, str]]
+                    ) -> list[BagMessage]:
+    """The wanted message records of one chunk in record order."""
+    cids, logs, pubs, datas = _chunk_columns(fpath, stream, index, chans)
+    return [BagMessage(*chans[c], lt, pt, d) for c, lt, pt, d in zip(cids, logs, pubs, datas, strict=True)]
+
+
+@dataclass(frozen=True)
+class RecordBatch:
+    """Consecutive stored records (see :meth:`Bag.record_batches`): one entry per message."""
+
+    topics: list[str]
+    log_time_ns: npt.NDArray[np.int64]
+    publish_time_ns: npt.NDArray[np.int64]
+    data: list[bytes]
+
+    def __len__(self) -> int:
+        return len(self.data)
+
+
+def _file_chunks(fpath: Path, wanted: set[str], topics: Mapping[str, TopicInfo]
+                 ) -> tuple[Any, dict[int, tuple[str, str]], list[Any]] | None:
+    """(summary, wanted channel id -> (topic, type), the chunk indexes holding them in offset
+    order); None when the file has no chunk indexes."""
+    with open(fpath, "rb") as stream:
+        summary = make_reader(stream, validate_crcs=True).get_summary()
+    if summary is None or not summary.chunk_indexes:
+        return None
+    chans: dict[int, tuple[str, str]] = {}
+    for cid, chan in summary.channels.items():
+        if chan.topic in wanted:
+            schema = summary.schemas.get(chan.schema_id)
+            chans[cid] = (chan.topic, schema.name if schema is not None else topics[chan.topic].msgtype)
+    indexes = [c for c in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
+               if not c.message_index_offsets or any(cid in chans for cid in c.message_index_offsets)]
+    return summary, chans, indexes
+
+
+def _disjoint_in_time(indexes: Sequence[Any]) -> list[Any] | None:
+    """The chunk indexes in log-time order when their time ranges do not overlap (ties in file
+    order), else None."""
+    by_time = sorted(indexes, key=lambda c: (c.message_start_time, c.chunk_start_offset))
+    for a, b in itertools.pairwise(by_time):
+        if not (a.message_end_time < b.message_start_time or (
+                a.message_end_time == b.message_start_time and a.chunk_start_offset < b.chunk_start_offset)):
+            return None
+    return by_time
 
 
 def _file_records(fpath: Path, wanted: set[str], topics: Mapping[str, TopicInfo], log_time_order: bool
                   ) -> Iterator[BagMessage]:
     """Message records of one file (see :meth:`Bag.records`); a chunk is decompressed when it is
     reached, so memory holds about one chunk (a few while chunks overlap in time)."""
+    found = _file_chunks(fpath, wanted, topics)
     with open(fpath, "rb") as stream:
-        reader = make_reader(stream, validate_crcs=True)
-        summary = reader.get_summary()
-        if summary is None or not summary.chunk_indexes:  # messages outside chunks: the library reads them
+        if found is None:  # messages outside chunks: the library reads them
+            reader = make_reader(stream, validate_crcs=True)
             for schema, chan, msg in reader.iter_messages(topics=wanted, log_time_order=log_time_order):
                 msgtype = schema.name if schema is not None else topics[chan.topic].msgtype
                 yield BagMessage(chan.topic, msgtype, msg.log_time, msg.publish_time, msg.data)
             return
-        chans: dict[int, tuple[str, str]] = {}
-        for cid, chan in summary.channels.items():
-            if chan.topic in wanted:
-                schema = summary.schemas.get(chan.schema_id)
-                chans[cid] = (chan.topic, schema.name if schema is not None else topics[chan.topic].msgtype)
-        indexes = [c for c in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
-                   if not c.message_index_offsets or any(cid in chans for cid in c.message_index_offsets)]
+        _summary, chans, indexes = found
         if not log_time_order:
             for index in indexes:
                 yield from _chunk_messages(fpath, stream, index, chans)
             return
         # log-time order; ties keep file order (chunk offset, record index), as the mcap library sorts
-        by_time = sorted(indexes, key=lambda c: (c.message_start_time, c.chunk_start_offset))
-        disjoint = all(a.message_end_time < b.message_start_time or (
-            a.message_end_time == b.message_start_time and a.chunk_start_offset < b.chunk_start_offset)
-            for a, b in itertools.pairwise(by_time))
-        if disjoint:  # the usual case: chunks one after the other in time, sorted inside
+        by_time = _disjoint_in_time(indexes)
+        if by_time is not None:  # the usual case: chunks one after the other in time, sorted inside
             for index in by_time:
                 msgs = _chunk_messages(fpath, stream, index, chans)
                 if any(a.log_time_ns > b.log_time_ns for a, b in itertools.pairwise(msgs)):
@@ -329,6 +375,12 @@ def _file_records(fpath: Path, wanted: set[str], topics: Mapping[str, TopicInfo]
                 continue
             for j, m in enumerate(_chunk_messages(fpath, stream, item, chans)):
                 heapq.heappush(heap, (m.log_time_ns, 1, offset, j, m))
+
+
+def _chunked(items: Iterable[BagMessage], size: int) -> Iterator[tuple[BagMessage, ...]]:
+    it = iter(items)
+    while group := tuple(itertools.islice(it, size)):
+        yield group
 
 
 def _qos_dicts(conn: Connection) -> list[dict[str, Any]]:
@@ -631,6 +683,46 @@ class Bag:
             if not _is_damage(exc):
                 raise
             raise _damage_error(self.path, "read its messages", exc) from exc
+
+    def record_batches(self, topics: Iterable[str] | None = None) -> Iterator[RecordBatch]:
+        """:meth:`records` (log-time order) as column batches, a chunk at a time when the bag is one
+        file whose chunks follow each other in time (else in runs of :meth:`records`): what a copy
+        hands to :meth:`BagWriter.write_batch`."""
+        wanted = set(self._check_topics(topics))
+        try:
+            found = _file_chunks(self.files[0], wanted, self._topics) if len(self.files) == 1 else None
+            by_time = _disjoint_in_time(found[2]) if found is not None else None
+            if found is None or by_time is None:
+                yield from self._batched(self.records(wanted))
+                return
+            _summary, chans, _indexes = found
+            with open(self.files[0], "rb") as stream:
+                for index in by_time:
+                    cids, logs, pubs, datas = _chunk_columns(self.files[0], stream, index, chans)
+                    if not datas:
+                        continue
+                    log_arr = np.asarray(logs, dtype=np.int64)
+                    pub_arr = np.asarray(pubs, dtype=np.int64)
+                    names = [chans[c][0] for c in cids]
+                    if (np.diff(log_arr) < 0).any():  # stable: ties keep record order
+                        order = np.argsort(log_arr, kind="stable")
+                        log_arr, pub_arr = log_arr[order], pub_arr[order]
+                        ol = order.tolist()
+                        names, datas = [names[i] for i in ol], [datas[i] for i in ol]
+                    yield RecordBatch(names, log_arr, pub_arr, datas)
+        except BagFormatError:
+            raise
+        except Exception as exc:
+            if not _is_damage(exc):
+                raise
+            raise _damage_error(self.path, "read its messages", exc) from exc
+
+    @staticmethod
+    def _batched(messages: Iterable[BagMessage], size: int = 4096) -> Iterator[RecordBatch]:
+        for group in _chunked(messages, size):
+            yield RecordBatch([m.topic for m in group], np.asarray([m.log_time_ns for m in group], dtype=np.int64),
+                              np.asarray([m.publish_time_ns for m in group], dtype=np.int64),
+                              [m.data for m in group])
 
     def _warn_unreadable(self, names: Iterable[str]) -> None:
         for name in names:

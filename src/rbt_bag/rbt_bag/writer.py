@@ -30,6 +30,7 @@ from pathlib import Path
 from types import TracebackType
 from typing import Any, NoReturn, Protocol
 
+import numpy as np
 import yaml
 
 from ._mcap import COMPRESSIONS, McapFileWriter
@@ -415,6 +416,69 @@ class BagWriter:
             self._chunk_first_ns = log_time_ns
         elif self._chunk_interval_ns is not None and log_time_ns - self._chunk_first_ns >= self._chunk_interval_ns:
             self.flush()
+
+    def write_batch(self, topics: Sequence[str], datas: Sequence[bytes], log_times_ns: Sequence[int] | np.ndarray,
+                    publish_times_ns: Sequence[int] | np.ndarray) -> None:
+        """Append many serialized messages, in order: the same bag as :meth:`write` for each, with
+        the records, the message index and the counters built column-wise (offline tools copying
+        or writing whole bags). A writer that splits files or closes chunks by time writes them
+        one by one.
+
+        Raises:
+            TopicError: a topic not added; ValueError: the columns differ in length.
+            DiskFullError, BagWriteError: as :meth:`write`.
+        """
+        n = len(datas)
+        if not (len(topics) == n == len(log_times_ns) == len(publish_times_ns)):
+            raise ValueError(f"write_batch: {len(topics)} topics, {n} datas, {len(log_times_ns)} log times, "
+                             f"{len(publish_times_ns)} publish times")
+        if self._closed or self._failed is not None:
+            self._check_open()
+        if not n:
+            return
+        if self._splits or self._chunk_interval_ns is not None:
+            for t, d, lt, pt in zip(topics, datas, log_times_ns, publish_times_ns, strict=True):
+                self.write(t, d, int(lt), int(pt))
+            return
+        names = list(dict.fromkeys(topics))
+        unknown = [t for t in names if t not in self._topics]
+        if unknown:
+            raise TopicError(f"topics {unknown} were not added (add_topic first)")
+        code_of = {t: k for k, t in enumerate(names)}
+        codes = np.fromiter((code_of[t] for t in topics), dtype=np.int64, count=n)
+        logs = np.asarray(log_times_ns, dtype=np.int64)
+        pubs = np.asarray(publish_times_ns, dtype=np.int64)
+        datas = [d if type(d) is bytes else bytes(d) for d in datas]
+        sizes = np.fromiter(map(len, datas), dtype=np.int64, count=n)
+        cids = np.empty(n, dtype=np.int64)
+        seqs = np.empty(n, dtype=np.int64)
+        for k, name in enumerate(names):
+            top, st = self._topics[name], self._stats[name]
+            sel = np.flatnonzero(codes == k)
+            cids[sel] = top.channel_id
+            seqs[sel] = top.sequence + 1 + np.arange(len(sel))
+            top.sequence += len(sel)
+            lo, hi = int(logs[sel].min()), int(logs[sel].max())
+            if st.message_count:
+                st.first_log_time_ns = min(st.first_log_time_ns, lo)  # type: ignore[type-var]
+                st.last_log_time_ns = max(st.last_log_time_ns, hi)  # type: ignore[type-var]
+            else:
+                st.first_log_time_ns, st.last_log_time_ns = lo, hi
+            st.message_count += len(sel)
+            st.byte_count += int(sizes[sel].sum())
+        assert self._mcap is not None
+        try:
+            self._mcap.add_messages(cids, logs, datas, pubs, seqs)
+        except OSError as exc:
+            self._fail(exc)
+        current = self._files[-1]
+        lo, hi = int(logs.min()), int(logs.max())
+        if current.message_count:
+            current.start_ns = min(current.start_ns, lo)  # type: ignore[type-var]
+            current.end_ns = max(current.end_ns, hi)  # type: ignore[type-var]
+        else:
+            current.start_ns, current.end_ns = lo, hi
+        current.message_count += n
 
     def flush(self, *, fsync: bool = False) -> None:
         """Close the open chunk (if any) and push it to the OS; ``fsync`` also to the disk."""

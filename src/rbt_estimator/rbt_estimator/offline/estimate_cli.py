@@ -379,28 +379,51 @@ def write_output(in_path: str, out_path: str, blocks: list[EstimateBlock], recor
             writer.add_topic(est_topic, _ESTIMATE_TYPE, qos=[qos_profile("reliable", "volatile", "keep_last", 100)])
             writer.add_topic(cal_topic, "rbt_msgs/msg/InertiaCalibration",
                              qos=[qos_profile("reliable", "transient_local", "keep_last", 1)])
-            write = writer.write
-            first_ns = None
-            k, n = 0, len(datas)
-            for m in bag.records():  # the stored records as they are (publish times too), file order
-                if first_ns is None:
-                    first_ns = m.log_time_ns
-                    cal = store.serialize_cdr(convert.calibration_msg(record, _classes(store)),
-                                              "rbt_msgs/msg/InertiaCalibration")
-                    write(cal_topic, cal, first_ns, first_ns)
-                while k < n and ends[k] <= m.log_time_ns:
-                    write(est_topic, datas[k], m.log_time_ns, ends[k])
-                    k += 1
-                write(m.topic, m.data, m.log_time_ns, m.log_time_ns if m.publish_time_ns is None else m.publish_time_ns)
-            last = first_ns or 0
-            while k < n:
-                last = max(last, ends[k])
-                write(est_topic, datas[k], last, ends[k])
-                k += 1
+            cal = bytes(store.serialize_cdr(convert.calibration_msg(record, _classes(store)),
+                                            "rbt_msgs/msg/InertiaCalibration"))
+            n = _copy_with_estimates(bag, writer, est_topic=est_topic, cal_topic=cal_topic, cal=cal, datas=datas,
+                                     ends=ends)
         finally:
             writer.close()
     finally:
         bag.close()
+    return n
+
+
+def _copy_with_estimates(bag: Any, writer: Any, *, est_topic: str, cal_topic: str, cal: bytes, datas: list[bytes],
+                         ends: list[int]) -> int:
+    """Every stored record of ``bag`` in log-time order (publish times too), the calibration at the
+    first one's log time and each estimate just before the first record at or after its last
+    sample (log time = that record's; after the last record: its own stamp), written a batch at a
+    time (BagWriter.write_batch)."""
+    ends_arr = np.asarray(ends, dtype=np.int64)
+    n = len(datas)
+    if n and bool((np.diff(ends_arr) < 0).any()):
+        raise ValueError("estimate messages out of order")  # blocks come in stamp order
+    k = 0
+    first_ns: int | None = None
+    for batch in bag.record_batches():
+        logs = batch.log_time_ns
+        if first_ns is None:
+            first_ns = int(logs[0])
+            writer.write(cal_topic, cal, first_ns, first_ns)
+        hi = int(np.searchsorted(ends_arr, logs[-1], side="right"))  # estimates due within this batch
+        if hi == k:
+            writer.write_batch(batch.topics, batch.data, logs, batch.publish_time_ns)
+            continue
+        pos = np.searchsorted(logs, ends_arr[k:hi], side="left")  # the record each one goes before
+        key = np.concatenate([2 * pos, 2 * np.arange(len(logs)) + 1])
+        order = np.argsort(key, kind="stable").tolist()
+        topics = [est_topic] * (hi - k) + batch.topics
+        payload = datas[k:hi] + batch.data
+        all_logs = np.concatenate([logs[pos], logs])[order]
+        all_pubs = np.concatenate([ends_arr[k:hi], batch.publish_time_ns])[order]
+        writer.write_batch([topics[j] for j in order], [payload[j] for j in order], all_logs, all_pubs)
+        k = hi
+    if k < n:  # after the last record (or none): at their own stamps, never before the first record
+        tail = ends_arr[k:]
+        writer.write_batch([est_topic] * (n - k), datas[k:], np.maximum.accumulate(np.maximum(tail, first_ns or 0)),
+                           tail)
     return n
 
 
