@@ -23,6 +23,7 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
+from rbt_common.errors import ConfigError as CommonConfigError
 from rbt_common.errors import ParameterError
 from rbt_common.fields import read_yaml_tree, section_values, spec, unwrap, validate
 from rbt_common.plc_map import MAX_READ_REGS, SLOT_REGS
@@ -74,7 +75,10 @@ class DaqConfig:
 
 def daq_from_tree(tree: Mapping[str, Any], **overrides: Any) -> DaqConfig:
     """The ``daq:`` section of a parameter tree (wrapped or not); required keys must be given."""
-    values = section_values(unwrap(tree), SECTION, DaqConfig)
+    try:
+        values = section_values(unwrap(tree), SECTION, DaqConfig)
+    except CommonConfigError as exc:
+        raise ConfigError(str(exc)) from exc
     values.update(overrides)
     missing = [k for k in REQUIRED if k not in values]
     if missing:

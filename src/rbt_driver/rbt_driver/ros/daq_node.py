@@ -136,7 +136,7 @@ class DaqNode(Node):
                 p = self.declare_parameter(name, Parameter.Type.INTEGER if s.integer else Parameter.Type.DOUBLE,
                                            descriptor(s, read_only=True, note="(device settings, required)"))
             else:
-                default = f.default
+                default: Any = f.default
                 p = self.declare_parameter(name, int(default) if s.integer else float(default),
                                            descriptor(s, read_only=True, note="(device settings)"))
             if p.type_ != Parameter.Type.NOT_SET:
