@@ -8,6 +8,7 @@ so that package tests and workspace tests share them.
 from __future__ import annotations
 
 import os
+import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -24,6 +25,9 @@ def _private_domain_id() -> int:
 
 def pytest_configure(config: pytest.Config) -> None:
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    # ROS log files of the test run's in-process nodes (probes) outside ~/.ros/log; started nodes
+    # log beside their own log file (rbt_tools.testing.start_node)
+    os.environ.setdefault("ROS_LOG_DIR", str(Path(tempfile.gettempdir()) / f"rbt-test-ros-log-{os.getuid()}"))
     os.environ.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
     # Before any participant exists in this process: faster discovery on localhost (the file says why).
     os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(REPO_ROOT / "config" / "fastdds_localhost.xml"))

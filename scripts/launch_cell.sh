@@ -11,9 +11,12 @@
 # rbt_sim_plant config/plant/paper_plant.yaml) for the plant only, the driver's own (rbt_driver
 # config/driver.yaml). The recorder stores the cell file as tester_configuration and, with the
 # simulated plant, both files as rbt.cell_yaml / rbt.plant_yaml. Nodes run through
-# scripts/ros2run.sh, each in its own session/process group, logging to DIR/logs/<node>.log; the
-# bag goes to DIR/bag, per-test result
-# records to DIR/results. Waits until the graph is ready (`session --wait-ready`), prints
+# scripts/ros2run.sh, each in its own session/process group, logging to DIR/logs/<node>.log (the
+# ROS log files too: ROS_LOG_DIR=DIR/logs/ros); the bag goes to DIR/bag, per-test result
+# records to DIR/results. Motor authority: a fresh session key DIR/motor.key (owner-only) for the
+# driver and the plant, so the motor obeys this launch's controller alone (docs/driver.md).
+# The nodes die with this script, also when it is SIGKILLed (parent-death signal, RBT_LAUNCH_PID:
+# rbt_tools.node_runner). Waits until the graph is ready (`session --wait-ready`), prints
 # "cell ready" (and touches --ready-file), then runs until Ctrl-C / SIGTERM or until a node dies.
 # Stopping (Ctrl-C or SIGTERM; started in the background by a script, use SIGTERM: such jobs start
 # with SIGINT ignored): driver first (it latches motor off), then plant, estimator, recorder last
@@ -43,7 +46,7 @@ while [ $# -gt 0 ]; do
     --ready-file) READY_FILE=$2; shift 2 ;;
     --ready-timeout-s) READY_TIMEOUT=$2; shift 2 ;;
     --test-id) TEST_ID=$2; shift 2 ;;
-    -h|--help) sed -n '2,21p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+    -h|--help) sed -n '2,24p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
     *) echo "launch_cell: unknown argument $1 (see --help)" >&2; exit 2 ;;
   esac
 done
@@ -59,9 +62,17 @@ if [ "$RECORDER" = 1 ] && [ -e "$OUT/bag" ]; then
   echo "launch_cell: $OUT/bag exists (the recorder never overwrites a bag)" >&2; exit 2
 fi
 
-# every node inherits the output folder in its environment: a test can find (and kill) whatever
-# this cell left behind, even after launch_cell.sh itself was SIGKILLed (nodes have own sessions)
+# every node inherits the output folder in its environment: a test can find whatever this cell
+# left behind. The nodes run in their own sessions (an ordered stop below), and each arms the
+# parent-death signal on RBT_LAUNCH_PID (this shell), so they die with it even on SIGKILL.
 export RBT_CELL_OUT="$OUT"
+export RBT_LAUNCH_PID=$$
+# the ROS log files of every node of this run stay in the run's folder (not ~/.ros/log)
+export ROS_LOG_DIR="$LOGS/ros"
+mkdir -p "$ROS_LOG_DIR"
+# this launch's motor session key: only the driver started here can switch the plant's motor
+MOTOR_KEY="$OUT/motor.key"
+( umask 077; rm -f "$MOTOR_KEY"; od -An -tx1 -N32 /dev/urandom | tr -d ' \n' >"$MOTOR_KEY"; echo >>"$MOTOR_KEY" )
 names=() pids=()
 # CPU priority (nice): the plant stands in for hardware (a DAQ is not starved by the PC's other
 # work) and the driver holds the interlocks, so both run before the estimator and the recorder.
@@ -129,7 +140,7 @@ if [ "$RECORDER" = 1 ]; then
 fi
 start estimator rbt_estimator estimator "${ROS[@]}" --params-file "$CELL"
 start driver rbt_driver driver "${ROS[@]}" --params-file "$CELL" --params-file "$DRIVER_PARAMS" \
-  -p "results_dir:=$OUT/results"
+  -p "results_dir:=$OUT/results" -p "motor_key_file:=$MOTOR_KEY"
 
 # The plant starts last, once the consumers exist: while several Python nodes import and start at
 # once on a 2-core machine, a real-time plant started among them was starved for 250 ms and more
@@ -145,7 +156,7 @@ if ! "$RBT_ROOT/scripts/ros2run.sh" rbt_driver session --wait-ready --nodes-only
 fi
 PLANT_ARGS=(--params-file "$CELL" -p "plant_file:=$PLANT_MODEL" -p "scenario:=$SCENARIO" -p "seed:=$SEED"
             -p "duration_s:=0.0" -p "motor_enabled_at_start:=false" -p "use_scenario_brake:=false"
-            -p "real_time_factor:=1.0")
+            -p "real_time_factor:=1.0" -p "motor_key_file:=$MOTOR_KEY")
 case "$PLANT" in
   sim) start plant rbt_sim_plant sim_plant "${ROS[@]}" -r __node:=sim_plant "${PLANT_ARGS[@]}" ;;
   none) ;;

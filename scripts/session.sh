@@ -12,7 +12,8 @@
 # three cases (100 %, 25 %, 2.5 % slip) in tire-modelling mode, an inspection test that ends at
 # the slip cut-off, stop. Then the cell is stopped (the recorder finishes the bag) and the bag is
 # checked against sim/truth. DIR gets: bag/ (rosbag2 MCAP), session_summary.json and .txt,
-# results/<test>.json, logs/<node>.log. Exit 0 when the session and the bag check passed.
+# results/<test>.json, logs/<node>.log (ROS log files in logs/ros). Exit 0 when the session and the bag
+# check passed.
 set -euo pipefail
 . "$(dirname "$0")/_env.sh"
 
@@ -25,7 +26,7 @@ while [ $# -gt 0 ]; do
     --ns) NS=$2; shift 2 ;;
     --cell) CELL_ARGS+=(--cell "$2"); shift 2 ;;
     --plant-model) CELL_ARGS+=(--plant-model "$2"); shift 2 ;;
-    -h|--help) sed -n '2,15p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+    -h|--help) sed -n '2,16p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
     *) echo "session: unknown argument $1 (see --help)" >&2; exit 2 ;;
   esac
 done
@@ -33,6 +34,9 @@ done
 if [ -e "$OUT/bag" ]; then echo "session: $OUT/bag exists" >&2; exit 2; fi
 mkdir -p "$OUT"
 OUT=$(cd "$OUT" && pwd)
+# the ROS log files of the session runner and of the cell stay in the run's folder
+export ROS_LOG_DIR="$OUT/logs/ros"
+mkdir -p "$ROS_LOG_DIR"
 READY="$OUT/.cell_ready"
 rm -f "$READY"
 

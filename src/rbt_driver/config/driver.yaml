@@ -52,6 +52,19 @@
       min_calibration_surface_speed_m_s: 0.5
       standstill_speed_rad_s: 0.3
       peak_window_samples: 5
+      # Motor authority (docs/driver.md): the heartbeat on motor/heartbeat (the plant stops the motor
+      # when it is older than its motor_heartbeat_timeout_s, 0.5 s = 10 periods); motor/status must
+      # follow a command within 0.2 s (the plant reports every 0.1 s and on every change).
+      motor_heartbeat_period_s: 0.05
+      motor_feedback_timeout_s: 0.2
+      # Rollers speeding up with the motor commanded off (a motor that does not obey, a wheel driven
+      # by the vehicle): fitted acceleration over 0.1 s above 5 rad/s^2 is a FAULT. Encoder
+      # quantisation gives a slope noise of ~0.5 rad/s^2 (1 sigma) over 10 block means; a coasting
+      # drive decelerates; a spin-up starts at ~88 rad/s^2 (12.6 rad/s / 0.143 s).
+      runaway_accel_rad_s2: 5.0
+      runaway_window_s: 0.1
+      # an alarm raised by an event (a foreign sensor block, a foreign motor command) stays 2 s
+      alarm_hold_s: 2.0
       require_calibration_for_tire_modelling: true
       calibration_requires_standstill: true
       request_calibration_fit: false   # the estimator fits Jc when cell/state leaves CALIBRATING

@@ -16,3 +16,4 @@ bool wheel_present
 bool motor_on
 string test_id
 string reason                   # why the last transition happened (e.g. "slip cut-off 27.4 %")
+string[] alarms                 # active alarms (stream integrity, motor authority); motion is refused while any is active

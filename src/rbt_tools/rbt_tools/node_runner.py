@@ -17,6 +17,11 @@ rclpy's, so the context is still up in ``on_exit`` (the driver latches "motor of
 is printed, never hides the exit. It may return an exit code (e.g. 1: the recorder's bag could not
 be written, the probe timed out), used when the run itself ended with 0; None keeps that code.
 
+A node started by ``scripts/launch_cell.sh`` (``RBT_LAUNCH_PID`` = the launcher's pid in its
+environment) dies with the launcher: the Linux parent-death signal delivers SIGTERM when the
+launcher ends, also by SIGKILL (a clean stop: the driver latches "motor off", the recorder
+finishes its bag); a node whose launcher is already gone exits at once with code 1.
+
 ``spin(node)`` replaces ``rclpy.spin`` for nodes with their own loop (a replay, a recording that
 stops on a service call, a probe with a timeout); its normal return ends the run with code 0.
 Anything a node needs before rclpy starts (argument parsing, opening files) is done by its
@@ -25,6 +30,8 @@ Anything a node needs before rclpy starts (argument parsing, opening files) is d
 
 from __future__ import annotations
 
+import ctypes
+import os
 import signal
 import sys
 from collections.abc import Callable, Sequence
@@ -46,12 +53,42 @@ def _interrupt(signum: int, frame: FrameType | None) -> None:
     raise KeyboardInterrupt
 
 
+#: environment variable holding the pid of the launcher whose death ends the node
+LAUNCH_PID_ENV = "RBT_LAUNCH_PID"
+_PR_SET_PDEATHSIG = 1  # linux/prctl.h
+
+
+def die_with_launcher(name: str) -> bool:
+    """Arrange SIGTERM at the launcher's death (``RBT_LAUNCH_PID``); False: the launcher is gone."""
+    raw = os.environ.get(LAUNCH_PID_ENV, "")
+    if not raw.isdigit() or not sys.platform.startswith("linux"):
+        return True
+    launcher = int(raw)
+    if os.getppid() == launcher:
+        libc = ctypes.CDLL(None, use_errno=True)
+        if libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0) != 0:
+            print(f"[{name}] cannot set the parent-death signal (errno {ctypes.get_errno()})", file=sys.stderr,
+                  flush=True)
+        if os.getppid() == launcher:  # the launcher did not die before the signal was armed
+            return True
+    try:
+        os.kill(launcher, 0)
+    except ProcessLookupError:
+        print(f"[{name}] the launcher (pid {launcher}) is gone: not starting", file=sys.stderr, flush=True)
+        return False
+    except PermissionError:
+        pass
+    return True  # started by a child of the launcher (which watches it), not by the launcher itself
+
+
 def run_node(name: str, build: Callable[[], N], *, args: Sequence[str] | None = None,
              spin: Callable[[N], None] | None = None, on_exit: Callable[[N], int | None] | None = None,
              own_signals: bool = False,
              config_errors: tuple[type[BaseException], ...] = (),
              startup_errors: tuple[type[BaseException], ...] = ()) -> int:
     """Run one node until a signal or the end of ``spin``; return the process exit code."""
+    if not die_with_launcher(name):
+        return 1
     init_args = list(args) if args is not None else None
     if own_signals:
         rclpy.init(args=init_args, signal_handler_options=SignalHandlerOptions.NO)

@@ -127,6 +127,7 @@ def start_node(
     full_env = dict(os.environ)
     full_env.update(env or {})
     full_env.setdefault("PYTHONUNBUFFERED", "1")
+    full_env.setdefault("ROS_LOG_DIR", str(log_dir / "ros"))  # the node's ROS log files beside its log
     with log_path.open("ab") as log:
         popen = subprocess.Popen(
             argv,

@@ -69,6 +69,15 @@ FIELD_SPECS: dict[str, FieldSpec] = {
                           0.01, 3.0),
     "peak_window_samples": FieldSpec("samples", "moving-average length of the peak detector", 1, 1000,
                                      integer=True),
+    "motor_heartbeat_period_s": FieldSpec("s", "the controller re-sends its motor state (motor/heartbeat) this often",
+                                          0.005, 10.0),
+    "motor_feedback_timeout_s": FieldSpec("s", "the motor feedback (motor/status) must follow a command within this",
+                                          0.01, 10.0),
+    "runaway_accel_rad_s2": FieldSpec("rad/s^2", "rollers accelerating faster than this with the motor commanded "
+                                      "off is a FAULT", 0.01, 1.0e4),
+    "runaway_window_s": FieldSpec("s", "window of the fitted roller acceleration with the motor off", 0.02, 10.0),
+    "alarm_hold_s": FieldSpec("s", "an alarm raised by an event (a foreign block or command) stays this long",
+                              0.0, 600.0),
 }
 
 
@@ -103,6 +112,11 @@ class DriverConfig:
     roller_radius_m: float = 0.12
     beta_rad: float = math.radians(58.2)
     peak_window_samples: int = 5
+    motor_heartbeat_period_s: float = 0.05
+    motor_feedback_timeout_s: float = 0.2
+    runaway_accel_rad_s2: float = 5.0
+    runaway_window_s: float = 0.1
+    alarm_hold_s: float = 2.0
     require_calibration_for_tire_modelling: bool = True
     calibration_requires_standstill: bool = True
     request_calibration_fit: bool = False  # the estimator fits by itself when CALIBRATING ends

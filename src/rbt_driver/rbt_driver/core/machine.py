@@ -23,15 +23,31 @@ Rules (see the package README for the table):
   reset (refused while the cause persists: silent sensors, e-stop button still pressed).
 * Retainer warning when the tire's peak friction mu_p (mu_tire, averaged) reaches sin(beta)
   (paper Eq. 23): published with the state and in the result; the test goes on.
+* Liveness before motion: calibrate, start_test and reset are refused unless every stream is
+  live (sensors and estimates, judged on their silence limits), the last sensor blocks are
+  plausible (finite, the load cell not saturated), the last estimate carries none of the
+  not-plausible flags, and no alarm is active. During a test an estimate with a NaN slip or a
+  blind flag (gap, invalid input, sensor timeout, missing partner, stream conflict, negative
+  speed) is a FAULT in that estimate's step: the slip cut-off is never blind.
+* Alarms (published in cell/state): a sensor block foreign to its stream (rbt_common.continuity),
+  more than one publisher on a watched topic, a motor command this controller did not send, the
+  motor executor refusing commands or held by another session, the motor on or the rollers
+  accelerating while the motor is commanded off. Motion is refused while an alarm is active; an
+  alarm raised in motion is a FAULT; the motor on / rollers accelerating with the motor off is a
+  FAULT in any state, with the motor command re-asserted off.
+* Test ids: a safe character set (letters, digits, ``._-``, starting with a letter or digit), at
+  most ``MAX_TEST_ID_LEN`` characters, unique in the session (and not already in the results).
 """
 
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-from rbt_common.blocks import PresenceSample, SpeedBlock
+from rbt_common.blocks import ForceBlock, PresenceSample, SpeedBlock
+from rbt_common.continuity import GuardLimits, StreamGuard, Verdict, check
 from rbt_common.stamps import NS_PER_S
 
 from rbt_driver.core.config import DriverConfig
@@ -39,6 +55,8 @@ from rbt_driver.core.detectors import PeakTracker, SteadyWindow
 from rbt_driver.core.types import (
     MOTOR_ON_STATES,
     SENSOR_STREAMS,
+    STATUS_BLIND,
+    STATUS_NOT_PLAUSIBLE,
     Action,
     CalibrateCmd,
     CalibrationObs,
@@ -46,8 +64,11 @@ from rbt_driver.core.types import (
     EstimateObs,
     EStopCmd,
     Event,
+    ForeignMotorObs,
+    GraphObs,
     Mode,
     MotorAction,
+    MotorFeedbackObs,
     ReplyAction,
     RequestCalibrationFit,
     ResetCmd,
@@ -60,10 +81,32 @@ from rbt_driver.core.types import (
     TestResult,
     Tick,
     WarnAction,
+    status_names,
 )
 
 #: stamp spacings kept per stream for its period (the median rejects on-change reports and gaps)
 PERIOD_HISTORY = 5
+#: test ids: a safe file-name character set, starting with a letter or digit
+TEST_ID_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
+MAX_TEST_ID_LEN = 64
+#: the driver's topics, relative to the namespace, and how many publishers each may have
+WATCHED_PUBLISHERS = {"sensors/roller_speed": 1, "sensors/idler_speed": 1, "sensors/load_cell": 1,
+                      "sensors/wheel_present": 1, "estimate": 1, "motor/command": 1, "motor/heartbeat": 1}
+#: the runaway window starts this long after the motor went off (the block means lag the switch)
+RUNAWAY_SETTLE_NS = 30_000_000
+#: the motor command is re-asserted at most this often [ns]
+REASSERT_EVERY_NS = 100_000_000
+#: stream integrity tolerances (rbt_common.continuity; the estimator uses the same)
+GUARD_LIMITS = GuardLimits()
+
+
+@dataclass(frozen=True)
+class Alarm:
+    """An active alarm: ``until_ns`` None = until its condition clears, else when it expires."""
+
+    key: str
+    text: str
+    until_ns: int | None = None
 
 
 @dataclass(frozen=True)
@@ -167,6 +210,16 @@ class DriverState:
     estop_button: bool = False  # the e-stop topic's last value
     last_tick_ns: int | None = None
     last_test_end_ns: int | None = None  # when the last test was cut off (STOPPED)
+    alarms: tuple[Alarm, ...] = ()
+    guards: tuple[tuple[Stream, StreamGuard], ...] = ()  # sensor stream integrity
+    presence_stamp_ns: int | None = None  # stamp of the last wheel-switch reading taken
+    implausible: tuple[tuple[Stream, str], ...] = ()  # sensors whose last block is not plausible
+    estimate_flags: int = 0  # flags of the last estimate block
+    motor_changed_ns: int = 0  # when the motor command last changed
+    runaway: SteadyWindow = field(default_factory=SteadyWindow)  # roller speed with the motor off
+    feedback: MotorFeedbackObs | None = None  # last motor/status
+    last_reassert_ns: int | None = None
+    used_test_ids: frozenset[str] = frozenset()
 
 
 def initial_state(t_ns: int = 0) -> DriverState:
@@ -181,7 +234,7 @@ def startup_actions(s: DriverState) -> list[Action]:
 # ----------------------------------------------------------------------------- helpers
 def _publish(s: DriverState) -> StateAction:
     tid = s.test.test_id if s.test is not None else (s.pending.test_id if s.pending is not None else s.last_test_id)
-    return StateAction(s.cell, s.reason, bool(s.wheel_present), s.motor_on, tid)
+    return StateAction(s.cell, s.reason, bool(s.wheel_present), s.motor_on, tid, tuple(a.text for a in s.alarms))
 
 
 def _go(s: DriverState, cell: Cell, reason: str, t_ns: int, out: list[Action]) -> DriverState:
@@ -189,6 +242,7 @@ def _go(s: DriverState, cell: Cell, reason: str, t_ns: int, out: list[Action]) -
     motor = cell in MOTOR_ON_STATES
     if motor != s.motor_on:
         out.append(MotorAction(motor, reason))
+        s = replace(s, motor_changed_ns=t_ns, runaway=SteadyWindow())
     if cell in (Cell.SPINNING_UP, Cell.CALIBRATING) and s.cell != cell:
         s = replace(s, steady=SteadyWindow(), steady_since_ns=None)
     if cell not in (Cell.SPINNING_UP, Cell.READY):
@@ -235,9 +289,22 @@ def _dead_streams(cfg: DriverConfig, s: DriverState, t_ns: int) -> list[str]:
 
 
 def _not_alive(cfg: DriverConfig, s: DriverState, t_ns: int) -> list[str]:
-    """Streams that are missing or dead (commands that start the motor are refused)."""
-    bad = [f"{st.value} never received" for st in WATCHED_STREAMS if s.live.get(st) is None]
-    return bad + [d for d in _dead_streams(cfg, s, t_ns) if "never received" not in d]
+    """Why motion may not start: streams missing or silent (estimates too, in every state), sensor
+    blocks or estimates not plausible, active alarms (calibrate, start_test and reset are refused)."""
+    bad = []
+    for st in WATCHED_STREAMS:
+        last = s.live.get(st)
+        if last is None:
+            bad.append(f"{st.value} never received")
+            continue
+        limit = silence_limit_ns(cfg, st, s.live)
+        if t_ns - last > limit:
+            bad.append(f"{st.value} silent for {_ms(t_ns - last)} > {_ms(limit)}")
+    bad += [f"{st.value} {why}" for st, why in s.implausible]
+    if s.estimate_flags & STATUS_NOT_PLAUSIBLE:
+        bad.append(f"estimate flagged {status_names(s.estimate_flags & STATUS_NOT_PLAUSIBLE)}")
+    bad += [f"alarm: {a.text}" for a in s.alarms]
+    return bad
 
 
 def _end_test(s: DriverState, t_ns: int, cell: Cell, reason: str, out: list[Action]) -> DriverState:
@@ -263,6 +330,166 @@ def _stop_everything(s: DriverState, t_ns: int, cell: Cell, reason: str, out: li
     """Go to FAULT / EMERGENCY_STOP / STOPPED from any state (ends a running test)."""
     s = replace(s, awaiting_fit=False)
     return _end_test(s, t_ns, cell, reason, out)
+
+
+# ----------------------------------------------------------------------------- alarms
+def _alarm(cfg: DriverConfig, s: DriverState, t_ns: int, out: list[Action], *, key: str, text: str,
+           held: bool = True) -> DriverState:
+    """Raise (or refresh) an alarm; ``held``: it expires ``alarm_hold_s`` after its last raise, else
+    it stays until :func:`_clear_alarm`. A new alarm is logged; an alarm in motion is a FAULT."""
+    until = t_ns + round(cfg.alarm_hold_s * NS_PER_S) if held else None
+    old = next((a for a in s.alarms if a.key == key), None)
+    s = replace(s, alarms=(*(a for a in s.alarms if a.key != key), Alarm(key, text, until)))
+    if old is None or old.text != text:
+        out.append(WarnAction(f"alarm: {text}"))
+    if s.cell in MOTOR_ON_STATES:
+        s = _stop_everything(s, t_ns, Cell.FAULT, f"alarm: {text}: motor off", out)
+    return s
+
+
+def _clear_alarm(s: DriverState, key: str) -> DriverState:
+    if not any(a.key == key for a in s.alarms):
+        return s
+    return replace(s, alarms=tuple(a for a in s.alarms if a.key != key))
+
+
+def _expire_alarms(s: DriverState, t_ns: int) -> DriverState:
+    keep = tuple(a for a in s.alarms if a.until_ns is None or t_ns < a.until_ns)
+    return s if len(keep) == len(s.alarms) else replace(s, alarms=keep)
+
+
+def _reassert(s: DriverState, t_ns: int, why: str, out: list[Action]) -> DriverState:
+    """Send the commanded motor state again (rate-limited)."""
+    if s.last_reassert_ns is not None and t_ns - s.last_reassert_ns < REASSERT_EVERY_NS:
+        return s
+    out.append(MotorAction(s.motor_on, f"re-asserted motor {'on' if s.motor_on else 'off'}: {why}"))
+    return replace(s, last_reassert_ns=t_ns)
+
+
+def _motor_fault(cfg: DriverConfig, s: DriverState, t_ns: int, out: list[Action], *, key: str,
+                 text: str) -> DriverState:
+    """The motor does not obey (on, or the rollers speeding up, while commanded off): alarm, FAULT from
+    any state, the motor command re-asserted off."""
+    s = _alarm(cfg, s, t_ns, out, key=key, text=text)
+    if s.cell is not Cell.FAULT and s.cell is not Cell.EMERGENCY_STOP:
+        s = _stop_everything(s, t_ns, Cell.FAULT, f"{text}: motor re-asserted off", out)
+        s = replace(s, last_reassert_ns=None)  # the first detection re-asserts at once
+    return _reassert(s, t_ns, text, out)
+
+
+def _guard_of(s: DriverState, st: Stream) -> StreamGuard:
+    for k, g in s.guards:
+        if k is st:
+            return g
+    return StreamGuard()
+
+
+def _integrity(cfg: DriverConfig, s: DriverState, ev: SensorObs, out: list[Action]) -> tuple[DriverState, bool]:
+    """Judge a sensor block against its stream; False: foreign, dropped (an alarm)."""
+    b, st = ev.block, ev.stream
+    if isinstance(b, PresenceSample):
+        tol = round(GUARD_LIMITS.stamp_tolerance_s * NS_PER_S)
+        if s.presence_stamp_ns is not None and b.stamp_ns < s.presence_stamp_ns - tol:
+            why = (f"reading stamped {(s.presence_stamp_ns - b.stamp_ns) / NS_PER_S:.3f} s before the previous "
+                   "one")
+            return _alarm(cfg, s, ev.t_ns, out, key=f"integrity:{st.value}",
+                          text=f"sensors/{st.value}: foreign message ({why})"), False
+        return replace(s, presence_stamp_ns=b.stamp_ns), True
+    g, verdict, _skip, why = check(_guard_of(s, st), b.stamp_ns, b.first_index, len(b), b.sample_period_s,
+                                   lim=GUARD_LIMITS)
+    s = replace(s, guards=(*((k, x) for k, x in s.guards if k is not st), (st, g)))
+    if verdict is Verdict.ACCEPT:
+        return s, True
+    kind = "foreign block" if verdict is Verdict.FOREIGN else "stream re-based"
+    s = _alarm(cfg, s, ev.t_ns, out, key=f"integrity:{st.value}", text=f"sensors/{st.value}: {kind} ({why})")
+    return s, verdict is Verdict.SWITCH
+
+
+def _plausibility(cfg: DriverConfig, s: DriverState, ev: SensorObs) -> DriverState:
+    """Record whether the stream's last block is plausible (finite values, load cell in range)."""
+    b, st = ev.block, ev.stream
+    why = ""
+    if isinstance(b, SpeedBlock) and len(b):
+        if not np.all(np.isfinite(b.omega_rad_s)):
+            why = "carries NaN/inf speeds"
+        elif float(np.min(b.omega_rad_s)) < -cfg.standstill_speed_rad_s:
+            why = f"turning backwards ({float(np.min(b.omega_rad_s)):.2f} rad/s)"
+    elif isinstance(b, ForceBlock) and len(b):
+        f = b.force_n
+        if not np.all(np.isfinite(f)):
+            why = "carries NaN/inf forces"
+        elif (math.isfinite(b.range_max_n) and float(np.max(f)) >= b.range_max_n) or (
+                math.isfinite(b.range_min_n) and float(np.min(f)) <= b.range_min_n):
+            why = "saturated (at the end of its range)"
+    old = dict(s.implausible).get(st, "")
+    if why == old:
+        return s
+    rest = tuple((k, w) for k, w in s.implausible if k is not st)
+    return replace(s, implausible=(*rest, (st, why)) if why else rest)
+
+
+def _on_graph(cfg: DriverConfig, s: DriverState, ev: GraphObs, out: list[Action]) -> DriverState:
+    for topic, count in ev.publishers:
+        allowed = WATCHED_PUBLISHERS.get(topic)
+        if allowed is None:
+            continue
+        key = f"publishers:{topic}"
+        if count > allowed:
+            s = _alarm(cfg, s, ev.t_ns, out, key=key, held=False,
+                       text=f"{count} publishers on {topic} (one expected: a foreign publisher, a second plant or "
+                       "controller)")
+        else:
+            s = _clear_alarm(s, key)
+    return s
+
+
+def _on_foreign_motor(cfg: DriverConfig, s: DriverState, ev: ForeignMotorObs, out: list[Action]) -> DriverState:
+    s = _alarm(cfg, s, ev.t_ns, out, key="motor:foreign",
+               text=f"foreign motor command (enable {str(ev.enable).lower()}: {ev.why})")
+    return _reassert(s, ev.t_ns, "a foreign motor command was seen", out)
+
+
+def _on_feedback(cfg: DriverConfig, s: DriverState, ev: MotorFeedbackObs, out: list[Action]) -> DriverState:
+    prev = s.feedback
+    s = replace(s, feedback=ev)
+    if ev.session and not ev.held_by_us:
+        s = _alarm(cfg, s, ev.t_ns, out, key="motor:session", held=False,
+                   text=f"the motor is held by another controller session ({ev.session[:8]})")
+    else:
+        s = _clear_alarm(s, "motor:session")
+    if prev is not None and ev.refused > prev.refused:
+        s = _alarm(cfg, s, ev.t_ns, out, key="motor:refused",
+                   text=f"the motor refused {ev.refused - prev.refused} command(s) ({ev.reason})")
+    if ev.on and not s.motor_on:
+        return _motor_fault(cfg, s, ev.t_ns, out, key="motor:disobeys",
+                            text=f"motor on (motor/status: {ev.reason}) while the controller commands off")
+    return _check_feedback(cfg, s, ev.t_ns, out)
+
+
+def _check_feedback(cfg: DriverConfig, s: DriverState, t_ns: int, out: list[Action]) -> DriverState:
+    """Motor commanded on, the feedback still off ``motor_feedback_timeout_s`` after the command."""
+    fb = s.feedback
+    if (s.motor_on and fb is not None and not fb.on and s.cell in MOTOR_ON_STATES
+            and fb.t_ns - s.motor_changed_ns >= round(cfg.motor_feedback_timeout_s * NS_PER_S)):
+        return _stop_everything(s, t_ns, Cell.FAULT, f"the motor did not switch on within "
+                                f"{cfg.motor_feedback_timeout_s:g} s (motor/status: {fb.reason})", out)
+    return s
+
+
+def _check_runaway(cfg: DriverConfig, s: DriverState, ev: SensorObs, w_mean: float, out: list[Action]) -> DriverState:
+    """Rollers speeding up while the motor is commanded off."""
+    if s.motor_on or ev.t_ns - s.motor_changed_ns < RUNAWAY_SETTLE_NS:
+        return s
+    win = s.runaway.add(ev.t_ns, w_mean, cfg.runaway_window_s)
+    s = replace(s, runaway=win)
+    if win.span_s() < SteadyWindow.MIN_COVERAGE * cfg.runaway_window_s:
+        return s
+    a = win.slope_rad_s2()
+    if math.isfinite(a) and a > cfg.runaway_accel_rad_s2 and win.mean_rad_s() > cfg.standstill_speed_rad_s:
+        return _motor_fault(cfg, s, ev.t_ns, out, key="motor:runaway",
+                            text=f"rollers accelerating at {a:.1f} rad/s^2 ({w_mean:.2f} rad/s) while the motor is "
+                            "commanded off")
+    return s
 
 
 # ----------------------------------------------------------------------------- checks
@@ -302,6 +529,7 @@ def _on_roller(cfg: DriverConfig, s: DriverState, ev: SensorObs, block: SpeedBlo
                out: list[Action]) -> DriverState:
     w_mean = float(block.omega_rad_s.mean()) if len(block) else math.nan  # the block's mean speed
     s = replace(s, roller_omega_rad_s=w_mean)
+    s = _check_runaway(cfg, s, ev, w_mean, out)
     if s.cell not in (Cell.SPINNING_UP, Cell.CALIBRATING):
         return s
     s = replace(s, steady=s.steady.add(ev.t_ns, w_mean, cfg.steady_window_s))
@@ -365,6 +593,13 @@ def _on_presence(cfg: DriverConfig, s: DriverState, t: int, present: bool, out: 
 def _on_estimate(cfg: DriverConfig, s: DriverState, ev: EstimateObs, out: list[Action]) -> DriverState:
     if s.cell is not Cell.TESTING or s.test is None:
         return s
+    blind = ev.flags & STATUS_BLIND
+    n_nan = int(np.count_nonzero(~np.isfinite(ev.slip)))
+    if blind or n_nan:
+        what = "; ".join(x for x in (f"flags {status_names(blind)}" if blind else "",
+                                     f"{n_nan} NaN slip sample(s)" if n_nan else "") if x)
+        return _end_test(s, ev.t_ns, Cell.FAULT, f"estimate not usable during test {s.test.test_id} ({what}): "
+                         "motor off, the slip cut-off would be blind", out)
     run = replace(s.test, last_estimate_ns=ev.t_ns, tracker=s.test.tracker.update(ev))
     n = len(ev)
     rr = cfg.roller_radius_m
@@ -462,7 +697,7 @@ def _on_calibrate(cfg: DriverConfig, s: DriverState, ev: CalibrateCmd, out: list
                        "a no-wheel run; remove the wheel)", out)
     bad = _not_alive(cfg, s, t)
     if bad:
-        return _refuse(s, "calibration refused: sensors not alive: " + "; ".join(bad), out)
+        return _refuse(s, "calibration refused: not ready for motion: " + "; ".join(bad), out)
     if cfg.calibration_requires_standstill and not abs(s.roller_omega_rad_s) <= cfg.standstill_speed_rad_s:
         return _refuse(s, f"calibration refused: rollers turning at {s.roller_omega_rad_s:.2f} rad/s; the run "
                        f"starts from rest (< {cfg.standstill_speed_rad_s:g} rad/s)", out)
@@ -485,10 +720,23 @@ def _on_start(cfg: DriverConfig, s: DriverState, ev: StartTestCmd, out: list[Act
                        "without the wheel first)", out)
     bad = _not_alive(cfg, s, t)
     if bad:
-        return _refuse(s, "test refused: sensors not alive: " + "; ".join(bad), out)
-    tid = ev.test_id or f"test-{s.tests_started + 1:03d}"
+        return _refuse(s, "test refused: not ready for motion: " + "; ".join(bad), out)
+    taken = s.used_test_ids | ev.taken_ids
+    if ev.test_id:
+        tid = ev.test_id
+        if len(tid) > MAX_TEST_ID_LEN or not TEST_ID_PATTERN.fullmatch(tid):
+            return _refuse(s, f"test refused: test id {tid[:80]!r} is not allowed (letters, digits and ._- only, "
+                           f"starting with a letter or digit, at most {MAX_TEST_ID_LEN} characters)", out)
+        if tid in taken:
+            return _refuse(s, f"test refused: test id {tid!r} was already used in this session (ids are unique: "
+                           "a result is never replaced)", out)
+    else:
+        k = s.tests_started + 1
+        while f"test-{k:03d}" in taken:
+            k += 1
+        tid = f"test-{k:03d}"
     cmd = replace(ev, test_id=tid)
-    s = replace(s, tests_started=s.tests_started + 1)
+    s = replace(s, tests_started=s.tests_started + 1, used_test_ids=s.used_test_ids | {tid})
     if s.cell is Cell.READY:
         s = _start_test_now(s, cmd, t, cfg, out)
     else:
@@ -527,15 +775,15 @@ def _on_reset(cfg: DriverConfig, s: DriverState, ev: ResetCmd, out: list[Action]
         return _refuse(s, "reset refused: the e-stop button is still pressed", out)
     bad = _not_alive(cfg, replace(s, cell=Cell.IDLE), ev.t_ns)
     if bad:
-        return _refuse(s, "reset refused: sensors not alive: " + "; ".join(bad), out)
+        return _refuse(s, "reset refused: not ready for motion: " + "; ".join(bad), out)
     s = _go(s, _idle_cell(s), f"reset from {s.cell.name}", ev.t_ns, out)
     out.append(ReplyAction(True, "reset"))
     return s
 
 
 # ----------------------------------------------------------------------------- step
-_EVENT_TYPES = (SensorObs, EstimateObs, CalibrationObs, Tick, CalibrateCmd, StartTestCmd,
-                StopCmd, EStopCmd, ResetCmd)
+_EVENT_TYPES = (SensorObs, EstimateObs, CalibrationObs, Tick, GraphObs, ForeignMotorObs, MotorFeedbackObs,
+                CalibrateCmd, StartTestCmd, StopCmd, EStopCmd, ResetCmd)
 
 def step(cfg: DriverConfig, s: DriverState, ev: Event) -> tuple[DriverState, list[Action]]:
     """Advance the machine by one event; returns the new state and the actions to execute in order."""
@@ -543,19 +791,28 @@ def step(cfg: DriverConfig, s: DriverState, ev: Event) -> tuple[DriverState, lis
     if not isinstance(ev, _EVENT_TYPES):
         raise TypeError(f"unknown driver event {type(ev).__name__}")
     t = ev.t_ns
+    alarms_before = tuple(a.text for a in s.alarms)
+    taken = True  # the event is used (a foreign sensor block is not)
     if isinstance(ev, SensorObs):
-        s = replace(s, live=s.live.seen(ev.stream, t, ev.stamp_ns))
+        s, taken = _integrity(cfg, s, ev, out)
+        if taken:
+            s = replace(s, live=s.live.seen(ev.stream, t, ev.stamp_ns))
+            s = _plausibility(cfg, s, ev)
     elif isinstance(ev, EstimateObs):
-        s = replace(s, live=s.live.seen(Stream.ESTIMATE, t, ev.stamp_ns))
+        s = replace(s, live=s.live.seen(Stream.ESTIMATE, t, ev.stamp_ns), estimate_flags=ev.flags)
     if isinstance(ev, Tick):
+        s = _expire_alarms(s, t)
         # Silence is judged on watchdog ticks only. A tick that comes much later than the previous
         # one means this process was not scheduled: its queued sensor messages have not been
         # delivered yet, so that tick only re-arms the watchdog (no false sensor timeout).
         prev, s = s.last_tick_ns, replace(s, last_tick_ns=t)
         if prev is not None and t - prev <= round(cfg.watchdog_stall_s * NS_PER_S):
             s = _check_silence(cfg, s, t, out)
+        s = _check_feedback(cfg, s, t, out)
     if isinstance(ev, SensorObs):
-        if isinstance(ev.block, SpeedBlock) and ev.stream is Stream.ROLLER:
+        if not taken:
+            pass
+        elif isinstance(ev.block, SpeedBlock) and ev.stream is Stream.ROLLER:
             s = _on_roller(cfg, s, ev, ev.block, out)
         elif isinstance(ev.block, PresenceSample):
             s = _on_presence(cfg, s, t, ev.block.present, out)
@@ -573,7 +830,17 @@ def step(cfg: DriverConfig, s: DriverState, ev: Event) -> tuple[DriverState, lis
         s = _on_estop(cfg, s, ev, out)
     elif isinstance(ev, ResetCmd):
         s = _on_reset(cfg, s, ev, out)
+    elif isinstance(ev, GraphObs):
+        s = _on_graph(cfg, s, ev, out)
+    elif isinstance(ev, ForeignMotorObs):
+        s = _on_foreign_motor(cfg, s, ev, out)
+    elif isinstance(ev, MotorFeedbackObs):
+        s = _on_feedback(cfg, s, ev, out)
     s = _check_durations(cfg, s, t, out)
+    if tuple(a.text for a in s.alarms) != alarms_before:
+        last = next((a for a in reversed(out) if isinstance(a, StateAction)), None)
+        if last is None or last != _publish(s):
+            out.append(_publish(s))
     return s, out
 
 

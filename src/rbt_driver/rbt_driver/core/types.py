@@ -13,10 +13,11 @@ import enum
 from dataclasses import dataclass, field
 
 import numpy as np
-from rbt_common.blocks import ROLLER, FloatArray, ForceBlock, SensorBlock, SpeedBlock
+from rbt_common.blocks import ROLLER, FloatArray, ForceBlock, SensorBlock, SpeedBlock, UIntArray
 from rbt_common.stamps import ns_to_s
 
 _EMPTY = np.zeros(0)
+_EMPTY_U = np.zeros(0, dtype=np.uint32)
 
 
 class Cell(enum.IntEnum):
@@ -52,6 +53,28 @@ class Stream(enum.Enum):
 
 
 SENSOR_STREAMS = (Stream.ROLLER, Stream.IDLER, Stream.LOAD_CELL, Stream.PRESENCE)
+
+#: status flags of rbt_msgs/msg/BrakeEstimate the driver acts on (the values of the message; a
+#: test checks them against the .msg file)
+STATUS_GAP = 2
+STATUS_INVALID_INPUT = 64
+STATUS_SENSOR_TIMEOUT = 128
+STATUS_NEGATIVE_SPEED = 256
+STATUS_STREAM_MISSING = 1024
+STATUS_STREAM_CONFLICT = 4096
+STATUS_NAMES = {STATUS_GAP: "GAP", STATUS_INVALID_INPUT: "INVALID_INPUT", STATUS_SENSOR_TIMEOUT: "SENSOR_TIMEOUT",
+                STATUS_NEGATIVE_SPEED: "NEGATIVE_SPEED", STATUS_STREAM_MISSING: "STREAM_MISSING",
+                STATUS_STREAM_CONFLICT: "STREAM_CONFLICT"}
+#: an estimate with one of these flags is not a basis for starting motion
+STATUS_NOT_PLAUSIBLE = (STATUS_GAP | STATUS_INVALID_INPUT | STATUS_SENSOR_TIMEOUT | STATUS_STREAM_MISSING
+                        | STATUS_STREAM_CONFLICT)
+#: during a test, one of these (or a NaN slip) means the slip cut-off would be blind: motor off
+STATUS_BLIND = STATUS_NOT_PLAUSIBLE | STATUS_NEGATIVE_SPEED
+
+
+def status_names(flags: int) -> str:
+    """The names of the flags the driver acts on, '|'-joined ('' when none)."""
+    return "|".join(name for bit, name in STATUS_NAMES.items() if flags & bit)
 
 
 # ----------------------------------------------------------------------------- events
@@ -89,9 +112,17 @@ class EstimateObs:
     mu_corrected: FloatArray
     mu_tire: FloatArray
     roller_omega_rad_s: FloatArray = field(default_factory=lambda: _EMPTY)  # empty: use the sensor's
+    sample_status: UIntArray = field(default_factory=lambda: _EMPTY_U)  # STATUS_* per sample (empty: none)
+    status: int = 0  # OR of the block's STATUS_* flags
 
     def __len__(self) -> int:
         return int(self.slip.shape[0])
+
+    @property
+    def flags(self) -> int:
+        """OR of the block's flags (the block's own and its samples')."""
+        per_sample = int(np.bitwise_or.reduce(self.sample_status)) if self.sample_status.shape[0] else 0
+        return int(self.status) | per_sample
 
 
 @dataclass(frozen=True)
@@ -121,6 +152,7 @@ class StartTestCmd:
     t_ns: int
     test_id: str
     mode: Mode
+    taken_ids: frozenset[str] = frozenset()  # ids that already have a result (the node's results_dir)
 
 
 @dataclass(frozen=True)
@@ -143,8 +175,38 @@ class ResetCmd:
     t_ns: int
 
 
+@dataclass(frozen=True)
+class GraphObs:
+    """How many publishers each watched topic has (the node counts them on the ROS graph)."""
+
+    t_ns: int
+    publishers: tuple[tuple[str, int], ...]  # (topic relative to the namespace, count)
+
+
+@dataclass(frozen=True)
+class ForeignMotorObs:
+    """A motor command on ``motor/command`` that this controller did not send (or a replay of one)."""
+
+    t_ns: int
+    enable: bool
+    why: str  # e.g. "session 1a2b3c4d, not ours", "our sequence 12 received twice (a replay)"
+
+
+@dataclass(frozen=True)
+class MotorFeedbackObs:
+    """``motor/status`` of the executor (plant or device): what the motor does."""
+
+    t_ns: int
+    on: bool
+    held_by_us: bool  # the session holding the motor is this controller's
+    session: str
+    refused: int  # motor messages the executor refused so far
+    reason: str
+
+
 Command = CalibrateCmd | StartTestCmd | StopCmd | EStopCmd | ResetCmd
-Event = SensorObs | EstimateObs | CalibrationObs | Tick | Command
+Event = (SensorObs | EstimateObs | CalibrationObs | Tick | GraphObs | ForeignMotorObs | MotorFeedbackObs
+         | Command)
 
 
 # ----------------------------------------------------------------------------- actions
@@ -163,6 +225,7 @@ class StateAction:
     wheel_present: bool
     motor_on: bool
     test_id: str
+    alarms: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)

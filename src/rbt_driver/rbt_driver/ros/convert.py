@@ -14,13 +14,15 @@ from rbt_tools.stamps import set_stamp, stamp_ns
 from rbt_driver.core.types import (
     CalibrationObs,
     EstimateObs,
+    MotorFeedbackObs,
     SensorObs,
     StateAction,
     Stream,
     TestResult,
 )
 
-__all__ = ["calibration_obs", "estimate_obs", "fill_result", "fill_state", "result_dict", "sensor_obs", "set_stamp"]
+__all__ = ["calibration_obs", "estimate_obs", "fill_result", "fill_state", "motor_feedback_obs", "result_dict",
+           "sensor_obs", "set_stamp"]
 
 #: the shared block conversion of each sensor stream
 _TO_BLOCK: dict[Stream, Any] = {
@@ -53,11 +55,21 @@ def estimate_obs(msg: Any, t_ns: int) -> EstimateObs:
         return a if a.shape[0] == n else np.full(n, math.nan)
 
     omega = _f64(getattr(msg, "roller_angular_velocity", ()))
+    status = np.asarray(getattr(msg, "sample_status", ()), dtype=np.uint32)
     return EstimateObs(
         t_ns=t_ns, stamp_ns=stamp_ns(msg.header.stamp), sample_period_s=float(msg.sample_period), slip=slip,
         brake_force_n=col("brake_force"), brake_force_corrected_n=col("brake_force_corrected"), mu=col("mu"),
         mu_corrected=col("mu_corrected"), mu_tire=col("mu_tire"),
-        roller_omega_rad_s=omega if omega.shape[0] == n else np.zeros(0))
+        roller_omega_rad_s=omega if omega.shape[0] == n else np.zeros(0),
+        sample_status=status if status.shape[0] == n else np.zeros(0, dtype=np.uint32),
+        status=int(getattr(msg, "status", 0)))
+
+
+def motor_feedback_obs(msg: Any, own_session: str, t_ns: int) -> MotorFeedbackObs:
+    """``motor/status`` (MotorCommand: enable = the motor is on, sequence = commands refused)."""
+    session = str(getattr(msg, "session", ""))
+    return MotorFeedbackObs(t_ns, bool(msg.enable), session == own_session, session,
+                            int(getattr(msg, "sequence", 0)), str(msg.reason))
 
 
 def calibration_obs(msg: Any, t_ns: int) -> CalibrationObs:
@@ -72,6 +84,8 @@ def fill_state(msg: Any, a: StateAction, t_ns: int) -> Any:
     msg.motor_on = bool(a.motor_on)
     msg.test_id = a.test_id
     msg.reason = a.reason
+    if hasattr(msg, "alarms"):  # added to CellState after contract v1 (docs/interfaces.md)
+        msg.alarms = list(a.alarms)
     return msg
 
 

@@ -8,7 +8,15 @@ Topics (relative to the namespace, default /rbt):
   transient local: true = button pressed, false = released);
 * publishes ``motor/command`` (MotorCommand) and ``cell/state`` (CellState), both reliable +
   transient local depth 1, on every change; ``test/result`` (TestResult, reliable, transient
-  local depth 10) at the end of every test.
+  local depth 10) at the end of every test; ``motor/heartbeat`` (MotorCommand, the commanded
+  state every ``driver.motor_heartbeat_period_s``, on a steady clock);
+* motor authority (rbt_common.motor_auth, docs/driver.md): one controller session per start;
+  every motor message carries the session, a sequence number and an HMAC under the cell's key
+  (``motor_key_file``); the node also subscribes ``motor/command`` (a command it did not send, or
+  one of its own received twice, is a foreign command: alarm, own state re-asserted) and
+  ``motor/status`` (the executor's feedback: the motor on while commanded off is a FAULT), and
+  counts the publishers of its topics on the graph every ``graph_check_period_s`` (more than one
+  on a sensor, estimate or motor topic is an alarm).
 
 Services (node-private, i.e. ``/rbt/driver/...``):
 
@@ -20,7 +28,9 @@ Services (node-private, i.e. ``/rbt/driver/...``):
 Parameters: ``cell.roller_radius_m``, ``cell.beta_rad`` (of the cell configuration; required) and
 ``driver.<field>`` for every DriverConfig field (units and ranges in the descriptors);
 ``watchdog_rate_hz`` (200: sensor-timeout detection granularity); ``results_dir`` ('' = none:
-else one JSON record per test). All decisions are in ``rbt_driver.core.machine``; each callback
+else one JSON record per test, written atomically, never replacing a file: a test id that has a
+record there is refused); ``motor_key_file`` ('' = unsigned commands, development only);
+``graph_check_period_s`` (0.5). All decisions are in ``rbt_driver.core.machine``; each callback
 converts its message to an event, steps the machine and executes the actions at once (the motor
 command first), so a cut-off acts in the callback of the offending block.
 """
@@ -28,16 +38,22 @@ command first), so a cut-off acts in the callback of the offending block.
 from __future__ import annotations
 
 import json
+import os
+import tempfile
 import time
+from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import fields
 from pathlib import Path
 from typing import Any
 
 from rbt_common.errors import BlockError
+from rbt_common.errors import ConfigError as KeyConfigError
+from rbt_common.motor_auth import Kind, MotorSigner, read_key, sign
 from rbt_tools.node_runner import run_node
 from rbt_tools.params import descriptor
 from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -47,12 +63,14 @@ from std_srvs.srv import Trigger
 
 from rbt_driver.core.config import FIELD_SPECS, DriverConfig, config_from_mapping
 from rbt_driver.core.errors import ConfigError
-from rbt_driver.core.machine import Driver, startup_actions
+from rbt_driver.core.machine import WATCHED_PUBLISHERS, Driver, startup_actions
 from rbt_driver.core.types import (
     Action,
     CalibrateCmd,
     EStopCmd,
     Event,
+    ForeignMotorObs,
+    GraphObs,
     Mode,
     MotorAction,
     ReplyAction,
@@ -88,8 +106,15 @@ ESTOP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=Re
                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
 RESULT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+HEARTBEAT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                           durability=DurabilityPolicy.VOLATILE)
+#: subscription to motor/command: every command, also several that arrive at once
+MOTOR_SUB_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50, reliability=ReliabilityPolicy.RELIABLE,
+                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
 #: keys of the cell configuration the driver needs (rbt_common CellConfig; required, no default)
 SHARED = {"cell.roller_radius_m": "roller_radius_m", "cell.beta_rad": "beta_rad"}
+#: own motor command sequences remembered (to tell an echo from a replay)
+SENT_MEMORY = 256
 
 
 class DriverNode(Node):
@@ -101,8 +126,17 @@ class DriverNode(Node):
             floating_point_range=[FloatingPointRange(from_value=10.0, to_value=2000.0)])).value)
         self._results_dir = str(self.declare_parameter("results_dir", "", ParameterDescriptor(
             description="folder for one JSON record per test ('' = none)", read_only=True)).value)
+        key_file = str(self.declare_parameter("motor_key_file", "", ParameterDescriptor(
+            description="the cell's motor session key file ('' = unsigned commands, development only)",
+            read_only=True)).value)
+        graph_s = float(self.declare_parameter("graph_check_period_s", 0.5, ParameterDescriptor(
+            description="[s] publishers of the watched topics are counted this often", read_only=True,
+            floating_point_range=[FloatingPointRange(from_value=0.05, to_value=60.0)])).value)
+        self._signer = MotorSigner(read_key(key_file) if key_file else None)
+        self._sent: OrderedDict[int, bool] = OrderedDict()  # own command sequence -> echo received
         self.driver = Driver(self.config, self._now())
         self._pub_motor = self.create_publisher(MotorCommand, "motor/command", LATCHED_QOS)
+        self._pub_heartbeat = self.create_publisher(MotorCommand, "motor/heartbeat", HEARTBEAT_QOS)
         self._pub_state = self.create_publisher(CellState, "cell/state", LATCHED_QOS)
         self._pub_result = self.create_publisher(TestResult, "test/result", RESULT_QOS)
         now = self._now
@@ -118,6 +152,8 @@ class DriverNode(Node):
         ]
         for cls, topic, make, qos in subs:
             self.create_subscription(cls, topic, self._callback(make, topic), qos)
+        self.create_subscription(MotorCommand, "motor/command", self._on_motor_command, MOTOR_SUB_QOS)
+        self.create_subscription(MotorCommand, "motor/status", self._on_motor_status, LATCHED_QOS)
         self.create_service(Trigger, "~/calibrate", self._srv_calibrate)
         self.create_service(StartTest, "~/start_test", self._srv_start)
         self.create_service(Trigger, "~/stop", self._srv_stop)
@@ -129,11 +165,15 @@ class DriverNode(Node):
         self._gaps: dict[str, tuple[int, int]] = {}  # topic -> (last receive ns, longest gap ns)
         self._execute(startup_actions(self.driver.state), self._now())
         self.create_timer(1.0 / self._watchdog_hz, self._on_tick)
+        steady = Clock(clock_type=ClockType.STEADY_TIME)  # the heartbeat is wall time, also with sim time
+        self.create_timer(self.config.motor_heartbeat_period_s, self._on_heartbeat, clock=steady)
+        self.create_timer(graph_s, self._on_graph, clock=steady)
         c = self.config
         self.get_logger().info(
             f"driver: slip cut-off {c.slip_cutoff * 100:g} %, lock-up limit {c.lockup_time_limit_s:g} s, "
             f"min speed under load {c.min_roller_surface_speed_under_load_m_s * 3.6:.2f} km/h, "
-            f"sensor timeout {c.sensor_timeout_s * 1e3:g} ms, watchdog {self._watchdog_hz:g} Hz")
+            f"sensor timeout {c.sensor_timeout_s * 1e3:g} ms, watchdog {self._watchdog_hz:g} Hz; motor session "
+            f"{self._signer.session[:8]} ({'signed with ' + key_file if key_file else 'UNSIGNED: no motor_key_file'})")
 
     # ------------------------------------------------------------------ parameters
     def _declare_config(self) -> DriverConfig:
@@ -184,6 +224,52 @@ class DriverNode(Node):
     def _on_tick(self) -> None:
         self._feed(Tick(self._now()))
 
+    def _motor_msg(self, kind: Kind, enable: bool, reason: str) -> MotorCommand:
+        signed = self._signer.next(kind, enable)
+        msg = MotorCommand()
+        convert.set_stamp(msg.header.stamp, self._now())
+        msg.enable, msg.reason = signed.enable, reason
+        msg.session, msg.sequence, msg.auth = signed.session, signed.sequence, signed.auth
+        return msg
+
+    def _publish_motor(self, enable: bool, reason: str) -> None:
+        msg = self._motor_msg(Kind.COMMAND, enable, reason)
+        self._sent[int(msg.sequence)] = False
+        while len(self._sent) > SENT_MEMORY:
+            self._sent.popitem(last=False)
+        self._pub_motor.publish(msg)
+
+    def _on_heartbeat(self) -> None:
+        self._pub_heartbeat.publish(self._motor_msg(Kind.HEARTBEAT, self.driver.state.motor_on, "heartbeat"))
+
+    def _on_graph(self) -> None:
+        ns = self.get_namespace().rstrip("/")
+        counts = tuple((t, self.count_publishers(f"{ns}/{t}")) for t in WATCHED_PUBLISHERS)
+        self._feed(GraphObs(self._now(), counts))
+
+    def _on_motor_status(self, msg: MotorCommand) -> None:
+        self._feed(convert.motor_feedback_obs(msg, self._signer.session, self._now()))
+
+    def _on_motor_command(self, msg: MotorCommand) -> None:
+        """Every motor/command, own ones included: tell our echoes from foreign or replayed commands."""
+        session, seq = str(msg.session), int(msg.sequence)
+        why = ""
+        if session != self._signer.session:
+            why = f"session {session[:8] or '-'}, not this controller's ({self._signer.session[:8]})"
+        elif self._signer.key is not None and msg.auth != sign(self._signer.key, Kind.COMMAND, session, seq,
+                                                                 bool(msg.enable)):
+            why = "our session id without our signature (forged)"
+        elif seq not in self._sent:
+            why = f"our session id with sequence {seq}, which this controller did not send"
+        elif self._sent[seq]:
+            why = f"our command #{seq} received twice (a replay)"
+        else:
+            self._sent[seq] = True  # our own command's echo
+            return
+        self.get_logger().warning(f"foreign motor/command: enable {bool(msg.enable)}, {why} ({msg.reason})",
+                                  throttle_duration_sec=1.0)
+        self._feed(ForeignMotorObs(self._now(), bool(msg.enable), why))
+
     def _feed(self, ev: Event) -> list[Action]:
         t0 = time.monotonic()
         actions = self.driver.step(ev)
@@ -200,10 +286,7 @@ class DriverNode(Node):
         the driver's own reaction time)."""
         for a in actions:
             if isinstance(a, MotorAction):
-                msg = MotorCommand()
-                convert.set_stamp(msg.header.stamp, self._now())
-                msg.enable, msg.reason = a.enable, a.reason
-                self._pub_motor.publish(msg)
+                self._publish_motor(a.enable, a.reason)
         for a in actions:
             if isinstance(a, StateAction):
                 self._pub_state.publish(convert.fill_state(CellState(), a, t_event_ns))
@@ -226,10 +309,9 @@ class DriverNode(Node):
             f"{r.peak_efficiency_corrected:.3f}), slip at peak {r.slip_at_peak * 100:.1f} %, {r.cutoff_reason}")
         if self._results_dir:
             try:
-                out = Path(self._results_dir)
-                out.mkdir(parents=True, exist_ok=True)
-                (out / f"{r.test_id}.json").write_text(json.dumps(convert.result_dict(r), indent=2) + "\n")
-            except OSError as exc:
+                path = store_result(Path(self._results_dir), r.test_id, convert.result_dict(r))
+                self.get_logger().info(f"result of {r.test_id} written to {path}")
+            except (OSError, ValueError) as exc:
                 self.get_logger().error(f"cannot store the result of {r.test_id}: {exc}")
 
     def _request_fit(self, a: RequestCalibrationFit) -> None:
@@ -267,7 +349,10 @@ class DriverNode(Node):
         except ValueError:
             res.accepted, res.message = False, f"unknown mode {req.mode} (0 inspection, 1 tire modelling)"
             return res
-        return self._reply(self._feed(StartTestCmd(self._now(), str(req.test_id), mode)), res, "accepted")
+        taken: frozenset[str] = frozenset()
+        if self._results_dir and Path(self._results_dir).is_dir():
+            taken = frozenset(p.stem for p in Path(self._results_dir).glob("*.json"))
+        return self._reply(self._feed(StartTestCmd(self._now(), str(req.test_id), mode, taken)), res, "accepted")
 
     def _srv_stop(self, req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
         del req
@@ -292,12 +377,36 @@ class DriverNode(Node):
 
 
     def shutdown_motor(self) -> None:
-        """Latch 'motor off' before the node goes away (the plant keeps the last command)."""
-        msg = MotorCommand()
-        convert.set_stamp(msg.header.stamp, self._now())
-        msg.enable, msg.reason = False, "driver shut down: motor off"
-        self._pub_motor.publish(msg)
+        """Latch 'motor off' before the node goes away (the plant also stops on the lost heartbeat)."""
+        self._publish_motor(False, "driver shut down: motor off")
         self._pub_motor.wait_for_all_acked(Duration(seconds=1.0))
+
+
+def store_result(folder: Path, test_id: str, record: dict[str, Any]) -> Path:
+    """Write ``folder/<test_id>.json`` atomically (temporary file, fsync, hard link): never replaces
+    a file (an existing record gives ``<test_id>~<n>.json``) and never leaves the folder."""
+    folder.mkdir(parents=True, exist_ok=True)
+    base = folder.resolve()
+    text = json.dumps(record, indent=2) + "\n"
+    fd, tmp = tempfile.mkstemp(prefix=".result-", suffix=".tmp", dir=base)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        for k in range(1000):
+            name = f"{test_id}.json" if k == 0 else f"{test_id}~{k}.json"
+            path = base / name
+            if path.resolve().parent != base:
+                raise ValueError(f"test id {test_id!r} leaves the results folder {base}")
+            try:
+                os.link(tmp, path)  # fails when the name exists: a record is never replaced
+            except FileExistsError:
+                continue
+            return path
+        raise FileExistsError(f"no free record name for {test_id!r} in {base}")
+    finally:
+        os.unlink(tmp)
 
 
 def _at_exit(node: DriverNode) -> None:
@@ -313,7 +422,7 @@ def main(args: list[str] | None = None) -> int:
     # own signal handling (not rclpy's): on SIGINT/SIGTERM the context must still be up so that the
     # driver can latch 'motor off' before it exits; exit 2 on invalid parameters
     return run_node("driver", DriverNode, args=args, own_signals=True, on_exit=_at_exit,
-                    config_errors=(ConfigError,))
+                    config_errors=(ConfigError, KeyConfigError))
 
 
 if __name__ == "__main__":

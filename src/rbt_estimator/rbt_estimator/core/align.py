@@ -9,6 +9,12 @@ the filter). The load cell and the idler are linearly interpolated onto the roll
 (`interp`), which also resamples streams of other rates; a roller sample is complete once both
 partners have data up to its stamp or have timed out (`complete_samples`). Wheel-switch and
 motor events are put on the grid by stamp (`presence_at`, `motor_events_at`).
+
+Before all that, each stream's `rbt_common.continuity` guard judges the block against the stream
+it follows: a block whose stamp disagrees with its index, or whose index jumps (a second
+publisher on the topic, a replayed bag, a sensor whose index or clock jumped), is dropped and
+flags the stream's next sample `STATUS_STREAM_CONFLICT`; a live stream is never taken over, a
+silent one continues on the new track after `GuardLimits.switch_after_s` (the filter restarts).
 """
 
 from __future__ import annotations
@@ -18,6 +24,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 from rbt_common.blocks import BoolArray, FloatArray, ForceBlock, IntArray, SpeedBlock, UIntArray
+from rbt_common.continuity import StreamGuard, Verdict, check
 from rbt_common.stamps import NS_PER_S, sample_stamps_ns
 
 from rbt_estimator.core.types import (
@@ -28,6 +35,7 @@ from rbt_estimator.core.types import (
     STATUS_OUT_OF_ORDER,
     STATUS_SATURATED,
     STATUS_SENSOR_TIMEOUT,
+    STATUS_STREAM_CONFLICT,
     STATUS_STREAM_MISSING,
 )
 
@@ -59,6 +67,7 @@ class Stream:
     last_omega: float = math.nan
     count0: int | None = None  # first encoder count (angles are relative to it)
     counts_per_rev: int = 0
+    guard: StreamGuard = field(default_factory=StreamGuard)  # stream integrity
 
 
 # ----------------------------------------------------------------------------------- ingestion
@@ -76,6 +85,18 @@ def ingest_samples(  # noqa: PLR0917
     n = len(values)
     if n == 0:
         return s
+    guard, verdict, skip, _why = check(s.guard, stamp_ns, first, n, period_s)
+    if verdict is Verdict.FOREIGN:
+        return replace(s, guard=guard, pending_flags=s.pending_flags | STATUS_STREAM_CONFLICT)
+    s = replace(s, guard=guard)
+    if verdict is Verdict.SWITCH:
+        # a new track: its first `skip` samples stay dropped, the rest starts the stream afresh
+        stamp_ns += round(skip * period_s * NS_PER_S)
+        first += skip
+        values, omega, flags = values[skip:], omega[skip:], flags[skip:].copy()
+        n = len(values)
+        flags[0] |= RESET | STATUS_GAP | STATUS_STREAM_CONFLICT
+        s = replace(s, next_index=None)
     t = sample_stamps_ns(stamp_ns, n, period_s)
     pending = s.pending_flags
     gaps = s.gaps
@@ -144,10 +165,14 @@ def ingest_speed(s: Stream, block: SpeedBlock, max_bridged_gap_s: float | None) 
     """Append a speed block (angle from the counts, or the integrated speed of a speed-only sensor).
 
     max_bridged_gap_s: gaps up to this length are bridged (the roller); None: never (the idler)."""
-    s, angle, flags = _speed_values(s, block)
+    s2, angle, flags = _speed_values(s, block)
     bridge = None if max_bridged_gap_s is None else round(max_bridged_gap_s / block.sample_period_s)
-    return ingest_samples(s, block.stamp_ns, block.first_index, block.sample_period_s, angle,
-                          np.asarray(block.omega_rad_s, dtype=np.float64), flags, bridge)
+    out = ingest_samples(s2, block.stamp_ns, block.first_index, block.sample_period_s, angle,
+                         np.asarray(block.omega_rad_s, dtype=np.float64), flags, bridge)
+    if out.guard.foreign_blocks > s.guard.foreign_blocks and out.guard.switches == s.guard.switches:
+        # a foreign block changes nothing of the stream (its encoder resolution, its count base)
+        return replace(s, guard=out.guard, pending_flags=out.pending_flags)
+    return out
 
 
 def ingest_force(s: Stream, block: ForceBlock, load_cell_range_n: float) -> Stream:

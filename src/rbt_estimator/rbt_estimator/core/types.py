@@ -38,6 +38,7 @@ __all__ = [
     "STATUS_OUT_OF_ORDER",
     "STATUS_SATURATED",
     "STATUS_SENSOR_TIMEOUT",
+    "STATUS_STREAM_CONFLICT",
     "STATUS_STREAM_MISSING",
     "STATUS_TRANSIENT",
     "STATUS_WARMUP",
@@ -68,6 +69,7 @@ STATUS_NEGATIVE_SPEED = 256
 STATUS_WARMUP = 512
 STATUS_STREAM_MISSING = 1024
 STATUS_TRANSIENT = 2048  # the model is wrong for a moment (large innovation, motor event): core/tare.py
+STATUS_STREAM_CONFLICT = 4096  # a block inconsistent with its stream was dropped: core/align.py
 
 #: flags of a sample whose inputs were not measured as such (identification skips it)
 STATUS_NOT_MEASURED = STATUS_INVALID_INPUT | STATUS_GAP | STATUS_STREAM_MISSING | STATUS_SENSOR_TIMEOUT

@@ -118,6 +118,7 @@ class EstimatorNode(Node):
         self._run_pending: tuple[int, int, float] | None = None
         self._last_roller_wall = time.monotonic()
         self._errors = 0
+        self._conflicts: dict[str, tuple[int, int]] = {}  # stream -> (foreign blocks, switches) logged
         self._jc_in_use = math.nan  # Jc of the last valid calibration (the estimates use it)
 
         sensor_qos = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=100)
@@ -175,6 +176,19 @@ class EstimatorNode(Node):
         except EstimatorError as exc:
             self._errors += 1
             self.get_logger().warn(f"sensor block rejected: {exc}", throttle_duration_sec=LOG_THROTTLE_S)
+        self._log_conflicts()
+
+    def _log_conflicts(self) -> None:
+        """Log blocks the streams' integrity guards dropped (a second publisher, an index/time jump)."""
+        st = self.estimator.state
+        for name, stream in (("roller_speed", st.roller), ("idler_speed", st.idler), ("load_cell", st.force)):
+            g = stream.guard
+            seen = self._conflicts.get(name, (0, 0))
+            self._conflicts[name] = (g.foreign_blocks, g.switches)  # (a new Estimator starts from 0)
+            if g.foreign_blocks > seen[0] or g.switches > seen[1]:
+                self.get_logger().warn(f"sensors/{name}: {g.foreign_blocks} block(s) foreign to the stream dropped, "
+                                       f"{g.switches} re-base(s); last: {g.last_reason}",
+                                       throttle_duration_sec=LOG_THROTTLE_S)
 
     def _on_speed(self, msg: Any, sensor: str) -> None:
         if sensor == ROLLER:

@@ -16,6 +16,7 @@
         ring_gear_inertia_kg_m2: 0.15
         idler_inertia_kg_m2: 0.01        # small sensing roller (r_id = 0.04 m): 0.77 kg m^2 at the wheel
         drivetrain_viscous_nm_s_rad: 2.0 # bearing and seal losses at the roller axis
+        coast_drag_nm: 20.0              # drag while the motor is off (plant default, core/params.py)
       vehicle:
         wheel_load_n: 6000.0             # true load = the cell's wheel_load_n (the axle scale is right)
         tire_radius_m: 0.35

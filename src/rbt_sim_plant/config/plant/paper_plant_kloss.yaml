@@ -11,6 +11,9 @@
         ring_gear_inertia_kg_m2: 0.225   # J_ring = 0.25 J_w (Table 1)
         idler_inertia_kg_m2: 0.225       # J_id = 0.25 J_w (Table 1)
         drivetrain_viscous_nm_s_rad: 0.0 # not in the paper
+        # not in the paper (its rollers would coast forever): drag while the motor is off,
+        # the plant default 20 N m (rbt_sim_plant core/params.py): rest ~6 s after switch-off
+        coast_drag_nm: 20.0
       vehicle:
         wheel_load_n: 4675.0             # W (Table 1)
         tire_radius_m: 0.365             # r_w (Table 1)

@@ -17,6 +17,7 @@ Plant-model file (a ROS parameter file; every key required unless marked)::
             ring_gear_inertia_kg_m2     # J_ring
             idler_inertia_kg_m2         # J_id
             drivetrain_viscous_nm_s_rad # bearing loss at the roller axis
+            coast_drag_nm               # optional (default 20): drag while the motor is off
           vehicle:
             wheel_load_n                # the TRUE wheel load (cell.wheel_load_n is what the tester is told)
             tire_radius_m               # r_w
@@ -62,7 +63,7 @@ from __future__ import annotations
 import copy
 import math
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass, fields, is_dataclass
+from dataclasses import MISSING, asdict, dataclass, fields, is_dataclass
 from pathlib import Path
 from typing import Any
 
@@ -139,6 +140,14 @@ class TesterParams:
     ring_gear_inertia_kg_m2: float = spec("kg m^2", "J_ring, ring gear on the roller axis", 0.0, 1e3)
     idler_inertia_kg_m2: float = spec("kg m^2", "J_id, idler (sensing roller)", 0.0, 1e2)
     drivetrain_viscous_nm_s_rad: float = spec("N m s/rad", "bearing loss c_d at the roller axis", 0.0, 1e4)
+    #: optional key (a plant file may leave it out): the rollers' drag at the roller axis while the
+    #: motor is switched off -- bearings, seals, the gear mesh and the motor's fan. With the motor on
+    #: the motor law includes them (the paper's Tm - Cm w is the shaft characteristic, docs/model.md
+    #: E5), so only a coasting drive feels it. The default, 20 N m (2.2 % of the paper motor's stall
+    #: torque at the rollers, a gear's typical no-load loss), stops the paper's rollers from their
+    #: no-load 12.6 rad/s in 12.6 / (20 / 9.91) = 6.2 s; 0 = the paper's frictionless coast.
+    coast_drag_nm: float = spec("N m", "drag at the roller axis while the motor is off (coast-down)", 0.0, 1e4,
+                                default=20.0)
 
     def __post_init__(self) -> None:
         validate(self, _P + "tester.")
@@ -435,18 +444,20 @@ def _scalar(cls: type[Any], name: str, value: object, key: str) -> Any:
 
 
 def _section(cls: type[Any], raw: object, rel: str, *, skip: tuple[str, ...] = ()) -> dict[str, Any]:
-    """The scalar keys of one section, every one required, unknown ones refused."""
+    """The scalar keys of one section, every one required but those with a documented default
+    (:attr:`TesterParams.coast_drag_nm`), unknown ones refused."""
     d = _mapping(raw, rel)
     names = [f.name for f in fields(cls) if f.name not in skip]
     for k, v in d.items():
         if k not in names and k not in skip:
             known = ", ".join(sorted([*names, *skip]))
             raise ConfigError(f"{_refuse_key(f'{rel}.{k}', v)} (known in {_P}{rel}: {known})")
-    missing = [n for n in names if n not in d]
+    optional = {f.name for f in fields(cls) if f.default is not MISSING}  # documented defaults
+    missing = [n for n in names if n not in d and n not in optional]
     if missing:
         raise ConfigError(f"{_P}{rel}: missing " + ", ".join(f"{_P}{rel}.{m}" for m in missing)
                           + " (every plant-model key is required)")
-    return {n: _scalar(cls, n, d[n], f"{_P}{rel}.{n}") for n in names}
+    return {n: _scalar(cls, n, d[n], f"{_P}{rel}.{n}") for n in names if n in d}
 
 
 def _motor(raw: object) -> MotorParams:

@@ -4,7 +4,12 @@ Model (two speed states, no quasi-static Eq. 12)
 ------------------------------------------------
 Roller frame (motor reflected through the gear, ring gear, both rollers; G = r_ring / r_pin)::
 
-    (Jm G^2 + Jc) dw_r/dt = G T_em(G w_r) - c_d w_r - Fx r_r
+    (Jm G^2 + Jc) dw_r/dt = G T_em(G w_r) - c_d w_r - T_coast(w_r) - Fx r_r
+
+``T_coast`` (plant key ``tester.coast_drag_nm``, the drive's bearing, gear and fan losses) acts
+only while the motor is off (with the motor on its law includes them, docs/model.md E5): a
+constant drag against the rotation, linear below ``COAST_DRAG_LINEAR_RAD_S`` so that the
+implicit step comes to rest without chattering.
 
 Wheel frame (wheel and idler, the idler rolling on the tire without slip)::
 
@@ -22,7 +27,7 @@ the pinion delivers to the ring gear; ring-gear + rollers free body, paper Fig. 
     F_l L = Jc dw_r/dt + Fx r_r                 (paper Eq. 38)
 
 Energy: the electromagnetic power T_em w_m goes into kinetic energy, slip losses
-Fx (v_r - v_w), brake and rolling-resistance losses T_res |w_w| and c_d w_r^2.
+Fx (v_r - v_w), brake and rolling-resistance losses T_res |w_w|, c_d w_r^2 and T_coast w_r.
 
 Integration (why implicit)
 --------------------------
@@ -71,6 +76,10 @@ NEWTON_MAX_ITER = 50
 #: samples per advance() call of simulate() (the per-call numpy work of the sensor models is then
 #: negligible; the samples are the same for any split, see test_simulator)
 BATCH_CHUNK_SAMPLES = 10_000
+#: below this roller speed the coast-down drag falls linearly to 0 [rad/s] (a regularised Coulomb
+#: drag: from 0.05 rad/s the 20 N m default stops the paper's 9.9 kg m^2 drive with a 25 ms time
+#: constant, far below the driver's 0.3 rad/s standstill threshold)
+COAST_DRAG_LINEAR_RAD_S = 0.05
 
 
 @dataclass(frozen=True)
@@ -235,6 +244,7 @@ class PlantSimulator:
         self._Jw_present = p.wheel_frame_inertia_kg_m2
         self._Jw_absent = p.vehicle.wheel_inertia_kg_m2
         self._cd = p.tester.drivetrain_viscous_nm_s_rad
+        self._Tcoast = p.tester.coast_drag_nm
         self._Trr = p.rolling_resistance_torque_nm
         self._kloss = m.model == "kloss"
         # the unused law's constants stay 0 (the Newton loop reads them only for its model)
@@ -316,6 +326,12 @@ class PlantSimulator:
             self._motor_on = enabled
             self._have_prev = False
 
+    def take_motor_control(self) -> None:
+        """An external controller switches the motor from now on: the scenario's scripted motor
+        events still pending are dropped (the live node calls this when a controller session takes
+        the motor authority, rbt_common.motor_auth)."""
+        self._motor_events.clear()
+
     def set_wheel_present(self, present: bool, omega_rad_s: float = 0.0) -> None:
         """Put a wheel (turning at ``omega_rad_s``) on the rollers, or take it off."""
         if present == self._present:
@@ -382,6 +398,15 @@ class PlantSimulator:
         dt_ds = 2.0 * self._Tb_k * sb * (sb * sb - s * s) / (den * den)
         return t, -dt_ds / self._ws
 
+    def _coast_drag(self, wr: float) -> tuple[float, float]:
+        """Coast-down drag at the roller axis (motor off only) and its derivative d/dw_r."""
+        if self._motor_on or self._Tcoast == 0.0:
+            return 0.0, 0.0
+        if abs(wr) >= COAST_DRAG_LINEAR_RAD_S:
+            return (self._Tcoast if wr > 0.0 else -self._Tcoast), 0.0
+        k = self._Tcoast / COAST_DRAG_LINEAR_RAD_S
+        return k * wr, k
+
     def _slip(self, wr: float, ww: float) -> tuple[float, float, float]:
         """Slip and its partial derivatives with respect to w_r and w_w."""
         rr, rw = self._rr, self._rw
@@ -439,8 +464,16 @@ class PlantSimulator:
         tf, tk, tn, tinv = tab.f, tab.slope, tab.n, tab.inv_ds
         f_relax = tab.eval(self._s_rel)[0] if (relax and present) else 0.0
         wr, ww = wr0, (0.0 if sigma is None else ww0)
+        coast, wlin = (self._Tcoast if not motor_on else 0.0), COAST_DRAG_LINEAR_RAD_S
         for _ in range(NEWTON_MAX_ITER):
-            # motor
+            # motor (and the coast-down drag when it is off)
+            td = dtd = 0.0
+            if coast != 0.0:
+                if abs(wr) >= wlin:
+                    td = coast if wr > 0.0 else -coast
+                else:
+                    dtd = coast / wlin
+                    td = dtd * wr
             if not motor_on:
                 tm = dtm = 0.0
             elif not kloss:
@@ -483,8 +516,8 @@ class PlantSimulator:
                     k = tk[i]
                     f = tf[i] + k * (x - i) / tinv
                 fr, fw = k * ds_r, k * ds_w
-            r1 = Jr * (wr - br) - he * (G * tm - cd * wr - f * rr)
-            j11 = Jr - he * (G * G * dtm - cd - rr * fr)
+            r1 = Jr * (wr - br) - he * (G * tm - cd * wr - td - f * rr)
+            j11 = Jr - he * (G * G * dtm - cd - dtd - rr * fr)
             if sigma is None:
                 dwr = -r1 / j11
                 dww = 0.0
@@ -586,8 +619,9 @@ class PlantSimulator:
             self._apply_events(t)
             # truth at the sample instant
             tm, _ = self._motor(G * self._wr)
+            td, _ = self._coast_drag(self._wr)
             f, _, _, s = self._fx(self._wr, self._ww)
-            alpha = (G * tm - cd * self._wr - f * rr) / Jr
+            alpha = (G * tm - cd * self._wr - td - f * rr) / Jr
             tb = self._brake_torque_now(t)
             t_s.append(t)
             th_r.append(self._th_r)

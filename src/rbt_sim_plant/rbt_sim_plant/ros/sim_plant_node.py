@@ -3,7 +3,16 @@
 Publishes (relative names) ``sensors/roller_speed``, ``sensors/idler_speed`` (SpeedSamples),
 ``sensors/load_cell`` (ForceSamples), ``sensors/wheel_present`` (PresenceSwitch) and ``sim/truth``
 (PlantTruth), reliable + transient local, keep last 100. Subscribes ``motor/command``
-(MotorCommand, reliable, transient local, depth 1).
+(MotorCommand, reliable, transient local, depth 1), ``motor/heartbeat`` (MotorCommand) and
+``emergency_stop`` (std_msgs/Bool); publishes ``motor/status`` (MotorCommand: ``enable`` = the
+simulated motor is on, ``session`` = the controller session holding the motor, ``reason`` = why,
+``sequence`` = motor messages refused so far) on every change and every 0.1 s.
+
+Motor authority (rbt_common.motor_auth, docs/driver.md): until a controller session claims the
+motor, the scenario's motor timeline applies (``motor_enabled_at_start``, scripted events). From
+the first accepted command on the motor runs only while that session commands "on", its
+heartbeat is younger than ``motor_heartbeat_timeout_s`` and the e-stop is released; commands
+without the session key (``motor_key_file``), replays and other sessions are refused and logged.
 
 Services:
 
@@ -28,6 +37,8 @@ Parameters:
   scenario's end; < 0: the scenario's duration), ``motor_enabled_at_start`` (true),
   ``use_scenario_brake`` (true: the scenario's brake start applies; false: the brake waits for
   ``sim/start_brake``);
+* ``motor_key_file`` (read-only, '' = open: unauthenticated, development only): the cell's session
+  key (scripts/launch_cell.sh writes a fresh one per launch); ``motor_heartbeat_timeout_s`` (0.5);
 * ``brake_scenario`` (settable at run time; default '' = the scenario's own profile): the
   scenario (name or path) whose brake profile ``sim/start_brake`` applies. Setting it at run time
   releases the brake (a profile change mid-test would jump the torque); an unknown scenario is
@@ -57,6 +68,7 @@ from rbt_common.cell import SECTION as CELL_SECTION
 from rbt_common.cell import CellConfig, cell_from_tree
 from rbt_common.errors import ConfigError
 from rbt_common.fields import FieldSpec
+from rbt_common.motor_auth import Kind, MotorGate, SignedCommand, read_key
 from rbt_common.stamps import s_to_ns
 from rbt_tools.node_runner import run_node
 from rbt_tools.params import descriptor
@@ -70,6 +82,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
+from std_msgs.msg import Bool
 from std_srvs.srv import SetBool, Trigger
 
 from rbt_msgs.msg import MotorCommand
@@ -89,6 +102,18 @@ COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=R
 #: at most this many blocks are computed in one tick when catching up (keeps callbacks short)
 MAX_CATCH_UP_BLOCKS = 50
 BRAKE_SCENARIO = "brake_scenario"
+#: motor/status is re-published this often besides on every change [s]
+MOTOR_STATUS_PERIOD_S = 0.1
+HEARTBEAT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                           durability=DurabilityPolicy.VOLATILE)
+ESTOP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def signed(msg: Any, kind: Kind) -> SignedCommand:
+    """The authority fields of a MotorCommand message (absent fields: unsigned, no session)."""
+    return SignedCommand(kind, str(getattr(msg, "session", "")), int(getattr(msg, "sequence", 0)),
+                         bool(msg.enable), str(getattr(msg, "auth", "")))
 
 
 def _cell_descriptor(s: FieldSpec) -> ParameterDescriptor:
@@ -133,6 +158,12 @@ class SimPlantNode(Node):
             description="[s] 0: run until stopped; < 0: the scenario's duration", read_only=True))
         d("motor_enabled_at_start", True, ParameterDescriptor(description="motor on before any command"))
         d("use_scenario_brake", True, ParameterDescriptor(description="scenario's brake start applies"))
+        d("motor_key_file", "", ParameterDescriptor(
+            description="the cell's motor session key file ('' = unauthenticated, development only)",
+            read_only=True))
+        d("motor_heartbeat_timeout_s", 0.5, ParameterDescriptor(
+            description="[s] the motor stops when the controller's heartbeat is older than this", read_only=True,
+            floating_point_range=[FloatingPointRange(from_value=0.01, to_value=60.0)]))
         d(BRAKE_SCENARIO, "", ParameterDescriptor(
             description="scenario whose brake profile sim/start_brake applies ('' = the node's scenario); "
                         "setting it releases the brake"))
@@ -154,12 +185,23 @@ class SimPlantNode(Node):
         sc = dataclasses.replace(sc, brake=profile)
         self._pending_brake: tuple[str, BrakeProfile] | None = None
         self._sim = PlantSimulator(self._params, sc, int(g("seed").value))
+        key_file = str(g("motor_key_file").value)
+        self._gate = MotorGate(read_key(key_file) if key_file else None, float(g("motor_heartbeat_timeout_s").value))
+        self._controlled = False  # a controller session holds the motor (the scenario's timeline no longer applies)
+        self._motor_reason = "scenario"
+        self._last_refusals = 0
         self.add_on_set_parameters_callback(self._check_params)
         self.add_post_set_parameters_callback(self._apply_params)
         self._rtf = float(g("real_time_factor").value)
         self._pubs = {t: self.create_publisher(cls, t, SENSOR_QOS) for t, cls in MSG_CLASSES.items()}
         self._clock_pub = self.create_publisher(Clock, "/clock", 10) if self._rtf != 1.0 else None
-        self.create_subscription(MotorCommand, MOTOR_COMMAND, self._on_motor, COMMAND_QOS)
+        self.create_subscription(MotorCommand, MOTOR_COMMAND, lambda m: self._on_motor(m, Kind.COMMAND), COMMAND_QOS)
+        self.create_subscription(MotorCommand, "motor/heartbeat", lambda m: self._on_motor(m, Kind.HEARTBEAT),
+                                 HEARTBEAT_QOS)
+        self.create_subscription(Bool, "emergency_stop", self._on_estop, ESTOP_QOS)
+        self._status_pub = self.create_publisher(MotorCommand, "motor/status", COMMAND_QOS)
+        self._status_last: tuple[bool, str, str] | None = None
+        self._status_wall = 0.0
         self.create_service(SetBool, "sim/set_wheel_present", self._on_wheel)
         self.create_service(Trigger, "sim/start_brake", self._on_start_brake)
         self.create_service(Trigger, "sim/release_brake", self._on_release_brake)
@@ -174,6 +216,11 @@ class SimPlantNode(Node):
         self._lateness_s: list[float] = []
         self._finished = False
         self._timer = self.create_timer(self._block_s / self._rtf, self._on_tick)
+        if self._gate.authenticated:
+            self.get_logger().info(f"motor: obeys the controller session signed with {key_file} only")
+        else:
+            self.get_logger().warning("motor: no motor_key_file, commands are not authenticated (development "
+                                      "only: a tool that copies the session id can switch the motor)")
         self.get_logger().info(
             f"sim_plant: scenario {sc.name!r}, brake profile of {self._brake_name!r} ({profile.kind}), "
             f"{c.sample_rate_hz:g} Hz in blocks of {c.block_size}, real_time_factor {self._rtf:g}; "
@@ -209,9 +256,50 @@ class SimPlantNode(Node):
                                f"from sample {self._sim.sample_index}")
 
     # --------------------------------------------------------------- callbacks
-    def _on_motor(self, msg: MotorCommand) -> None:
-        self._sim.set_motor_enabled(bool(msg.enable))
-        self.get_logger().info(f"motor {'on' if msg.enable else 'off'} ({msg.reason})")
+    def _on_motor(self, msg: MotorCommand, kind: Kind) -> None:
+        ok, why = self._gate.offer(signed(msg, kind), time.monotonic_ns())
+        if not ok:
+            self.get_logger().warning(f"motor/{kind.value}: {why} ({msg.reason})")
+        elif not self._controlled:
+            self._controlled = True
+            self._sim.take_motor_control()
+            self.get_logger().info(f"motor: controller session {self._gate.state.session[:8]} holds the motor")
+        elif kind is Kind.COMMAND:
+            self.get_logger().info(f"motor command {'on' if msg.enable else 'off'} ({msg.reason})")
+        self._apply_motor()
+
+    def _on_estop(self, msg: Bool) -> None:
+        self._gate.set_estop(bool(msg.data))
+        self.get_logger().info(f"e-stop {'pressed' if msg.data else 'released'}")
+        self._apply_motor()
+
+    def _apply_motor(self) -> None:
+        """Switch the simulated motor as the authority says (from the next sample on) and report it."""
+        if self._controlled:
+            on, why = self._gate.motor_on(time.monotonic_ns())
+            if on != self._sim.motor_enabled:
+                self.get_logger().info(f"motor {'on' if on else 'off'}: {why}")
+            self._sim.set_motor_enabled(on)
+            self._motor_reason = why
+        elif self._gate.state.estop and self._sim.motor_enabled:
+            self._sim.set_motor_enabled(False)  # the e-stop also stops the scripted timeline's motor
+            self._motor_reason = "e-stop pressed"
+        self._publish_status()
+
+    def _publish_status(self, force: bool = False) -> None:
+        st = self._gate.state
+        key = (self._sim.motor_enabled, st.session, self._motor_reason)
+        now = time.monotonic()
+        if not force and key == self._status_last and st.refused == self._last_refusals:
+            return
+        self._status_last, self._status_wall, self._last_refusals = key, now, st.refused
+        m = MotorCommand()
+        set_stamp(m.header.stamp, self.get_clock().now().nanoseconds)
+        m.enable = self._sim.motor_enabled
+        m.session = st.session
+        m.sequence = st.refused
+        m.reason = self._motor_reason + (f"; last refused: {st.last_refusal}" if st.last_refusal else "")
+        self._status_pub.publish(m)
 
     def _on_wheel(self, req: SetBool.Request, res: SetBool.Response) -> SetBool.Response:
         self._sim.set_wheel_present(bool(req.data))
@@ -252,6 +340,9 @@ class SimPlantNode(Node):
     def _on_tick(self) -> None:
         if self._finished:
             return
+        self._apply_motor()  # the heartbeat timeout, from the next block on
+        if time.monotonic() - self._status_wall >= MOTOR_STATUS_PERIOD_S:
+            self._publish_status(force=True)
         now = time.monotonic()
         due = int((now - self._t0) * self._rtf / self._block_s) + 1 - self._blocks
         for _ in range(min(due, MAX_CATCH_UP_BLOCKS)):

@@ -12,7 +12,7 @@ from rbt_common.tire import julien_force_n
 from rbt_sim_plant.core.errors import SimulationError
 from rbt_sim_plant.core.params import PlantParams, load_params, shipped_cell_file, shipped_plant_file, with_plant
 from rbt_sim_plant.core.scenario import Scenario, load_scenario, scenario_from_dict
-from rbt_sim_plant.core.simulator import PlantSimulator, SimResult, concat_blocks, simulate
+from rbt_sim_plant.core.simulator import COAST_DRAG_LINEAR_RAD_S, PlantSimulator, SimResult, concat_blocks, simulate
 from scipy.integrate import solve_ivp
 
 from rbt_common import tire
@@ -155,8 +155,13 @@ def _check_energy(r: SimResult, p: PlantParams) -> None:
     p_slip = r.friction_force_n * (rr * r.roller_omega_rad_s - rw * r.wheel_omega_rad_s)
     t_res = r.brake_torque_nm + np.where(r.wheel_present, p.rolling_resistance_torque_nm, 0.0)
     p_brake = t_res * np.abs(r.wheel_omega_rad_s)
+    # drive-train losses: c_d w^2 and, with the motor off, the coast-down drag (linear below
+    # COAST_DRAG_LINEAR_RAD_S, see the simulator's model)
+    w = r.roller_omega_rad_s
+    coast = np.where(r.motor_enabled, 0.0, p.tester.coast_drag_nm * np.clip(w / COAST_DRAG_LINEAR_RAD_S, -1.0, 1.0))
+    p_drive = p.tester.drivetrain_viscous_nm_s_rad * w**2 + coast * w
     e_in = np.trapezoid(p_in, t)
-    e_out = ke[-1] - ke[0] + np.trapezoid(p_slip, t) + np.trapezoid(p_brake, t)
+    e_out = ke[-1] - ke[0] + np.trapezoid(p_slip, t) + np.trapezoid(p_brake, t) + np.trapezoid(p_drive, t)
     # 0.5 % of the motor's input energy (acceptance target); quadrature on the 1 kHz grid is O(h^2)
     assert e_in > 0
     assert abs(e_out - e_in) < 5e-3 * e_in
@@ -313,8 +318,12 @@ scenario:
     r = simulate(P, sc, 0)
     off = r.t_s >= 1.5
     assert np.all(r.motor_torque_nm[off] == 0.0) and not r.motor_enabled[off].any()
-    # no friction in the paper's drive train: the rollers coast at constant speed
-    assert np.ptp(r.roller_omega_rad_s[off]) < 1e-9
+    # coasting: only the coast-down drag acts (no wheel), a constant torque, so the speed falls
+    # linearly at T_coast / (Jm G^2 + Jc) (BDF2 is exact on a linear ODE: 1e-9 is round-off)
+    w_off = r.roller_omega_rad_s[off]
+    decel = P.tester.coast_drag_nm / P.roller_frame_inertia_kg_m2
+    assert P.tester.coast_drag_nm == 20.0 and decel == pytest.approx(20.0 / 9.911, rel=1e-3)  # paper plant file
+    np.testing.assert_allclose(np.diff(w_off[1:]), -decel * P.sample_period_s, rtol=0, atol=1e-9)
     # Kloss motor: no-load speed = synchronous / G (T = 0 at zero motor slip); wheel test slows the
     # rollers far less than the paper's soft motor (docs/model.md E5)
     pk = load_params(shipped_cell_file(), shipped_plant_file("paper_plant_kloss"))

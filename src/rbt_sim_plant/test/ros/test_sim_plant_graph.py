@@ -57,7 +57,9 @@ def test_live_plant_topics_commands_faults_and_sigint(workspace_built: Path, shm
 
     plant = start_node("rbt_sim_plant", "sim_plant", log_dir=node_logs, namespace=NS, params_file=CELL,
                        parameters={"plant_file": str(PLANT), "seed": 3, "duration_s": 0.0,
-                                   "use_scenario_brake": False})
+                                   "use_scenario_brake": False,
+                                   # the commands below come without heartbeats: a long heartbeat limit
+                                   "motor_heartbeat_timeout_s": 30.0})
     with running(plant):
         got: dict[str, list[Any]] = {
             s: probe.collect(f"{NS}/sensors/{s}", SpeedSamples if "speed" in s else ForceSamples) for s in SENSORS}
@@ -83,9 +85,15 @@ def test_live_plant_topics_commands_faults_and_sigint(workspace_built: Path, shm
         cmd_pub = probe.node.create_publisher(MotorCommand, f"{NS}/motor/command", QoSProfile(
             depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL))
 
+        from rbt_common.motor_auth import Kind, MotorSigner
+
+        signer = MotorSigner(None)  # the plant runs unauthenticated (no motor_key_file): a session is enough
+
         def command(enable: bool) -> None:
+            c = signer.next(Kind.COMMAND, enable)
             m = MotorCommand()
             m.enable, m.reason = enable, "graph test"
+            m.session, m.sequence, m.auth = c.session, c.sequence, c.auth
             cmd_pub.publish(m)
 
         def after(pred: Any, n_blocks: int, what: str) -> list[Any]:
