@@ -42,6 +42,7 @@ from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from rosbags.interfaces import Connection, ConnectionExtRosbag2, MessageDefinitionFormat
 from rosbags.rosbag2 import Reader
+from rosbags.rosbag2.metadata import parse_qos
 from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
@@ -180,6 +181,8 @@ class _FileFacts:
     serialized_metadata: str | None = None
     ros_distro: str | None = None
     type_hashes: dict[str, str] = field(default_factory=dict)
+    #: topic -> (schema name, message encoding, offered_qos_profiles text) of its channel
+    channels: dict[str, tuple[str, str, str]] = field(default_factory=dict)
 
     @property
     def rosbag2(self) -> dict[str, Any] | None:
@@ -217,6 +220,8 @@ def _file_facts(fpath: Path) -> _FileFacts:
                                      f"{schema.encoding!r}; rosbags reads only {sorted(_ROSBAGS_ENCODINGS)}")
             if chan.metadata.get("topic_type_hash"):
                 facts.type_hashes[chan.topic] = chan.metadata["topic_type_hash"]
+            facts.channels[chan.topic] = (schema.name if schema is not None else "", chan.message_encoding,
+                                          chan.metadata.get("offered_qos_profiles", ""))
         for rec in reader.iter_metadata():
             if rec.name == CUSTOM_METADATA_RECORD:
                 facts.custom.update(rec.metadata)
@@ -500,6 +505,16 @@ class Bag:
                 reader = Reader(unit)
                 reader.open()
                 self._readers.append(reader)
+            if listed and (disagree := self._metadata_disagrees()):
+                # rosbags reads a topic's messages only from channels that match metadata.yaml (type,
+                # encoding, QoS): read the files themselves rather than lose those messages
+                warnings.warn(f"{self.path}: metadata.yaml and the MCAP channels disagree on {disagree}; "
+                              "reading the channels of the files", SchemaWarning, stacklevel=3)
+                self.close()
+                for f in self.files:
+                    reader = Reader(f)
+                    reader.open()
+                    self._readers.append(reader)
             self._index_topics()
         except BagFormatError:
             self.close()
@@ -513,6 +528,26 @@ class Bag:
         except BaseException:
             self.close()
             raise
+
+    def _metadata_disagrees(self) -> list[str]:
+        """Topics with messages whose metadata.yaml entry no channel of the files matches as rosbags
+        requires (type, message encoding, offered QoS)."""
+        out: list[str] = []
+        for reader in self._readers:
+            for conn in reader.connections:
+                if not conn.msgcount:
+                    continue
+                ext = conn.ext
+                ok = False
+                for facts in self._facts:
+                    chan = facts.channels.get(conn.topic)
+                    if chan is not None and isinstance(ext, ConnectionExtRosbag2) and chan[0] == conn.msgtype \
+                            and chan[1] == ext.serialization_format \
+                            and parse_qos(chan[2]) == list(ext.offered_qos_profiles):
+                        ok = True
+                if not ok:
+                    out.append(conn.topic)
+        return out
 
     def _index_topics(self) -> None:
         hashes: dict[str, str] = {}

@@ -126,3 +126,19 @@ def test_a_schema_encoding_rosbags_cannot_read_is_a_clear_error(tmp_path: Path) 
     write_rosbag2(bag, [RawTopic("/json", "vendor/msg/J", "jsonschema", "{}", [(5, b"{}")])], 9)
     with pytest.raises(BagFormatError, match=r"/json.*jsonschema"):
         open_bag(bag)
+
+
+def test_metadata_that_disagrees_with_the_channels_loses_no_message(tmp_path: Path,
+                                                                   sent: dict[str, list[tuple[int, bytes]]]) -> None:
+    """rosbags reads a topic only from channels matching its metadata.yaml entry (type, encoding,
+    QoS); when they disagree the files' own channels are read instead, with a warning."""
+    bag = _write(tmp_path / "b", sent, 9)
+    meta = bag / "metadata.yaml"
+    meta.write_text(meta.read_text().replace("depth: 100", "depth: 7"))  # the yaml no longer matches
+    with pytest.warns(SchemaWarning, match="disagree on .*/rbt/sensors/roller_speed"), open_bag(bag) as b:
+        counts: dict[str, int] = {}
+        for m in b.messages():
+            counts[m.topic] = counts.get(m.topic, 0) + 1
+        assert counts == {t: len(v) for t, v in sent.items()}
+        assert b.topics()["/rbt/sensors/roller_speed"].qos == SENSOR_QOS  # the channel's
+        assert b.custom_data["test_id"] == "S-1"
