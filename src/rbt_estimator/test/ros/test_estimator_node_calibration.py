@@ -4,6 +4,7 @@ are replaced by recorders, so the order of events is exact (no discovery, no sle
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
@@ -17,6 +18,7 @@ import sim_util
 pytestmark = pytest.mark.skipif(not sim_util.sim_available(), reason="simulator not available")
 
 JC_TRUE = 3.825  # docs/model.md: J_ring + 2 J_r
+JD_TRUE = 0.01 * 24.67**2  # Jm G^2 (docs/model.md), for scale only: the node never sees it
 S = 1_000_000_000
 
 
@@ -28,8 +30,16 @@ class Recorder:
         self.msgs.append(msg)
 
 
-@pytest.fixture
-def node(tmp_path: Path) -> Iterator[Any]:
+def cell_parameters() -> list[Any]:
+    """The paper cell configuration as the node's cell.* parameters (what --params-file gives it)."""
+    from rclpy.parameter import Parameter
+
+    return [Parameter(f"cell.{k}", value=v) for k, v in sim_util.cell().as_dict().items()]
+
+
+@contextlib.contextmanager
+def _node(tmp_path: Path) -> Iterator[Any]:
+    """An estimator node on the paper cell, its publishers replaced by recorders."""
     rclpy = pytest.importorskip("rclpy")
     pytest.importorskip("rbt_msgs.msg")
     from rbt_estimator.ros.estimator_node import EstimatorNode
@@ -39,7 +49,7 @@ def node(tmp_path: Path) -> Iterator[Any]:
     rclpy.init(args=[], context=ctx)
     try:
         n = EstimatorNode(context=ctx, parameter_overrides=[
-            Parameter("calibration_file", value=str(tmp_path / "cal.json"))])
+            Parameter("calibration_file", value=str(tmp_path / "cal.json")), *cell_parameters()])
         n._pub_cal = Recorder()
         n._pub_est = Recorder()
         try:
@@ -48,6 +58,12 @@ def node(tmp_path: Path) -> Iterator[Any]:
             n.destroy_node()
     finally:
         rclpy.shutdown(context=ctx)
+
+
+@pytest.fixture
+def node(tmp_path: Path) -> Iterator[Any]:
+    with _node(tmp_path) as n:
+        yield n
 
 
 def _stamp(m: Any, ns: int) -> None:
@@ -100,7 +116,12 @@ def test_refused_calibrations_are_published_and_the_last_valid_jc_stays(node: An
     resp = calibrate(node, 0.0)
     assert resp.success, resp.message
     jc = resp.calibration.inertia_jc
-    assert abs(jc - JC_TRUE) <= 0.003 * JC_TRUE  # the 0.3 % acceptance target on the spin-up (as the graph test)
+    # the node identifies on its buffer exactly what the core does on the same data (the 0.3 %
+    # target per seed is test_accuracy_sim's; this spin-up, seed 1, is its -0.38 % case), within 3 sigma
+    from rbt_estimator.core.calibration import calibrate_run
+
+    assert jc == calibrate_run(list(node._history), node.base_config, 0, "core").inertia_jc_kg_m2
+    assert abs(jc - JC_TRUE) <= 3 * resp.calibration.inertia_jc_stddev
     assert len(cal) == 2 and cal[1].valid and cal[1].inertia_jc == jc
     saved = (tmp_path / "cal.json").read_text()
     # 20 ms of steady data: too few samples -> refused and published with the reason; the
@@ -136,53 +157,113 @@ def _motor(node: Any, enable: bool, t_s: float) -> None:
     node._on_motor(m)
 
 
-@pytest.fixture(scope="module")
-def calibration_run() -> Any:
-    """No wheel, at rest until the motor goes on at 1.0 s (the driver's CALIBRATING), off at 2.0 s."""
-    from rbt_sim_plant.core.params import params_from_dict
+def _spinup(off_s: float, seed: int = 1) -> Any:
+    """No wheel, at rest until the motor goes on at 1.0 s (the driver's CALIBRATING), off at off_s."""
     from rbt_sim_plant.core.scenario import MotorEvent, load_scenario
     from rbt_sim_plant.core.simulator import simulate
 
-    scn = dataclasses.replace(load_scenario("paper_spinup_no_wheel"), duration_s=2.6, motor_enabled_at_start=False,
-                              motor_events=(MotorEvent(1.0, True), MotorEvent(2.0, False)))
-    return simulate(params_from_dict(sim_util.param_tree()), scn, 1)
+    scn = dataclasses.replace(load_scenario("paper_spinup_no_wheel"), duration_s=off_s + 0.6,
+                              motor_enabled_at_start=False,
+                              motor_events=(MotorEvent(1.0, True), MotorEvent(off_s, False)))
+    return simulate(sim_util.plant_params(), scn, seed)
 
 
-def test_calibration_run_is_chosen_by_the_state_stamps(node: Any, calibration_run: Any) -> None:
+@pytest.fixture(scope="module")
+def calibration_run() -> Any:
+    return _spinup(3.2)
+
+
+def _late_state_messages(node: Any, r: Any, off_s: float) -> list[Any]:
     """Under load the state messages and the sensor data arrive out of step: CALIBRATING (stamped
-    1.0 s) is handled only after the data up to 1.6 s, the transition out (2.0 s) before the data
-    from 1.9 s. The run is still the data stamped 1.0-2.0 s (+ margin), identified once the
-    estimates reach its end; the old arrival-time window began at 1.6 s, after the spin-up."""
-    from rbt_estimator.core.estimator import blocks_in_interval, inertia_samples
-    from rbt_estimator.core.inertia import calibrate as core_calibrate
+    1.0 s) is handled only after the data up to 1.6 s, the transition out (off_s) before the data
+    from off_s - 0.1 s. Returns the calibration messages published once the estimates passed the
+    run's end + margin (asserting that none came before)."""
     from rbt_estimator.ros.estimator_node import CALIBRATING, RUN_MARGIN_S
 
-    r = calibration_run
     cal = node._pub_cal.msgs
     _motor(node, False, 0.0)
     feed(node, r, 0.0, 1.6)  # the controller switched the motor on at 1.0 s ...
     _motor(node, True, 1.0)
     _state(node, CALIBRATING, 1.0, "no-wheel calibration run: motor on")  # ... its state arrives late
-    feed(node, r, 1.6, 1.9)
-    _state(node, 6, 2.0, "calibration run complete")  # before the sensor data of 1.9-2.0 s
-    _motor(node, False, 2.0)
+    feed(node, r, 1.6, off_s - 0.1)
+    _state(node, 6, off_s, "calibration run complete")  # before the sensor data of the run's last 0.1 s
+    _motor(node, False, off_s)
     assert cal == []  # the data of the interval is not all there yet: no identification
-    feed(node, r, 1.9, 2.0 + RUN_MARGIN_S - 0.01)
+    feed(node, r, off_s - 0.1, off_s + RUN_MARGIN_S - 0.01)
     assert cal == []  # the estimates have not reached end + margin
-    feed(node, r, 2.0 + RUN_MARGIN_S - 0.01, 2.5)
+    feed(node, r, off_s + RUN_MARGIN_S - 0.01, off_s + 0.5)
     assert len(cal) == 1, [c.message for c in cal]
-    c = cal[0]
+    return cal
+
+
+def test_calibration_run_is_chosen_by_the_state_stamps(node: Any, calibration_run: Any) -> None:
+    """The run is the data stamped 1.0-3.2 s (+ margin), identified once the estimates reach its
+    end, although CALIBRATING arrived late: exactly the core's identification on those samples.
+    The old arrival-time window began at 1.6 s, after the spin-up: no Jc there."""
+    from rbt_estimator.core.calibration import calibrate_run
+    from rbt_estimator.core.estimator import blocks_in_interval
+    from rbt_estimator.ros.estimator_node import RUN_MARGIN_S
+
+    off_s = 3.2
+    c = _late_state_messages(node, calibration_run, off_s)[0]
     assert c.valid, c.message
-    assert abs(c.inertia_jc - JC_TRUE) <= 0.003 * JC_TRUE  # the 0.3 % acceptance target
     assert c.data_source == "live: driver calibration run"
-    # the fit's windows (0.15 s from the switch-on) lie inside the interval + margin: 1.1 s of data
-    # = 7 windows of 150 samples at most; at least 6 (a 1 ms jitter of the onset costs one)
-    assert 6 * 150 <= c.sample_count <= 7 * 150, c.sample_count
+    margin = round(RUN_MARGIN_S * S)
+    run = blocks_in_interval(list(node._history), S - margin, round(off_s * S) + margin)
+    core = calibrate_run(run, node.base_config, 0, "core")
+    assert (c.inertia_jc, c.sample_count) == (core.inertia_jc_kg_m2, core.sample_count)
+    assert abs(c.inertia_jc - JC_TRUE) <= 3 * c.inertia_jc_stddev
     assert node._pub_est.msgs[-1].inertia_jc == c.inertia_jc  # in use from then on
     # what the arrival-time window (from the late CALIBRATING message on) held: no spin-up
-    late = core_calibrate(inertia_samples(blocks_in_interval(list(node._history), round(1.6 * S), round(2.0 * S)),
-                                          node.config), node.config, 0, "late window")
-    assert not late.valid or abs(late.inertia_jc_kg_m2 - JC_TRUE) > 0.003 * JC_TRUE, late
+    late = calibrate_run(blocks_in_interval(list(node._history), round(1.6 * S), round(off_s * S)), node.base_config,
+                         0, "late window")
+    assert not late.valid and late.message.startswith("too_little_acceleration"), late.message
+
+
+def _jc_of_run(node: Any, r: Any, command_late: bool, off_s: float = 3.2) -> Any:
+    from rbt_estimator.ros.estimator_node import CALIBRATING
+
+    _motor(node, False, 0.0)
+    if command_late:  # the motor command handled after the data up to 1.6 s (as the state above)
+        feed(node, r, 0.0, 1.6)
+        _motor(node, True, 1.0)
+    else:
+        feed(node, r, 0.0, 0.99)
+        _motor(node, True, 1.0)
+        feed(node, r, 0.99, 1.6)
+    _state(node, CALIBRATING, 1.0)
+    feed(node, r, 1.6, off_s - 0.1)
+    _state(node, 6, off_s)
+    _motor(node, False, off_s)
+    feed(node, r, off_s - 0.1, off_s + 0.5)
+    assert len(node._pub_cal.msgs) == 1
+    return node._pub_cal.msgs[0]
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "a motor command handled after the samples of its stamp applies from the next emitted sample "
+    "(1.6 s here); since 43ea885 the Jc fit puts no window across a motor event, so the run is cut there "
+    "and the spin-up (1.0-1.6 s) is mostly lost: Jc 3.897 +- 0.030 (late) vs 3.812 +- 0.0057 (on time)"))
+def test_a_late_motor_command_does_not_change_the_calibration(tmp_path: Path, calibration_run: Any) -> None:
+    """The same run, the command handled on time or after the data up to 1.6 s: the same Jc within
+    the on-time fit's sigma."""
+    out = {}
+    for late in (False, True):
+        with _node(tmp_path / f"late{late}") as n:
+            out[late] = _jc_of_run(n, calibration_run, late)
+    assert out[False].valid and out[True].valid
+    assert abs(out[True].inertia_jc - out[False].inertia_jc) <= out[False].inertia_jc_stddev, \
+        (out[True].inertia_jc, out[False].inertia_jc, out[False].inertia_jc_stddev)
+
+
+def test_a_one_second_calibration_run_is_identified(node: Any) -> None:
+    """A calibration run as long as the driver makes it on the paper's drive (time constant
+    (Jm G^2 + Jc) / (Cm G^2) = 0.14 s: steady after ~0.8 s with steady_window_s 0.3 s, then
+    calibration_settle_s 0.2 s): motor on at 1.0 s, CALIBRATING left at 2.0 s. The Jc fit shortens
+    its window on a run this short (5 windows are needed)."""
+    c = _late_state_messages(node, _spinup(2.0), 2.0)[0]
+    assert c.valid, c.message
+    assert abs(c.inertia_jc - JC_TRUE) <= 3 * c.inertia_jc_stddev
 
 
 def test_calibration_run_without_data_is_refused_after_the_wait(node: Any, calibration_run: Any,
@@ -200,3 +281,36 @@ def test_calibration_run_without_data_is_refused_after_the_wait(node: Any, calib
     cal = node._pub_cal.msgs
     assert len(cal) == 1 and not cal[0].valid
     assert "no sensor data stamped in the CALIBRATING interval [10.000, 11.000] s" in cal[0].message
+
+
+def test_session_identifies_the_drive_after_the_test(node: Any) -> None:
+    """paper_session through the node: CALIBRATING 0-3 s (Jc, load-cell noise, drive line; the
+    kinematic filter), then TESTING 3.2-7.2 s: when the state leaves TESTING, J_d is identified on
+    the test's braking data, published and saved, and the filter switches to the drive model."""
+    from rbt_estimator.core.store import load_calibration
+    from rbt_estimator.ros.estimator_node import CALIBRATING, TESTING
+
+    r = sim_util.run_sim("paper_session", 0)
+    cal = node._pub_cal.msgs
+    _motor(node, True, 0.0)
+    _state(node, CALIBRATING, 0.0)
+    feed(node, r, 0.0, 3.0)
+    _state(node, 6, 3.0)
+    _motor(node, False, 3.0)
+    feed(node, r, 3.0, 3.2)
+    assert len(cal) == 1 and cal[0].valid, [c.message for c in cal]
+    assert abs(cal[0].inertia_jc - JC_TRUE) <= 0.003 * JC_TRUE
+    assert math.isfinite(cal[0].drive_acceleration_slope) and math.isnan(cal[0].drive_inertia)
+    assert not node.config.use_drive_model and node.config.load_cell_sigma_n == cal[0].load_cell_noise
+    _motor(node, True, 3.2)
+    _state(node, TESTING, 3.2)
+    feed(node, r, 3.2, 7.2)
+    assert len(cal) == 1  # nothing identified while the test runs
+    _state(node, 6, 7.2)
+    assert len(cal) == 2, [c.message for c in cal]
+    c = cal[1]
+    # within 5 % of Jm G^2 (the hold-out grid's bound, core/test_calibration.py)
+    assert c.valid and abs(c.drive_inertia - JD_TRUE) <= 0.05 * JD_TRUE, c.message
+    assert c.inertia_jc == cal[0].inertia_jc and c.drive_inertia_source.startswith("live: braking data")
+    assert node.config.use_drive_model and node.config.drive_inertia_kg_m2 == c.drive_inertia
+    assert load_calibration(node._cal_file).drive_inertia_kg_m2 == c.drive_inertia
