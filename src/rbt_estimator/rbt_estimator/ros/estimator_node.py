@@ -3,7 +3,8 @@
 Topics (relative to the node namespace, default /rbt):
   subscribes  sensors/roller_speed, sensors/idler_speed (SpeedSamples), sensors/load_cell
               (ForceSamples), sensors/wheel_present (PresenceSwitch), cell/state (CellState),
-              motor/command (MotorCommand: motor on/off events, a known input of the filter)
+              motor/command (MotorCommand: motor on/off events, a known input of the filter;
+              once motor/status names the session holding the motor, only that session's)
   publishes   estimate (BrakeEstimate, reliable keep_last 100),
               calibration (InertiaCalibration, reliable transient_local depth 1): every
               calibration result, valid or not (an invalid one says why in `message`; the
@@ -132,6 +133,10 @@ class EstimatorNode(Node):
         self.create_subscription(PresenceSwitch, "sensors/wheel_present", self._on_presence, sensor_qos)
         self.create_subscription(CellState, "cell/state", self._on_state, latched)
         self.create_subscription(MotorCommand, "motor/command", self._on_motor, latched)
+        # the executor's feedback names the controller session holding the motor (docs/driver.md):
+        # commands of any other session (a foreign tool, a replay) are no motor events
+        self._motor_session: str | None = None
+        self.create_subscription(MotorCommand, "motor/status", self._on_motor_status, latched)
         self.create_service(Calibrate, "estimator/calibrate", self._on_calibrate)
         self.create_timer(0.5, self._watchdog)
         self._load_calibration()
@@ -212,7 +217,15 @@ class EstimatorNode(Node):
         self._feed(convert.presence_sample(msg))
 
     def _on_motor(self, msg: Any) -> None:
+        session = str(getattr(msg, "session", ""))
+        if self._motor_session is not None and session != self._motor_session:
+            self.get_logger().warn(f"motor/command of session {session[:8] or '-'} ignored: the motor is held by "
+                                   f"session {self._motor_session[:8]}", throttle_duration_sec=LOG_THROTTLE_S)
+            return
         self._feed(convert.motor_event(msg))
+
+    def _on_motor_status(self, msg: Any) -> None:
+        self._motor_session = str(getattr(msg, "session", "")) or None
 
     def _remember(self, est: EstimateBlock) -> None:
         self._history.append(est)
