@@ -55,16 +55,21 @@ class FoxgloveClient:
 
     def __init__(self, url: str, *, open_timeout_s: float = 10.0) -> None:
         from websockets.sync.client import connect
+        from websockets.typing import Subprotocol
 
         self.url = url
-        self._ws = connect(url, subprotocols=[SUBPROTOCOL], max_size=None, open_timeout=open_timeout_s)  # type: ignore[list-item]
-        self._cond = threading.Condition()
+        # legacy=True: the connection object itself (this class is the context manager)
+        self._ws = connect(url, subprotocols=[Subprotocol(SUBPROTOCOL)], max_size=None, open_timeout=open_timeout_s,
+                           legacy=True)
+        self._cond = threading.Condition(threading.RLock())  # re-entrant: queries work inside wait_for
         self._state = _State()
         self._subs: dict[int, str] = {}  # subscription id -> topic
         self._next_sub = 1
         self._next_call = 1
+        self._decoders: dict[tuple[str, str, str], Callable[[bytes], Any]] = {}
         self._thread = threading.Thread(target=self._read, name="foxglove-client", daemon=True)
         self._thread.start()
+        self.wait_for(lambda: self._state.server_info is not None, open_timeout_s, "the server's serverInfo")
 
     # ------------------------------------------------------------------------------ receive
     def _read(self) -> None:
@@ -124,7 +129,10 @@ class FoxgloveClient:
 
     # ------------------------------------------------------------------------------- queries
     def wait_for(self, predicate: Callable[[], bool], timeout_s: float, what: str) -> None:
-        """Wait until ``predicate()`` holds (it runs under the client's lock); FoxgloveClientError on timeout."""
+        """Wait until ``predicate()`` holds; FoxgloveClientError on timeout.
+
+        The predicate runs under the client's (re-entrant) lock, so it may call the query methods.
+        """
         deadline = time.monotonic() + timeout_s
         with self._cond:
             while not predicate():
@@ -216,7 +224,10 @@ class FoxgloveClient:
     def decoder(self, topic: str) -> Callable[[bytes], Any]:
         """A function decoding ``topic``'s payloads with the schema its channel advertised."""
         ch = self.topics()[topic]
-        return schema_decoder(str(ch["schemaName"]), str(ch.get("schemaEncoding") or "ros2msg"), str(ch["schema"]))
+        key = (str(ch["schemaName"]), str(ch.get("schemaEncoding") or "ros2msg"), str(ch["schema"]))
+        if key not in self._decoders:
+            self._decoders[key] = schema_decoder(*key)
+        return self._decoders[key]
 
     def response_decoder(self, name: str) -> Callable[[bytes], Any]:
         """A function decoding the responses of service ``name`` with its advertised response schema."""

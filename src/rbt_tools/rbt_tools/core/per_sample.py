@@ -19,9 +19,10 @@ from __future__ import annotations
 import math
 import struct
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 from rbt_common.blocks import FloatArray, ForceBlock, IntArray, SpeedBlock, UIntArray
 from rbt_common.errors import BlockError
 from rbt_common.stamps import NS_PER_S, sample_stamps_ns
@@ -221,20 +222,44 @@ def encode_test_points(points: PointSet, frame_id: str = "") -> bytes:
     return bytes(buf)
 
 
-@dataclass
-class _Points:
-    slip: list[FloatArray] = field(default_factory=list)
-    mu: list[FloatArray] = field(default_factory=list)
-    mu_corrected: list[FloatArray] = field(default_factory=list)
-    count: int = 0  # points held
+class _Samples:
+    """Finite (stamp, slip, mu, mu_corrected) samples in arrival order, as joined numpy arrays."""
 
-    def arrays(self) -> tuple[FloatArray, FloatArray, FloatArray]:
-        def cat(parts: list[FloatArray]) -> FloatArray:
-            return np.concatenate(parts) if parts else np.zeros(0)
+    def __init__(self) -> None:
+        self.parts: list[tuple[IntArray, FloatArray, FloatArray, FloatArray]] = []
+        self.count = 0
 
-        s, m, c = cat(self.slip), cat(self.mu), cat(self.mu_corrected)
-        self.slip, self.mu, self.mu_corrected = [s], [m], [c]  # keep them joined
-        return s, m, c
+    def add(self, stamps: IntArray, slip: FloatArray, mu: FloatArray, mu_corrected: FloatArray) -> None:
+        if len(stamps):
+            self.parts.append((stamps, slip, mu, mu_corrected))
+            self.count += len(stamps)
+
+    def arrays(self) -> tuple[IntArray, FloatArray, FloatArray, FloatArray]:
+        if len(self.parts) != 1:
+            if self.parts:
+                joined = tuple(np.concatenate([p[k] for p in self.parts]) for k in range(4))
+            else:
+                joined = (np.zeros(0, np.int64), np.zeros(0), np.zeros(0), np.zeros(0))
+            self.parts = [joined]  # type: ignore[list-item]
+        return self.parts[0]
+
+    def keep(self, mask: npt.NDArray[np.bool_]) -> None:
+        s, a, b, c = self.arrays()
+        self.parts = [(s[mask], a[mask], b[mask], c[mask])]
+        self.count = int(np.count_nonzero(mask))
+
+    def drop_oldest(self, limit: int) -> None:
+        if self.count > limit:
+            s, a, b, c = self.arrays()
+            self.parts = [(s[-limit:], a[-limit:], b[-limit:], c[-limit:])]
+            self.count = limit
+
+
+#: most samples a test holds (10 minutes at 1 kHz); beyond it the oldest are dropped
+HELD_LIMIT = 600_000
+#: how far back samples are kept before a TESTING state arrives [ns]: the driver's state comes after
+#: the estimate blocks of the moment it is stamped with (the estimator and the driver both lag)
+LOOKBACK_NS = 2_000_000_000
 
 
 class TestPointsTracker:
@@ -242,14 +267,16 @@ class TestPointsTracker:
 
     A test is the TESTING interval of ``cell/state``: from the stamp of the state that entered
     TESTING to the stamp of the state that left it. Its points are the estimate samples stamped
-    inside that interval with finite slip and μ (they may arrive after the state change: the
-    estimator lags). Until the first ``cell/state`` arrives (a graph or a bag without the driver)
-    every sample counts, as one test with id ''; a first state that is not TESTING drops them.
+    inside that interval with finite slip and μ, whenever they arrive: samples that came up to
+    :data:`LOOKBACK_NS` before the TESTING state are taken from a buffer, samples past the end that
+    came before the end state are dropped, late samples of the interval are added. Until the first
+    ``cell/state`` arrives (a graph or a bag without the driver) every sample counts, as one test
+    with id ''; a first state that is not TESTING drops them.
 
-    Memory is bounded: past ``max_points`` the held points are thinned to every second one and only
-    every ``stride``-th further sample is taken (``stride`` doubles each time). :meth:`take` returns
-    the set to publish at most every ``period_ns`` (and at once after a test started or ended),
-    None when nothing changed.
+    A test holds at most :data:`HELD_LIMIT` samples (the oldest go). A published set holds at most
+    ``max_points``: beyond, every ``stride``-th sample (stride the smallest power of 2 that fits).
+    :meth:`take` returns the set to publish at most every ``period_ns`` (and at once after a test
+    started or ended), None when nothing changed.
     """
 
     __test__ = False  # not a pytest test class
@@ -263,12 +290,12 @@ class TestPointsTracker:
         self.period_ns = period_ns
         self.test_id = ""
         self.testing = True  # no cell state yet: everything counts
+        self.collecting = True
         self.seen_state = False
         self.start_ns: int | None = None
         self.end_ns: int | None = None
-        self.stride = 1
-        self._phase = 0  # accepted samples since the start (taken when phase % stride == 0)
-        self._points = _Points()
+        self._recent = _Samples()
+        self._held = _Samples()
         self._newest_ns: int | None = None
         self._changed = False
         self._urgent = False
@@ -276,10 +303,9 @@ class TestPointsTracker:
 
     # -------------------------------------------------------------------------------- inputs
     def _reset(self, stamp_ns: int | None, test_id: str, testing: bool) -> None:
-        self.test_id, self.testing = test_id, testing
+        self.test_id, self.testing, self.collecting = test_id, testing, testing
         self.start_ns, self.end_ns = stamp_ns, None
-        self.stride, self._phase = 1, 0
-        self._points = _Points()
+        self._held = _Samples()
         self._newest_ns = stamp_ns
         self._changed = self._urgent = True
 
@@ -288,59 +314,62 @@ class TestPointsTracker:
         first = not self.seen_state
         self.seen_state = True
         if state == TESTING_STATE:
-            if first or not self.testing or test_id != self.test_id or self.end_ns is not None:
+            if first or not self.testing or test_id != self.test_id:
                 self._reset(stamp_ns, test_id, True)
+                s, a, b, c = self._recent.arrays()
+                late = s >= stamp_ns
+                self._take_in(s[late], a[late], b[late], c[late])
             return
         if first:
             self._reset(None, "", False)  # what came before the first state was not a test
             self._urgent = False
             self._newest_ns = stamp_ns
             return
-        if self.testing and self.end_ns is None:
+        if self.testing:
             self.end_ns = stamp_ns
-            self.testing = False
+            self.testing = False  # the test ended; its late samples (< end) still come in
+            s, _a, _b, _c = self._held.arrays()
+            self._held.keep(s < stamp_ns)
             self._changed = self._urgent = True
 
     def on_estimate(self, block: EstimateBlock) -> None:
-        """An ``estimate`` block: its samples inside the test's interval become points."""
-        if self.seen_state and self.start_ns is None:
-            return  # no test since the first state
+        """An ``estimate`` block: its finite samples inside the test's interval become points."""
         stamps = sample_stamps_ns(block.stamp_ns, len(block), block.sample_period_s)
         slip = np.asarray(block.slip, dtype=np.float64)
         mu = np.asarray(block.mu, dtype=np.float64)
         keep = np.isfinite(slip) & np.isfinite(mu)
+        s, a, b = stamps[keep], slip[keep], mu[keep]
+        c = np.asarray(block.mu_corrected, dtype=np.float64)[keep]
+        self._recent.add(s, a, b, c)
+        if self._recent.count and len(self._recent.parts) > 64:  # trim now and then
+            rs = self._recent.arrays()[0]
+            self._recent.keep(rs >= rs[-1] - LOOKBACK_NS)
+        if not self.collecting:
+            return
+        inside = np.ones(len(s), dtype=bool)
         if self.start_ns is not None:
-            keep &= stamps >= self.start_ns
+            inside &= s >= self.start_ns
         if self.end_ns is not None:
-            keep &= stamps < self.end_ns
-        idx = np.flatnonzero(keep)
-        if not len(idx):
+            inside &= s < self.end_ns
+        self._take_in(s[inside], a[inside], b[inside], c[inside])
+
+    def _take_in(self, s: IntArray, a: FloatArray, b: FloatArray, c: FloatArray) -> None:
+        if not len(s):
             return
-        phases = self._phase + np.arange(len(idx))
-        self._phase += len(idx)
-        idx = idx[phases % self.stride == 0]
-        if not len(idx):
-            return
-        pts = self._points
-        pts.slip.append(slip[idx])
-        pts.mu.append(mu[idx])
-        pts.mu_corrected.append(np.asarray(block.mu_corrected, dtype=np.float64)[idx])
-        pts.count += len(idx)
-        self._newest_ns = max(int(stamps[idx[-1]]), self._newest_ns or int(stamps[idx[-1]]))
+        self._held.add(s, a, b, c)
+        self._held.drop_oldest(HELD_LIMIT)
+        self._newest_ns = max(int(s.max()), self._newest_ns if self._newest_ns is not None else int(s.max()))
         self._changed = True
-        while pts.count > self.max_points:
-            s, m, c = pts.arrays()
-            # held points are samples phase = 0, stride, 2 stride, ...: keep phase % (2 stride) == 0
-            pts.slip, pts.mu, pts.mu_corrected = [s[::2]], [m[::2]], [c[::2]]
-            pts.count = len(s[::2])
-            self.stride *= 2
 
     # ------------------------------------------------------------------------------- output
     def current(self) -> PointSet:
-        """The points held now."""
-        s, m, c = self._points.arrays()
-        return PointSet(self._newest_ns or 0, self.test_id, self.testing and self.end_ns is None, self.stride,
-                        s, m, c)
+        """The points held now (thinned to at most ``max_points``)."""
+        _s, a, b, c = self._held.arrays()
+        stride = 1
+        while len(a) > stride * self.max_points:
+            stride *= 2
+        return PointSet(self._newest_ns or 0, self.test_id, self.testing, stride, a[::stride], b[::stride],
+                        c[::stride])
 
     def take(self, now_ns: int) -> PointSet | None:
         """The set to publish at ``now_ns``, or None (unchanged, or less than ``period_ns`` since the last)."""
@@ -359,4 +388,3 @@ class TestPointsTracker:
             return None
         self._changed = self._urgent = False
         return self.current()
-

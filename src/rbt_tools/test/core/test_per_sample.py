@@ -164,6 +164,20 @@ def test_points_are_the_samples_inside_the_testing_interval() -> None:
     assert nxt is not None and (nxt.test_id, nxt.testing, len(nxt.slip)) == ("t2", True, 0)
 
 
+def test_samples_that_came_before_the_state_messages_are_placed_by_their_stamps() -> None:
+    # the driver's state is stamped with the event's time but arrives after the estimates of that
+    # moment: samples at/after the TESTING stamp that came first still count, samples at/after the
+    # end stamp that came before the end state do not
+    tr = TestPointsTracker(max_points=100, period_ns=0)
+    tr.on_state(T0, 3, "")  # READY
+    tr.on_estimate(_block_at(8, [0.1, 0.2, 0.3, 0.4]))  # 8 ... 11 ms, before the state says TESTING
+    tr.on_state(T0 + 10 * MS, TESTING_STATE, "t")  # TESTING from 10 ms
+    tr.on_estimate(_block_at(12, [0.5, 0.6, 0.7]))  # 12 ... 14 ms
+    tr.on_state(T0 + 14 * MS, 6, "t")  # STOPPED from 14 ms
+    pts = tr.current()
+    assert pts.slip.tolist() == [0.3, 0.4, 0.5, 0.6] and not pts.testing
+
+
 def test_a_repeated_testing_state_does_not_restart_the_test() -> None:
     tr = TestPointsTracker(max_points=100, period_ns=0)
     tr.on_state(T0, TESTING_STATE, "t1")
