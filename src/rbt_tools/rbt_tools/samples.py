@@ -22,6 +22,10 @@ RBT_MESSAGE_TYPES: tuple[str, ...] = (
     "rbt_msgs/msg/CellState",
     "rbt_msgs/msg/MotorCommand",
     "rbt_msgs/msg/TestResult",
+    "rbt_msgs/msg/SpeedSample",
+    "rbt_msgs/msg/ForceSample",
+    "rbt_msgs/msg/EstimateSample",
+    "rbt_msgs/msg/TestPoints",
 )
 
 _INT_RANGES = {
