@@ -24,12 +24,15 @@ Exit codes: 0 done, 1 bad input (unreadable bag, missing sensor topics, no cell 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import functools
+import gc
 import math
 import os
 import sys
 import warnings
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -198,8 +201,23 @@ def _read_bag(path: str, with_blocks: bool = False) -> _BagInputs:
     if with_blocks and inputs.blocks is None:
         _check_topics(inputs.bag, path)
         inputs.has_motor = any(_topic_kind(n) == "motor" for n in inputs.bag.topics())
-        inputs.blocks = _blocks(inputs.bag)
+        with _gc_paused():
+            inputs.blocks = _blocks(inputs.bag)
     return inputs
+
+
+@contextlib.contextmanager
+def _gc_paused() -> Iterator[None]:
+    """No cyclic garbage collection while a bag is read or written: it allocates ~10^5 objects
+    that live until the end of the run (blocks, message bytes), which the collector would scan
+    over and over for nothing."""
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()
 
 
 def _drop_input(key: str) -> None:
@@ -367,7 +385,8 @@ def write_output(in_path: str, out_path: str, blocks: list[EstimateBlock], recor
         est_topic, cal_topic = ns + TOPIC_ESTIMATE, ns + TOPIC_CALIBRATION
         if est_topic in bag.topics() or cal_topic in bag.topics():
             raise InputError(f"{in_path} already holds {est_topic} or {cal_topic}: give a bag without them")
-        datas, ends = _estimate_messages(store, blocks, block_size)
+        with _gc_paused():
+            datas, ends = _estimate_messages(store, blocks, block_size)
         # the input's custom metadata (cell configuration, plant record of a simulation, ...) is carried over
         writer = BagWriter(out_path, custom_metadata=dict(bag.custom_data), recorded_by="offline estimate",
                            chunk_size_bytes=1 << 20, chunk_interval_s=None)  # no crash window to bound offline
@@ -381,8 +400,9 @@ def write_output(in_path: str, out_path: str, blocks: list[EstimateBlock], recor
                              qos=[qos_profile("reliable", "transient_local", "keep_last", 1)])
             cal = bytes(store.serialize_cdr(convert.calibration_msg(record, _classes(store)),
                                             "rbt_msgs/msg/InertiaCalibration"))
-            n = _copy_with_estimates(bag, writer, est_topic=est_topic, cal_topic=cal_topic, cal=cal, datas=datas,
-                                     ends=ends)
+            with _gc_paused():
+                n = _copy_with_estimates(bag, writer, est_topic=est_topic, cal_topic=cal_topic, cal=cal,
+                                         datas=datas, ends=ends)
         finally:
             writer.close()
     finally:
