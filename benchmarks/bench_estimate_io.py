@@ -109,12 +109,16 @@ def run() -> list[dict[str, object]]:
 
         estimate()  # warm-up
         # interleaved pairs: a machine shared with others drifts between blocks of runs
-        ref_runs, cli_runs = [], []
+        ref_runs, cli_runs, ref_cpu, cli_cpu = [], [], [], []
         for _ in range(RUNS):
-            ref_runs.append(_median(lambda: _rosbags_read(bag), 1)[0])
-            cli_runs.append(_median(estimate, 1)[0])
+            for f, wall, cpu in ((lambda: _rosbags_read(bag), ref_runs, ref_cpu), (estimate, cli_runs, cli_cpu)):
+                c0, w0 = time.process_time(), time.perf_counter()
+                f()
+                wall.append(time.perf_counter() - w0)
+                cpu.append(time.process_time() - c0)
         t_ref, t_cli = statistics.median(ref_runs), statistics.median(cli_runs)
         ratio = statistics.median(c / r for c, r in zip(cli_runs, ref_runs, strict=True))
+        ratio_cpu = statistics.median(c / r for c, r in zip(cli_cpu, ref_cpu, strict=True))
 
         config, _src = estimate_cli.resolve_cell(str(CELL), str(bag))
         _forget(estimate_cli)
@@ -146,8 +150,11 @@ def run() -> list[dict[str, object]]:
                  "note": f"median of {RUNS}, main() in process (--cell, --calibration): read, decode, core, "
                          f"encode, copy, close; {n_samples / t_cli / 1e6:.2f} M samples/s; runs {ms(cli_runs)}"})
     rows.append({"name": "estimate / rosbags", "value": round(ratio, 2), "unit": "x",
-                 "note": f"median over {RUNS} interleaved pairs (ratio of the medians {t_cli / t_ref:.2f}); "
+                 "note": f"wall time, median over {RUNS} interleaved pairs (ratio of the medians {t_cli / t_ref:.2f}); "
                          "target <= 2"})
+    rows.append({"name": "estimate / rosbags, CPU time", "value": round(ratio_cpu, 2), "unit": "x",
+                 "note": f"process CPU time of the same pairs (less sensitive to other load on the machine): "
+                         f"rosbags {ms(ref_cpu)}, estimate {ms(cli_cpu)}"})
     rows.append({"name": "estimate core (run_batch + reestimate)", "value": round(n_samples / t_core / 1e6, 2),
                  "unit": "M samples/s", "note": f"median of {RUNS} on the bag's {len(blocks)} input blocks, no bag "
                                                 f"I/O; target >= 1; runs {ms(core_runs)}"})

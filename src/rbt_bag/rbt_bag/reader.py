@@ -13,8 +13,14 @@ the topic and the type.
 What the libraries do not give is added here: damage diagnosis (each file's header, footer and
 summary CRC are checked when the bag is opened, chunk CRCs while reading; whatever goes wrong while
 opening, iterating or decoding is raised as :class:`BagFormatError` naming the file and
-``recover``), the custom metadata of bare files, and :meth:`Bag.records`: the stored records with
-their publish times in file order, which a copy needs (rosbags does not read publish times).
+``recover``), the custom metadata of bare files, and :meth:`Bag.records` /
+:meth:`Bag.record_batches`: the stored records with their publish times (rosbags does not read
+them), which a faithful copy writes. For speed, :meth:`Bag.read_columns` decodes whole topics
+column-wise (:mod:`rbt_bag.cdr`) from one rosbags pass.
+
+When metadata.yaml disagrees with the files' channels on a topic (type, encoding, QoS), rosbags'
+directory reader would yield none of its messages; the files' own channels are read instead, with a
+:class:`SchemaWarning`.
 """
 
 from __future__ import annotations
