@@ -27,6 +27,7 @@ INFINITE_DURATION = {"sec": 9223372036, "nsec": 854775807}
 _ENUMS = {"history": HISTORY, "reliability": RELIABILITY, "durability": DURABILITY, "liveliness": LIVELINESS}
 _DURATIONS = ("deadline", "lifespan", "liveliness_lease_duration")
 _YAML_DUMPER: Any = getattr(yaml, "CSafeDumper", yaml.SafeDumper)  # libyaml's when there
+_YAML_LOADER: Any = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 
 
 def _enum(field: str, value: Any) -> int:
@@ -105,7 +106,7 @@ def parse_offered_qos(value: str | Sequence[Mapping[str, Any]] | None) -> list[d
         return []
     if isinstance(value, str):
         try:
-            loaded = yaml.safe_load(value)
+            loaded = yaml.load(value, Loader=_YAML_LOADER)
         except yaml.YAMLError as exc:
             raise QosError(f"offered_qos_profiles is not valid YAML: {exc}") from None
     else:

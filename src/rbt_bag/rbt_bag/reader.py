@@ -53,8 +53,8 @@ from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_
 from rosbags.typesys.store import Typestore
 
 from .cdr import Column, decode_columns
-from .errors import BagFormatError, SchemaError, SchemaWarning, TopicError
-from .qos import dump_offered_qos, normalize_qos
+from .errors import BagFormatError, QosError, SchemaError, SchemaWarning, TopicError
+from .qos import dump_offered_qos, normalize_qos, parse_offered_qos
 from .writer import CUSTOM_METADATA_RECORD, METADATA_FILENAME, ROSBAG2_METADATA_RECORD
 
 
@@ -388,6 +388,16 @@ def _file_records(fpath: Path, wanted: set[str], topics: Mapping[str, TopicInfo]
                 heapq.heappush(heap, (m.log_time_ns, 1, offset, j, m))
 
 
+def _same_qos(text: str, conn: Connection) -> bool:
+    """The channel's offered_qos_profiles text holds the profiles rosbags parsed for ``conn``
+    (libyaml through rbt_bag.qos; rosbags' own parser for what that refuses)."""
+    try:
+        return parse_offered_qos(text) == _qos_dicts(conn)
+    except QosError:
+        ext = conn.ext
+        return isinstance(ext, ConnectionExtRosbag2) and parse_qos(text) == list(ext.offered_qos_profiles)
+
+
 def _chunked(items: Iterable[BagMessage], size: int) -> Iterator[tuple[BagMessage, ...]]:
     it = iter(items)
     while group := tuple(itertools.islice(it, size)):
@@ -548,8 +558,7 @@ class Bag:
                 for facts in self._facts:
                     chan = facts.channels.get(conn.topic)
                     if chan is not None and isinstance(ext, ConnectionExtRosbag2) and chan[0] == conn.msgtype \
-                            and chan[1] == ext.serialization_format \
-                            and parse_qos(chan[2]) == list(ext.offered_qos_profiles):
+                            and chan[1] == ext.serialization_format and _same_qos(chan[2], conn):
                         ok = True
                 if not ok:
                     out.append(conn.topic)
