@@ -15,13 +15,14 @@ from collections.abc import Iterable, Sequence
 from dataclasses import replace
 
 import numpy as np
+from rbt_common.stamps import sample_stamps_ns
 
 from rbt_estimator.core import drive
 from rbt_estimator.core.config import EstimatorConfig
 from rbt_estimator.core.errors import IdentificationError
 from rbt_estimator.core.estimator import inertia_samples, run_batch, smooth
 from rbt_estimator.core.inertia import calibrate
-from rbt_estimator.core.types import Block, CalibrationRecord, EstimateBlock
+from rbt_estimator.core.types import Block, BoolArray, CalibrationRecord, EstimateBlock, MotorEvent
 
 __all__ = ["calibrate_run", "identify_drive", "with_calibration"]
 
@@ -56,32 +57,51 @@ def _free(rec: CalibrationRecord) -> drive.FreeAcceleration:
                                   rec.drive_no_load_speed_rad_s)
 
 
+def _motor_on(blocks: Sequence[EstimateBlock], inputs: Sequence[Block]) -> BoolArray | None:
+    """The motor state at every estimated sample from the inputs' motor commands (None: no commands).
+
+    A command applies from the first sample stamped at or after it (as the filter's events)."""
+    events = sorted(((b.stamp_ns, b.enabled) for b in inputs if isinstance(b, MotorEvent)), key=lambda e: e[0])
+    if not events:
+        return None
+    t = np.concatenate([sample_stamps_ns(b.stamp_ns, len(b), b.sample_period_s) for b in blocks])
+    stamps = np.array([e[0] for e in events], dtype=np.int64)
+    states = np.array([e[1] for e in events], dtype=bool)
+    j = np.searchsorted(stamps, t, side="right") - 1
+    return np.asarray(np.where(j >= 0, states[np.maximum(j, 0)], True), dtype=np.bool_)
+
+
 def identify_drive(record: CalibrationRecord, config: EstimatorConfig, test_blocks: Iterable[Block],
                    source: str, motor_on_only: bool = True) -> CalibrationRecord:
     """The record with J_d identified on a wheel test's input blocks (unchanged + reason if not).
 
     Runs the kinematic filter (no drive model) and its smoother on the test to get alpha, then
     the one-parameter least squares of core/drive.py over the braking samples. The sigma includes
-    the effect of the free-acceleration slope's own uncertainty.
+    the effect of the free-acceleration slope's own uncertainty. With ``motor_on_only`` the
+    samples at which the motor commands of the blocks (MotorEvent) say the motor is off are left
+    out (the model T_drive = (J_d + Jc)*alpha_free holds only while the drive is on; before the
+    first command the motor counts as on).
     """
     if not (record.valid and math.isfinite(record.drive_free_accel_slope_1_s)):
         raise IdentificationError("not_identifiable", "the calibration record has no drive characteristic")
+    blocks = list(test_blocks)
     kin = with_calibration(config, record).replace(drive_inertia_kg_m2=0.0, drive_damping_nm_s_rad=0.0)
-    est = run_batch(kin, list(test_blocks), record.inertia_jc_kg_m2)
+    est = run_batch(kin, blocks, record.inertia_jc_kg_m2)
     sm = smooth(kin, est)
     if not sm:
         raise IdentificationError("too_few_samples", "no samples in the test data")
     alpha = np.concatenate([b.roller_alpha_rad_s2 for b in sm])
+    motor_on = _motor_on(sm, blocks) if motor_on_only else None
     # the line is used only over the speeds it was fitted on (an induction motor's curve bends below)
     jc = record.inertia_jc_kg_m2
-    di = drive.drive_inertia(sm, alpha, jc, _free(record))
+    di = drive.drive_inertia(sm, alpha, jc, _free(record), motor_on)
     spread = []
     for k in (-1.0, 1.0):
         a1 = record.drive_free_accel_slope_1_s + k * record.drive_free_accel_slope_stddev_1_s
         alt = replace(record, drive_free_accel_slope_1_s=a1,
                       drive_free_accel_rad_s2=a1 * record.drive_no_load_speed_rad_s)
         try:
-            spread.append(drive.drive_inertia(sm, alpha, jc, _free(alt)).inertia_kg_m2)
+            spread.append(drive.drive_inertia(sm, alpha, jc, _free(alt), motor_on).inertia_kg_m2)
         except IdentificationError:
             spread.append(math.nan)
     slope_term = 0.5 * abs(spread[1] - spread[0]) if all(math.isfinite(v) for v in spread) else math.inf

@@ -16,6 +16,7 @@ import json
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 import sim_util
 from rbt_estimator.core.calibration import calibrate_run, identify_drive, with_calibration
@@ -82,6 +83,29 @@ def test_drive_inertia_from_braking_data(seed: int, coarse: bool) -> None:
     cfg = with_calibration(sim_util.cell_config(coarse), rec)
     assert cfg.use_drive_model and cfg.drive_inertia_kg_m2 == rec.drive_inertia_kg_m2
     assert cfg.drive_damping_nm_s_rad == rec.drive_torque_slope_nm_s_rad
+
+
+def test_drive_inertia_leaves_out_the_braking_with_the_motor_off() -> None:
+    """A test whose motor switches off under the brake (0.6 s into the braking of paper_25): the
+    samples after the switch-off, with no drive torque, do not obey T_drive = (J_d + Jc) alpha_free
+    and are left out by the motor commands among the blocks. Measured -0.1 % (with the motor-off
+    samples in the fit: -13 %, outside its 2 % sigma)."""
+    import dataclasses as dc
+
+    from rbt_estimator.core.types import MotorEvent
+    from rbt_sim_plant.core.scenario import MotorEvent as PlantMotorEvent
+    from rbt_sim_plant.core.scenario import load_scenario
+    from rbt_sim_plant.core.simulator import simulate
+
+    scn = dc.replace(load_scenario("paper_25"), motor_events=(PlantMotorEvent(2.6, False),))
+    r = simulate(sim_util.plant_params(), scn, 10)
+    on = np.asarray(r.motor_enabled, dtype=bool)
+    commands = [MotorEvent(round(float(r.t_s[k]) * 1e9), bool(on[k]))
+                for k in [0, *(np.flatnonzero(on[1:] != on[:-1]) + 1).tolist()]]
+    assert [c.enabled for c in commands] == [True, False]
+    rec = identify_drive(_calibrate(0), sim_util.cell_config(), [*commands, *sim_util.blocks_of(r)], "paper_25 off")
+    assert abs(rec.drive_inertia_kg_m2 - JD_TRUE) <= 0.05 * JD_TRUE, rec.drive_inertia_kg_m2
+    assert abs(rec.drive_inertia_kg_m2 - JD_TRUE) <= 3 * rec.drive_inertia_stddev_kg_m2
 
 
 def test_drive_inertia_needs_braking_data() -> None:
