@@ -17,6 +17,8 @@ File format (all times in seconds from the scenario start)::
       brake:
         start_s: 2.0                      # profile time 0; null/absent: waits for start_brake()
         profile: {type: ramp, from_nm: 0.0, to_nm: 1800.0, duration_s: 0.5}
+        ovality: {amplitude: 0.0, phase_rad: 0.0}   # optional: the disc's once-per-revolution fluctuation
+        binding_torque_nm: 0.0            # optional: residual drag of the released brake
 
 Brake profiles (times relative to ``start_s``; the torque before the start is 0):
 
@@ -30,6 +32,13 @@ Brake profiles (times relative to ``start_s``; the torque before the start is 0)
   torque rises at ``approach_rate_nm_s`` until the slip reaches ``target_slip``, then a PI
   controller on the true slip holds it (the paper's 25 % and 2.5 % cases; past the tire's peak the
   slip is open-loop unstable, docs/model.md E7, so holding it needs feedback).
+
+The wheel brake's imperfections (:class:`BrakeDisc`, both absent by default): ``ovality``
+makes the applied torque fluctuate once per wheel revolution, ``T = T_profile (1 + a sin(theta_w +
+phase))`` with ``a = amplitude`` in [0, 1) and ``theta_w`` the wheel angle; ``binding_torque_nm``
+is a drag the brake exerts with the pedal released, added to the applied torque (set-valued
+friction like the brake itself). A two-wheel axle scenario (an ``axle:`` section) is read by
+:mod:`rbt_sim_plant.core.axle`; this module ignores that section.
 
 Scenarios are resolved by name from (in order) ``$RBT_SIM_SCENARIO_PATH`` (colon-separated),
 the package share directory ``share/rbt_sim_plant/scenarios`` (ament index) and the source tree;
@@ -53,11 +62,13 @@ from rbt_sim_plant.core.errors import ScenarioError
 _YAML_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 
 __all__ = [
+    "BrakeDisc",
     "BrakeProfile",
     "MotorEvent",
     "Scenario",
     "SlipHoldParams",
     "WheelEvent",
+    "brake_disc_from_dict",
     "find_scenario",
     "load_scenario",
     "scenario_from_dict",
@@ -124,6 +135,54 @@ class BrakeProfile:
 
 
 @dataclass(frozen=True)
+class BrakeDisc:
+    """The wheel brake's imperfections: ovality (disc run-out, thickness variation) and binding.
+
+    ``torque_nm(applied, theta)`` is what the brake exerts for the applied (pedal) torque at the
+    wheel angle ``theta`` [rad]: ``applied (1 + a sin(theta + phase)) + binding``.
+    """
+
+    ovality_amplitude: float = 0.0  # a, fraction of the applied torque, [0, 1)
+    ovality_phase_rad: float = 0.0  # phase of the fluctuation at wheel angle 0 [rad]
+    binding_torque_nm: float = 0.0  # drag of the released brake [N m], >= 0
+
+    def __post_init__(self) -> None:
+        a = self.ovality_amplitude
+        if not (isinstance(a, int | float) and math.isfinite(a) and 0.0 <= a < 1.0):
+            raise ScenarioError(f"brake.ovality.amplitude = {a!r}: allowed [0, 1) (fraction of the applied torque)")
+        if not (isinstance(self.ovality_phase_rad, int | float) and math.isfinite(self.ovality_phase_rad)):
+            raise ScenarioError(f"brake.ovality.phase_rad = {self.ovality_phase_rad!r}: must be a finite number")
+        b = self.binding_torque_nm
+        if not (isinstance(b, int | float) and math.isfinite(b) and 0.0 <= b <= 1e5):
+            raise ScenarioError(f"brake.binding_torque_nm = {b!r}: allowed [0, 1e5] N m")
+
+    @property
+    def ideal(self) -> bool:
+        """No ovality and no binding (the torque is the applied torque)."""
+        return self.ovality_amplitude == 0.0 and self.binding_torque_nm == 0.0
+
+    def torque_nm(self, applied_nm: float, wheel_angle_rad: float) -> float:
+        """The torque the brake exerts for ``applied_nm`` at the wheel angle ``wheel_angle_rad``."""
+        a = self.ovality_amplitude
+        if a == 0.0 or applied_nm == 0.0:
+            return applied_nm + self.binding_torque_nm
+        return applied_nm * (1.0 + a * math.sin(wheel_angle_rad + self.ovality_phase_rad)) + self.binding_torque_nm
+
+
+def brake_disc_from_dict(brake: dict[str, Any]) -> BrakeDisc:
+    """The :class:`BrakeDisc` of a scenario's ``brake:`` mapping (absent keys: no imperfection)."""
+    ov = brake.get("ovality") or {}
+    if not isinstance(ov, dict):
+        raise ScenarioError(f"brake.ovality = {ov!r}: must be a mapping {{amplitude, phase_rad}}")
+    for k in ov:
+        if k not in ("amplitude", "phase_rad"):
+            raise ScenarioError(f"brake.ovality.{k}: unknown key (amplitude, phase_rad)")
+    return BrakeDisc(ovality_amplitude=_f(ov, "amplitude", 0.0, "brake.ovality"),
+                     ovality_phase_rad=_f(ov, "phase_rad", 0.0, "brake.ovality"),
+                     binding_torque_nm=_f(brake, "binding_torque_nm", 0.0, "brake"))
+
+
+@dataclass(frozen=True)
 class Scenario:
     name: str
     duration_s: float
@@ -137,6 +196,7 @@ class Scenario:
     wheel_events: tuple[WheelEvent, ...] = ()
     brake_start_s: float | None = None
     brake: BrakeProfile = field(default_factory=BrakeProfile)
+    brake_disc: BrakeDisc = field(default_factory=BrakeDisc)
 
 
 def _f(d: dict[str, Any], key: str, default: float | None, where: str) -> float:
@@ -254,6 +314,7 @@ def scenario_from_dict(doc: dict[str, Any], default_name: str = "scenario") -> S
         wheel_events=w_events,
         brake_start_s=None if start is None else _f(brake, "start_s", None, "brake"),
         brake=_profile(brake.get("profile")),
+        brake_disc=brake_disc_from_dict(brake),
     )
 
 

@@ -17,6 +17,11 @@ Wheel frame (wheel and idler, the idler rolling on the tire without slip)::
 
 with the brake and the rolling resistance acting as friction: when the wheel is stopped they
 hold it with any torque up to T_res (set-valued sgn: lock and release without chatter).
+T_b is what the brake exerts (scenario.BrakeDisc): the applied torque of the brake profile,
+fluctuating once per wheel revolution with the disc's ovality, plus its binding drag,
+``T_b = T_applied (1 + a sin(theta_w + phase)) + T_bind``; the wheel angle theta_w is the one the
+idler measures, ``theta_id r_id / r_w`` (the idler rolls on the tire without slip), evaluated at
+the middle of each integration step.
 ``Fx = F(s)`` is the tire curve (core/tire.py) at the slip
 ``s = (r_r w_r - r_w w_w) / max(|r_r w_r|, |r_w w_w|, v_floor)`` (the contract's definition
 whenever the wheel is not faster than the rollers and v_r > v_floor). No wheel: Fx = 0.
@@ -59,7 +64,7 @@ from rbt_common.tire import TireModelParams, force_n
 
 from rbt_sim_plant.core.errors import SimulationError
 from rbt_sim_plant.core.params import PlantParams
-from rbt_sim_plant.core.scenario import BrakeProfile, Scenario
+from rbt_sim_plant.core.scenario import BrakeDisc, BrakeProfile, Scenario
 from rbt_sim_plant.core.sensors import Encoder, LoadCell
 
 __all__ = ["SIGNAL_FIELDS", "PlantSimulator", "SampleBlock", "SampledSignals", "SimResult", "concat_blocks", "simulate"]
@@ -279,6 +284,7 @@ class PlantSimulator:
         self._presence_log: list[tuple[float, bool]] = [(-math.inf, self._present)]
         self._brake = scenario.brake
         self._brake_start = scenario.brake_start_s
+        self._disc = scenario.brake_disc
         self._ctrl: _SlipHoldController | None = None
         self._tb = 0.0  # brake torque of the last integration step (slip-hold controller output)
         self._reset_controller()
@@ -356,6 +362,20 @@ class PlantSimulator:
     def brake_applied(self) -> bool:
         """True from the brake start on (the torque may still be 0, e.g. at a ramp's start)."""
         return self._brake_start is not None and self._brake_start <= self.time_s
+
+    @property
+    def brake_disc(self) -> BrakeDisc:
+        """The brake's ovality and binding (the scenario's unless :meth:`set_brake_disc` replaced it)."""
+        return self._disc
+
+    def set_brake_disc(self, disc: BrakeDisc) -> None:
+        """Another ovality and binding of the wheel's brake, from the next integration step on."""
+        self._disc = disc
+
+    @property
+    def wheel_angle_rad(self) -> float:
+        """The wheel angle the idler measures, theta_id r_id / r_w [rad] (the disc's angle)."""
+        return self._th_id * self._rid / self._rw
 
     def set_brake_profile(self, profile: BrakeProfile) -> None:
         """Select the profile the next :meth:`start_brake` applies; releases the brake."""
@@ -549,6 +569,9 @@ class PlantSimulator:
             br, bw, he = self._wr, self._ww, h
         tb = self._brake_torque(t_next, h)
         self._tb = tb
+        if not self._disc.ideal:  # ovality at the step's mid angle, binding
+            w_id = self._rw * self._ww / self._rid if self._present else 0.0
+            tb = self._disc.torque_nm(tb, (self._th_id + 0.5 * h * w_id) * self._rid / self._rw)
         t_res = tb + (self._Trr if self._present else 0.0)
         Jw = self._Jw_present if self._present else self._Jw_absent
         # stick test: can the brake hold the wheel at w_w = 0 through this step?
@@ -623,6 +646,8 @@ class PlantSimulator:
             f, _, _, s = self._fx(self._wr, self._ww)
             alpha = (G * tm - cd * self._wr - td - f * rr) / Jr
             tb = self._brake_torque_now(t)
+            if not self._disc.ideal:
+                tb = self._disc.torque_nm(tb, self._th_id * rid / rw)
             t_s.append(t)
             th_r.append(self._th_r)
             th_id.append(self._th_id)

@@ -16,20 +16,41 @@ else the wall clock when the command starts, so Foxglove, PlotJuggler and ``ros2
 real dates (``--time-offset-ns 0`` gives the old 1970 stamps). Deterministic: the same
 parameters, scenario, seed and time offset give the same messages. Exit codes: 0 done, 2 bad
 parameters/scenario/arguments, 1 any other failure.
+
+An axle scenario (a scenario file with an ``axle:`` section, rbt_sim_plant/core/axle.py) writes
+one bag holding both stations, ``<namespace>/left/...`` and ``<namespace>/right/...``, each with its
+own sensor topics and ``sim/truth`` (``--left-cell``/``--right-cell`` and ``--left-plant``/
+``--right-plant`` replace ``--cell``/``--plant`` for one side; the scenario's per-side overrides
+apply on top). Its custom metadata records each station's configuration under the station's key
+(``rbt.cell_yaml[/rbt/left]``, ``rbt.plant_yaml[/rbt/left]``, rbt_common.stations), the shared
+``rbt.cell_yaml``/``rbt.plant_yaml`` only when both stations have the same, and the axle as
+simulated (``rbt.axle_yaml``: per-side brake gain, delay, ovality, binding; the brakes' truth).
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from rbt_common.cell import cell_to_yaml
 from rbt_common.stamps import s_to_ns
+from rbt_common.stations import station_key
 from rbt_tools.stamps import time_msg
 
+from rbt_sim_plant.core.axle import (
+    SIDES,
+    AxleScenario,
+    AxleSimulator,
+    axle_record,
+    load_axle_scenario,
+    side_params,
+    station_namespaces,
+)
 from rbt_sim_plant.core.errors import ConfigError, PlantError, SimulationError
 from rbt_sim_plant.core.params import PlantParams, load_params, plant_to_yaml, shipped_cell_file, shipped_plant_file
 from rbt_sim_plant.core.scenario import Scenario, load_scenario
@@ -120,6 +141,8 @@ class _MsgFactory:
 CELL_YAML_KEY = "rbt.cell_yaml"
 #: custom-metadata key of the plant model (a ROS parameter file with section ``plant:``)
 PLANT_YAML_KEY = "rbt.plant_yaml"
+#: custom-metadata key of the axle as simulated (core/axle.py axle_record)
+AXLE_YAML_KEY = "rbt.axle_yaml"
 
 
 def parameter_records(params: PlantParams) -> dict[str, str]:
@@ -128,6 +151,61 @@ def parameter_records(params: PlantParams) -> dict[str, str]:
     Every key, floats exact; ``params_from_records(cell_yaml, plant_yaml)`` gives ``params`` back.
     """
     return {CELL_YAML_KEY: cell_to_yaml(params.cell), PLANT_YAML_KEY: plant_to_yaml(params)}
+
+
+class _StationWriter:
+    """The topics of one station in a bag being written: chunks of samples -> messages per block."""
+
+    def __init__(self, ts: Any, writer: Any, params: PlantParams, namespace: str, *, offset_ns: int,
+                 with_truth: bool) -> None:
+        qos = [{"history": "keep_last", "depth": SENSOR_QOS_DEPTH, "reliability": "reliable",
+                "durability": "transient_local"}]
+        self.names: dict[str, str] = {}
+        for rel, msgtype in MSGTYPES.items():
+            if rel == TRUTH and not with_truth:
+                continue
+            self.names[rel] = f"{namespace.rstrip('/')}/{rel}"
+            writer.add_topic(self.names[rel], msgtype, qos=qos)
+        self.switch = SwitchState(period_ns=s_to_ns(params.sensors.wheel_switch.publish_period_s))
+        self.fac = _MsgFactory(ts, params)
+        self.serialize = ts.serialize_cdr
+        self.write = writer.write
+        self.bs = params.cell.block_size
+        self.offset = offset_ns
+        self.with_truth = with_truth
+        self.counts: dict[str, int] = {}
+
+    def blocks(self, chunk: SampleBlock) -> list[Callable[[], None]]:
+        """One writer per block of ``chunk`` (call them in order; another station's may go between)."""
+        n = len(chunk)
+        bs, offset = self.bs, self.offset
+        # block stamps exactly as topics.block_messages: offset + round(t of first sample * 1e9)
+        starts = list(range(0, n, bs))
+        stamps = [offset + s_to_ns(t) for t in chunk.t_s[::bs].tolist()]
+        events = self.switch.events(chunk, offset)  # sample by sample: the same as block by block
+        nb = len(starts)
+        for rel in (ROLLER_SPEED, IDLER_SPEED, LOAD_CELL, *((TRUTH,) if self.with_truth else ())):
+            self.counts[rel] = self.counts.get(rel, 0) + nb
+        self.counts[WHEEL_PRESENT] = self.counts.get(WHEEL_PRESENT, 0) + len(events)
+        cursor = [0]
+
+        def one(i: int) -> None:
+            a, ns = starts[i], stamps[i]
+            end_ns = stamps[i + 1] if i + 1 < len(stamps) else None
+            names, write, serialize, fac = self.names, self.write, self.serialize, self.fac
+            msgs = fac.block(chunk, a, min(a + bs, n), ns, self.with_truth)
+            for rel, msg in msgs[:3]:
+                write(names[rel], serialize(msg, MSGTYPES[rel]), ns, ns)
+            ev = cursor[0]
+            while ev < len(events) and (end_ns is None or events[ev][0] < end_ns):
+                sns, present = events[ev]
+                write(names[WHEEL_PRESENT], serialize(fac.switch(sns, present), MSGTYPES[WHEEL_PRESENT]), sns, sns)
+                ev += 1
+            cursor[0] = ev
+            if self.with_truth:
+                write(names[TRUTH], serialize(msgs[3][1], MSGTYPES[TRUTH]), ns, ns)
+
+        return [functools.partial(one, i) for i in range(nb)]
 
 
 def write_bag(params: PlantParams, scenario: Scenario, out: Path, seed: int = 0, *, namespace: str = "/rbt",
@@ -144,57 +222,70 @@ def write_bag(params: PlantParams, scenario: Scenario, out: Path, seed: int = 0,
     if scenario.duration_s <= 0.0:
         raise SimulationError(f"scenario {scenario.name!r} is open-ended (duration_s = 0): nothing to write")
     ts = typestore()
-    ns_prefix = namespace.rstrip("/")
     offset = scenario.time_offset_ns if time_offset_ns is None else time_offset_ns
-    qos = [{"history": "keep_last", "depth": SENSOR_QOS_DEPTH, "reliability": "reliable",
-            "durability": "transient_local"}]
     writer = BagWriter(out, custom_metadata={
         "rbt.source": "rbt_sim_plant simulate", "rbt.scenario": scenario.name, "rbt.seed": str(seed),
         "rbt.time_offset_ns": str(offset), **parameter_records(params)})
-    counts: dict[str, int] = {}
     try:
-        names: dict[str, str] = {}
-        for rel, msgtype in MSGTYPES.items():
-            if rel == TRUTH and not with_truth:
-                continue
-            names[rel] = f"{ns_prefix}/{rel}"
-            writer.add_topic(names[rel], msgtype, qos=qos)
+        station = _StationWriter(ts, writer, params, namespace, offset_ns=offset, with_truth=with_truth)
         sim = PlantSimulator(params, scenario, seed)
-        switch = SwitchState(period_ns=s_to_ns(params.sensors.wheel_switch.publish_period_s))
-        fac = _MsgFactory(ts, params)
-        serialize = ts.serialize_cdr
-        write = writer.write
         bs = params.cell.block_size
         chunk_n = max(bs, CHUNK_SAMPLES // bs * bs)
         total = sim.n_samples_total
         while not sim.done:
-            chunk = sim.advance(min(chunk_n, total - sim.sample_index))
-            n = len(chunk)
-            # block stamps exactly as topics.block_messages: offset + round(t of first sample * 1e9)
-            starts = list(range(0, n, bs))
-            stamps = [offset + s_to_ns(t) for t in chunk.t_s[::bs].tolist()]
-            events = switch.events(chunk, offset)  # sample by sample: the same as block by block
-            ev = 0
-            for i, a in enumerate(starts):
-                ns = stamps[i]
-                end_ns = stamps[i + 1] if i + 1 < len(stamps) else None
-                msgs = fac.block(chunk, a, min(a + bs, n), ns, with_truth)
-                for rel, msg in msgs[:3]:
-                    write(names[rel], serialize(msg, MSGTYPES[rel]), ns, ns)
-                while ev < len(events) and (end_ns is None or events[ev][0] < end_ns):
-                    sns, present = events[ev]
-                    write(names[WHEEL_PRESENT], serialize(fac.switch(sns, present), MSGTYPES[WHEEL_PRESENT]),
-                          sns, sns)
-                    ev += 1
-                if with_truth:
-                    write(names[TRUTH], serialize(msgs[3][1], MSGTYPES[TRUTH]), ns, ns)
-            nb = len(starts)
-            for rel in (ROLLER_SPEED, IDLER_SPEED, LOAD_CELL, *((TRUTH,) if with_truth else ())):
-                counts[rel] = counts.get(rel, 0) + nb
-            counts[WHEEL_PRESENT] = counts.get(WHEEL_PRESENT, 0) + len(events)
+            for write_block in station.blocks(sim.advance(min(chunk_n, total - sim.sample_index))):
+                write_block()
     finally:
         writer.close()
-    return counts
+    return station.counts
+
+
+def axle_records(params: dict[str, PlantParams], axle: AxleScenario, namespaces: dict[str, str]) -> dict[str, str]:
+    """The custom metadata of an axle bag: each station's two records under its station key, the
+    shared ``rbt.cell_yaml``/``rbt.plant_yaml`` when both stations have the same, and ``rbt.axle_yaml``."""
+    per = {side: parameter_records(params[side]) for side in SIDES}
+    out = {station_key(k, namespaces[side]): v for side in SIDES for k, v in per[side].items()}
+    for k in (CELL_YAML_KEY, PLANT_YAML_KEY):
+        if per["left"][k] == per["right"][k]:
+            out[k] = per["left"][k]
+    out[AXLE_YAML_KEY] = axle_record(axle, namespaces)
+    return out
+
+
+def write_axle_bag(params: dict[str, PlantParams], axle: AxleScenario, out: Path, seed: int = 0, *,
+                   namespace: str = "/rbt", time_offset_ns: int | None = None,
+                   with_truth: bool = True) -> dict[str, int]:
+    """Simulate an axle and write one bag with both stations (``<namespace>/left``, ``/right``);
+    returns message counts per (absolute) topic. Block by block: the left station's messages,
+    then the right's, all stamped with the block's time."""
+    from rbt_bag.types import typestore
+    from rbt_bag.writer import BagWriter
+
+    scenario = axle.scenario
+    if scenario.duration_s <= 0.0:
+        raise SimulationError(f"scenario {scenario.name!r} is open-ended (duration_s = 0): nothing to write")
+    ts = typestore()
+    offset = scenario.time_offset_ns if time_offset_ns is None else time_offset_ns
+    namespaces = station_namespaces(namespace)
+    sim = AxleSimulator(params, axle, seed)  # checks the common time grid before the bag exists
+    writer = BagWriter(out, custom_metadata={
+        "rbt.source": "rbt_sim_plant simulate", "rbt.scenario": scenario.name, "rbt.seed": str(seed),
+        "rbt.time_offset_ns": str(offset), **axle_records(sim.params, axle, namespaces)})
+    try:
+        stations = {s: _StationWriter(ts, writer, sim.params[s], namespaces[s], offset_ns=offset, with_truth=with_truth)
+                    for s in SIDES}
+        bs = sim.params["left"].cell.block_size
+        chunk_n = max(bs, CHUNK_SAMPLES // bs * bs)
+        total = sim.n_samples_total
+        while not sim.done:
+            chunks = sim.advance(min(chunk_n, total - sim.sample_index))
+            per = [stations[s].blocks(chunks[s]) for s in SIDES]
+            for pair in zip(*per, strict=True):
+                for write_block in pair:
+                    write_block()
+    finally:
+        writer.close()
+    return {f"{namespaces[s].rstrip('/')}/{rel}": n for s in SIDES for rel, n in stations[s].counts.items()}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -212,6 +303,11 @@ def main(argv: list[str] | None = None) -> int:
                     help="stamp of the scenario start in integer ns (default: the scenario's time_offset_ns if it "
                          "sets one, else the wall clock at start; a fixed value makes bags identical run to run)")
     ap.add_argument("--no-truth", action="store_true", help="leave out sim/truth")
+    for side in SIDES:
+        ap.add_argument(f"--{side}-cell", type=Path, default=None, metavar="FILE",
+                        help=f"axle scenarios: the {side} station's cell configuration (default: --cell)")
+        ap.add_argument(f"--{side}-plant", type=Path, default=None, metavar="FILE",
+                        help=f"axle scenarios: the {side} station's plant model (default: --plant)")
     args = ap.parse_args(argv)
     if args.params is not None:
         print("simulate: --params was split into --cell FILE (cell configuration) and --plant FILE "
@@ -219,16 +315,28 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     t0 = time.perf_counter()
     try:
-        params = load_params(args.cell or shipped_cell_file(), args.plant or shipped_plant_file())
-        scenario = load_scenario(args.scenario)
+        cell_file, plant_file = args.cell or shipped_cell_file(), args.plant or shipped_plant_file()
+        axle = load_axle_scenario(args.scenario)
+        scenario = axle.scenario if axle is not None else load_scenario(args.scenario)
         if scenario.duration_s <= 0.0:
             print(f"simulate: scenario {scenario.name!r} is open-ended (duration_s = 0)", file=sys.stderr)
+            return 2
+        sided = [f"--{s}-{k}" for s in SIDES for k in ("cell", "plant") if getattr(args, f"{s}_{k}") is not None]
+        if axle is None and sided:
+            print(f"simulate: {', '.join(sided)} only apply to an axle scenario (an axle: section)", file=sys.stderr)
             return 2
         offset = args.time_offset_ns
         if offset is None:  # a real time base: the wall clock at start (unless the scenario fixes one)
             offset = scenario.time_offset_ns or time.time_ns()
-        counts = write_bag(params, scenario, args.out, args.seed, namespace=args.namespace,
-                           time_offset_ns=offset, with_truth=not args.no_truth)
+        if axle is None:
+            counts = write_bag(load_params(cell_file, plant_file), scenario, args.out, args.seed,
+                               namespace=args.namespace, time_offset_ns=offset, with_truth=not args.no_truth)
+        else:  # both stations in one bag (core/axle.py); the scenario's per-side overrides on top
+            params = {s: side_params(load_params(getattr(args, f"{s}_cell") or cell_file,
+                                                 getattr(args, f"{s}_plant") or plant_file), axle.side(s))
+                      for s in SIDES}
+            counts = write_axle_bag(params, axle, args.out, args.seed, namespace=args.namespace,
+                                    time_offset_ns=offset, with_truth=not args.no_truth)
     except (PlantError, ConfigError) as exc:
         print(f"simulate: {exc}", file=sys.stderr)
         return 2
