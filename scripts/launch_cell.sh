@@ -1,12 +1,19 @@
 #!/usr/bin/env bash
 # Usage: scripts/launch_cell.sh [--out DIR] [--ns /rbt] [--plant sim|none] [--scenario NAME]
 #                               [--seed N] [--cell FILE] [--plant-model FILE] [--driver-params FILE]
+#                               [--device emulator|HOST:PORT] [--device-params FILE]
 #                               [--no-recorder] [--ready-file FILE] [--ready-timeout-s S] [--test-id ID]
 #
 # Starts one wheel station: the plant (simulator `sim_plant`, whose brake API scripts/session.sh
 # drives; `none` when hardware publishes the sensors), the estimator, the driver and the recorder,
 # all in namespace NS (default /rbt) and a private ROS_DOMAIN_ID with localhost discovery
-# (scripts/_env.sh). Parameter files: the cell configuration (--cell, default rbt_common
+# (scripts/_env.sh). With --device the device path replaces the plant (docs/device.md): the device
+# node `daq` reading the tester PLC over Modbus TCP at HOST:PORT, or with `emulator` the ROS-free
+# PLC emulator `plc_emulator` (the simulator in real time behind the PLC's register map, on a free
+# localhost port; the plant model, --scenario and --seed go to it) plus `plc_bench` (the simulated
+# vehicle's services and sim/truth, through the emulator's bench port); device settings
+# --device-params (default rbt_driver config/daq_emulator.yaml; HOST:PORT overrides its address).
+# Parameter files: the cell configuration (--cell, default rbt_common
 # config/cells/paper_tester.yaml) for every node, the plant model (--plant-model, default
 # rbt_sim_plant config/plant/paper_plant.yaml) for the plant only, the driver's own (rbt_driver
 # config/driver.yaml). The recorder stores the cell file as tester_configuration and, with the
@@ -19,7 +26,8 @@
 # rbt_tools.node_runner). Waits until the graph is ready (`session --wait-ready`), prints
 # "cell ready" (and touches --ready-file), then runs until Ctrl-C / SIGTERM or until a node dies.
 # Stopping (Ctrl-C or SIGTERM; started in the background by a script, use SIGTERM: such jobs start
-# with SIGINT ignored): driver first (it latches motor off), then plant, estimator, recorder last
+# with SIGINT ignored): driver first (it latches motor off), then plant (or daq, which releases
+# the PLC, plc_bench, plc_emulator), estimator, recorder last
 # (it finishes the bag): SIGINT, then SIGTERM after 5 s, then SIGKILL; the whole process group
 # each, so no orphan survives. Exit 0 when every node exited 0 on the stop, 1 otherwise (or a node died).
 set -euo pipefail
@@ -30,6 +38,9 @@ CELL="$RBT_ROOT/src/rbt_common/config/cells/paper_tester.yaml"
 PLANT_MODEL="$RBT_ROOT/src/rbt_sim_plant/config/plant/paper_plant.yaml"
 DRIVER_PARAMS="$RBT_ROOT/src/rbt_driver/config/driver.yaml"
 TEST_ID=""
+DEVICE="" DEVICE_PARAMS="$RBT_ROOT/src/rbt_driver/config/daq_emulator.yaml" DEVICE_HOST="" DEVICE_PORT=""
+PLANT_GIVEN=0
+for a in "$@"; do [ "$a" = --plant ] && PLANT_GIVEN=1; done
 while [ $# -gt 0 ]; do
   case "$1" in
     --out) OUT=$2; shift 2 ;;
@@ -46,11 +57,26 @@ while [ $# -gt 0 ]; do
     --ready-file) READY_FILE=$2; shift 2 ;;
     --ready-timeout-s) READY_TIMEOUT=$2; shift 2 ;;
     --test-id) TEST_ID=$2; shift 2 ;;
-    -h|--help) sed -n '2,24p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+    --device) DEVICE=$2; shift 2 ;;
+    --device-params) DEVICE_PARAMS=$2; shift 2 ;;
+    -h|--help) sed -n '2,32p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
     *) echo "launch_cell: unknown argument $1 (see --help)" >&2; exit 2 ;;
   esac
 done
 case "$PLANT" in sim|none) ;; *) echo "launch_cell: --plant must be sim or none" >&2; exit 2 ;; esac
+if [ -n "$DEVICE" ]; then  # the device path replaces the plant (PLANT: emulator or device)
+  if [ "$PLANT_GIVEN" = 1 ]; then
+    echo "launch_cell: --device replaces the plant: give --plant or --device, not both" >&2; exit 2
+  fi
+  case "$DEVICE" in
+    emulator) PLANT=emulator ;;
+    *:*) DEVICE_HOST=${DEVICE%:*} DEVICE_PORT=${DEVICE##*:} PLANT=device
+         case "$DEVICE_PORT" in ''|*[!0-9]*) echo "launch_cell: --device $DEVICE: the port must be a number" >&2; exit 2 ;; esac
+         [ -n "$DEVICE_HOST" ] || { echo "launch_cell: --device $DEVICE: no host" >&2; exit 2; } ;;
+    *) echo "launch_cell: --device must be emulator or HOST:PORT" >&2; exit 2 ;;
+  esac
+  [ -f "$DEVICE_PARAMS" ] || { echo "launch_cell: no parameter file $DEVICE_PARAMS" >&2; exit 2; }
+fi
 for f in "$CELL" "$PLANT_MODEL" "$DRIVER_PARAMS"; do
   [ -f "$f" ] || { echo "launch_cell: no parameter file $f" >&2; exit 2; }
 done
@@ -78,7 +104,9 @@ names=() pids=()
 # work) and the driver holds the interlocks, so both run before the estimator and the recorder.
 # On 2 cores a plant started at normal priority was seen to stall up to 720 ms while the other
 # nodes started. Negative nice needs root or CAP_SYS_NICE; without it the nodes run at normal priority.
-declare -A NICE=([plant]=-10 [driver]=-5)
+# The device path: the PLC emulator stands in for hardware as the plant does, and the device node
+# holds the heartbeat the PLC's watchdog needs (a starved node drops the motor: docs/device.md).
+declare -A NICE=([plant]=-10 [driver]=-5 [emulator]=-10 [daq]=-10)
 start() {  # start NAME PKG EXE ARGS...: own session (process group), log per node
   local name=$1; shift
   local prio=()
@@ -112,7 +140,7 @@ stop_all() {
   trap '' INT TERM
   local status=0 i order=()
   # driver first (motor off), recorder last (everything else ends up in the bag)
-  for want in driver plant estimator recorder; do
+  for want in driver plant daq bench emulator estimator recorder; do
     for i in "${!names[@]}"; do [ "${names[$i]}" = "$want" ] && order+=("$i"); done
   done
   for i in "${order[@]}"; do stop_one "$i" || status=1; done
@@ -128,7 +156,8 @@ trap on_signal INT TERM
 ROS=(--ros-args -r "__ns:=$NS")
 if [ "$RECORDER" = 1 ]; then
   rec_args=(--out "$OUT/bag" --all --tester-config "$CELL" --metadata "namespace=$NS" --metadata "plant=$PLANT")
-  if [ "$PLANT" = sim ]; then
+  if [ -n "$DEVICE" ]; then rec_args+=(--metadata "device=$DEVICE"); fi
+  if [ "$PLANT" = sim ] || [ "$PLANT" = emulator ]; then
     # the simulated plant's configuration, as simulate records it: rbt.cell_yaml and rbt.plant_yaml
     # (YAML block scalars with an explicit indentation indicator keep each file's text as it is)
     records="$OUT/logs/sim_records.yaml"
@@ -157,13 +186,44 @@ fi
 PLANT_ARGS=(--params-file "$CELL" -p "plant_file:=$PLANT_MODEL" -p "scenario:=$SCENARIO" -p "seed:=$SEED"
             -p "duration_s:=0.0" -p "motor_enabled_at_start:=false" -p "use_scenario_brake:=false"
             -p "real_time_factor:=1.0" -p "motor_key_file:=$MOTOR_KEY")
+start_daq() {  # the device node on DEVICE_HOST:DEVICE_PORT
+  start daq rbt_driver daq "${ROS[@]}" --params-file "$CELL" --params-file "$DEVICE_PARAMS" \
+    -p "daq.host:=$DEVICE_HOST" -p "daq.port:=$DEVICE_PORT"
+}
 case "$PLANT" in
   sim) start plant rbt_sim_plant sim_plant "${ROS[@]}" -r __node:=sim_plant "${PLANT_ARGS[@]}" ;;
   none) ;;
+  emulator)
+    # a separate process serving Modbus TCP on a free localhost port; it says which in its ready file
+    emu_ready="$LOGS/emulator_ports.json"
+    rm -f "$emu_ready"
+    start emulator rbt_sim_plant plc_emulator --cell "$CELL" --plant "$PLANT_MODEL" --scenario "$SCENARIO" \
+      --seed "$SEED" --host 127.0.0.1 --port 0 --bench-port 0 --ready-file "$emu_ready"
+    emu_pid=${pids[-1]} waited=0
+    while [ ! -s "$emu_ready" ]; do
+      if ! kill -0 "$emu_pid" 2>/dev/null || [ "$waited" -ge $((READY_TIMEOUT * 10)) ]; then
+        echo "[launch_cell] the PLC emulator did not start (see $LOGS/emulator.log)" >&2
+        tail -n 20 "$LOGS/emulator.log" >&2 || true
+        stop_all || true
+        exit 1
+      fi
+      sleep 0.1; waited=$((waited + 1))
+    done
+    DEVICE_HOST=127.0.0.1
+    DEVICE_PORT=$(grep -o '"modbus_port": [0-9]*' "$emu_ready" | grep -o '[0-9]*$')
+    bench_port=$(grep -o '"bench_port": [0-9]*' "$emu_ready" | grep -o '[0-9]*$')
+    echo "[launch_cell] PLC emulator: Modbus TCP on $DEVICE_HOST:$DEVICE_PORT, bench port $bench_port"
+    start bench rbt_sim_plant plc_bench "${ROS[@]}" -p "bench_port:=$bench_port"
+    start_daq ;;
+  device) start_daq ;;
 esac
 
 expect="estimator,driver"
-if [ "$PLANT" != none ]; then expect="plant,$expect"; fi
+case "$PLANT" in
+  sim) expect="plant,$expect" ;;
+  emulator) expect="daq,bench,$expect" ;;
+  device) expect="daq,$expect" ;;
+esac
 if [ "$RECORDER" = 1 ]; then expect="$expect,recorder"; fi
 echo "[launch_cell] ROS_DOMAIN_ID=$ROS_DOMAIN_ID, namespace $NS; waiting for the graph ($expect)"
 if ! "$RBT_ROOT/scripts/ros2run.sh" rbt_driver session --wait-ready --ns "$NS" --expect "$expect" \

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Usage: scripts/session.sh --out DIR [--plan FILE] [--seed N] [--ns /rbt] [--cell FILE]
-#                           [--plant-model FILE]
+#                           [--plant-model FILE] [--device emulator]
 #
 # A complete scripted session on the simulator, in real time: scripts/launch_cell.sh starts the
 # cell (simulated plant, estimator, driver, recorder) in a private domain, with the cell
@@ -13,11 +13,13 @@
 # the slip cut-off, stop. Then the cell is stopped (the recorder finishes the bag) and the bag is
 # checked against sim/truth. DIR gets: bag/ (rosbag2 MCAP), session_summary.json and .txt,
 # results/<test>.json, logs/<node>.log (ROS log files in logs/ros). Exit 0 when the session and the bag
-# check passed.
+# check passed. --device emulator: the same session and checks on the device path instead of the
+# simulator node (docs/device.md): the PLC emulator (a separate process serving Modbus TCP on
+# localhost) runs the plant, the device node `daq` reads it, `plc_bench` is the vehicle.
 set -euo pipefail
 . "$(dirname "$0")/_env.sh"
 
-OUT="" PLAN="" SEED=1 NS="/rbt" CELL_ARGS=()
+OUT="" PLAN="" SEED=1 NS="/rbt" CELL_ARGS=() DEVICE=""
 while [ $# -gt 0 ]; do
   case "$1" in
     --out) OUT=$2; shift 2 ;;
@@ -26,11 +28,19 @@ while [ $# -gt 0 ]; do
     --ns) NS=$2; shift 2 ;;
     --cell) CELL_ARGS+=(--cell "$2"); shift 2 ;;
     --plant-model) CELL_ARGS+=(--plant-model "$2"); shift 2 ;;
-    -h|--help) sed -n '2,16p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+    --device) DEVICE=$2; shift 2 ;;
+    -h|--help) sed -n '2,18p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
     *) echo "session: unknown argument $1 (see --help)" >&2; exit 2 ;;
   esac
 done
 [ -n "$OUT" ] || { echo "session: --out DIR is required" >&2; exit 2; }
+# the plant: the simulator node, or the PLC emulator behind the device node (its vehicle: plc_bench)
+PLANT_ARGS=(--plant sim) VEHICLE=sim_plant EXPECT=plant,estimator,driver,recorder
+case "$DEVICE" in
+  "") ;;
+  emulator) PLANT_ARGS=(--device emulator) VEHICLE=plc_bench EXPECT=daq,bench,estimator,driver,recorder ;;
+  *) echo "session: --device must be emulator (a session needs the simulated vehicle)" >&2; exit 2 ;;
+esac
 if [ -e "$OUT/bag" ]; then echo "session: $OUT/bag exists" >&2; exit 2; fi
 mkdir -p "$OUT"
 OUT=$(cd "$OUT" && pwd)
@@ -40,7 +50,7 @@ mkdir -p "$ROS_LOG_DIR"
 READY="$OUT/.cell_ready"
 rm -f "$READY"
 
-"$RBT_ROOT/scripts/launch_cell.sh" --out "$OUT" --ns "$NS" --plant sim --scenario paper_spinup_no_wheel \
+"$RBT_ROOT/scripts/launch_cell.sh" --out "$OUT" --ns "$NS" "${PLANT_ARGS[@]}" --scenario paper_spinup_no_wheel \
   --seed "$SEED" --ready-file "$READY" --test-id paper_session "${CELL_ARGS[@]}" &
 cell=$!
 finish_cell() {
@@ -70,7 +80,8 @@ done
 status=0
 plan_args=()
 [ -n "$PLAN" ] && plan_args=(--plan "$PLAN")
-"$RBT_ROOT/scripts/ros2run.sh" rbt_driver session --ns "$NS" --out "$OUT" "${plan_args[@]}" || status=1
+"$RBT_ROOT/scripts/ros2run.sh" rbt_driver session --ns "$NS" --out "$OUT" --vehicle-node "$VEHICLE" --expect "$EXPECT" \
+  "${plan_args[@]}" || status=1
 finish_cell || { echo "[session.sh] the cell did not stop cleanly" >&2; status=1; }
 rm -f "$READY"
 

@@ -18,8 +18,8 @@
       # one request of at most 15 slots (120 registers) and writes the heartbeat every cycle.
       poll_period_s: 0.01
       samples_per_read: 15
-      request_timeout_s: 0.1
-      reconnect_period_s: 0.25
+      request_timeout_s: 0.5
+      reconnect_period_s: 0.1
       status_period_s: 0.2
       max_encoder_speed_rad_s: 1000.0
       wheel_switch_publish_period_s: 0.1

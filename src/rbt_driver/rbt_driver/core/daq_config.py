@@ -51,8 +51,8 @@ class DaqConfig:
     samples_per_read: int = spec("samples", "ring slots per read request (8 registers each, <= 125 registers)",
                                  1, MAX_READ_REGS // SLOT_REGS, integer=True, default=MAX_READ_REGS // SLOT_REGS)
     request_timeout_s: float = spec("s", "a request without a response this long breaks the connection",
-                                    0.005, 5.0, default=0.1)
-    reconnect_period_s: float = spec("s", "wait between connection attempts", 0.01, 60.0, default=0.25)
+                                    0.005, 5.0, default=0.5)
+    reconnect_period_s: float = spec("s", "wait between connection attempts", 0.01, 60.0, default=0.1)
     status_period_s: float = spec("s", "period of the PLC status read (trip reason, ownership)", 0.01, 10.0,
                                   default=0.2)
     max_encoder_speed_rad_s: float = spec("rad/s", "an encoder step between samples above this speed is garbage",

@@ -1,14 +1,15 @@
 """``session``: wait for a launched cell, then run a scripted session through the driver's services.
 
     ros2 run rbt_driver session --wait-ready [--ns /rbt] [--expect plant,estimator,driver,recorder]
-    ros2 run rbt_driver session --out DIR [--plan FILE] [--ns /rbt] [--timeout-s S]
+    ros2 run rbt_driver session --out DIR [--plan FILE] [--ns /rbt] [--vehicle-node sim_plant]
 
 ``--wait-ready`` returns 0 once the graph is ready (the expected nodes exist, the driver has
 published its state and the switch has reported, sensors and estimates have publishers, the
 recorder subscribes to every cell topic), 1 on timeout. A run (plan: rbt_driver/core/session.py,
 default the shipped ``session_paper.yaml``) drives the simulated vehicle through the ``sim_plant``
 node's own API (``sim/set_wheel_present``; parameter ``brake_scenario`` selects a test's brake
-profile, ``sim/start_brake`` applies it, ``sim/release_brake`` takes the foot off) and the driver
+profile, ``sim/start_brake`` applies it, ``sim/release_brake`` takes the foot off) -- or the same
+API of ``plc_bench`` (``--vehicle-node plc_bench``: the PLC emulator's vehicle) -- and the driver
 (``driver/calibrate``, ``driver/start_test``, ``driver/stop``, ``driver/reset``), then writes
 ``DIR/session_summary.json`` and ``DIR/session_summary.txt``: the state transitions with reasons,
 the calibration and one result per test. Exit 0 when every step succeeded.
@@ -38,7 +39,8 @@ DEFAULT_PLAN = "session_paper.yaml"
 CELL_TOPICS = ("sensors/roller_speed", "sensors/idler_speed", "sensors/load_cell", "sensors/wheel_present",
                "estimate", "calibration", "cell/state", "motor/command", "test/result")
 CALIBRATION_WAIT_S = 5.0  # [s] for the estimator's own fit after the run
-NODE_NAMES = {"plant": "sim_plant", "estimator": "estimator", "driver": "driver", "recorder": "recorder"}
+NODE_NAMES = {"plant": "sim_plant", "estimator": "estimator", "driver": "driver", "recorder": "recorder",
+              "daq": "daq", "bench": "plc_bench"}
 
 
 def default_plan_file() -> Path:
@@ -54,8 +56,9 @@ def default_plan_file() -> Path:
 
 
 class Runner:
-    def __init__(self, ns: str) -> None:
+    def __init__(self, ns: str, vehicle_node: str = "sim_plant") -> None:
         self.ns = ns.rstrip("/") or "/"
+        self.vehicle_node = vehicle_node  # the node with the simulated vehicle's brake_scenario parameter
         self.node = rclpy.create_node("session_runner", namespace=self.ns)
         self.executor = SingleThreadedExecutor()
         self.executor.add_node(self.node)
@@ -181,7 +184,7 @@ class Runner:
     def test(self, step: Step) -> None:
         c = self.cell
         c.release_brake()
-        c.set_param("sim_plant", "brake_scenario", step.brake)
+        c.set_param(self.vehicle_node, "brake_scenario", step.brake)
         c.wait(lambda: c.state in (CellState.IDLE, CellState.STOPPED), 10.0, "IDLE or STOPPED")
         n = len(c.states)
         res = c.start_test(step.test_id, int(step.mode))
@@ -349,7 +352,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--ns", default="/rbt", help="namespace of the cell")
     p.add_argument("--wait-ready", action="store_true", help="only wait until the graph is ready")
     p.add_argument("--expect", default="plant,estimator,driver,recorder",
-                   help="comma-separated nodes to wait for: plant, estimator, driver, recorder")
+                   help="comma-separated nodes to wait for: plant, estimator, driver, recorder, daq, bench")
+    p.add_argument("--vehicle-node", default="sim_plant",
+                   help="node of the simulated vehicle (its brake_scenario parameter): sim_plant or plc_bench")
     p.add_argument("--ready-timeout-s", type=float, default=60.0, help="[s] longest wait for the graph")
     p.add_argument("--nodes-only", action="store_true",
                    help="with --wait-ready: only wait until the --expect nodes exist (no data checks)")
@@ -382,7 +387,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"session: {exc}", file=sys.stderr)
             return 2
     rclpy.init(args=raw)
-    runner = Runner(args.ns)
+    runner = Runner(args.ns, args.vehicle_node)
     calibration: dict[str, Any] | None = None
     error = ""
     try:

@@ -84,7 +84,7 @@ class FakeIO:
 class Rig:
     cell: CellConfig = field(default_factory=paper_cell)
     config: DaqConfig = field(default_factory=daq_config)
-    settings: PlcSettings = field(default_factory=PlcSettings)
+    settings: PlcSettings = field(default_factory=lambda: PlcSettings(ring_slots=1024))
     plant: Callable[[int], tuple[int, int, float, bool]] = ramp_plant
     poll_period_s: float = 0.010
 

@@ -3,7 +3,7 @@
 The plant is a ramp with known values (sample k: roller count 3k, idler 1000 - 2k, force 0.1 k N,
 the wheel switch closed from k = 500), or the real simulator. Every expectation is computed from
 that definition, the register map (docs/device.md) and the settings (ring 1024 slots, margin
-1024/16 = 64, heartbeat 80 ms, 10 ms polls), never taken from the poller's own output.
+1024/16 = 64, the PLC's heartbeat timeout, 10 ms polls), never taken from the poller's own output.
 """
 
 from __future__ import annotations
@@ -89,7 +89,9 @@ def test_heartbeat_every_cycle_keeps_the_motor_and_silence_drops_it() -> None:
     rig.advance(0.2)  # the node stops polling (frozen)
     trip = rig.plc.trips[-1]
     assert trip.reason is TripReason.HEARTBEAT
-    assert trip.t_s - t_last == pytest.approx(0.080, abs=T)  # the PLC's 80 ms timeout, 1 ms cycles
+    timeout = rig.plc.settings.heartbeat_timeout_s  # the PLC's watchdog (95 ms by default), 1 ms cycles
+    assert trip.t_s - t_last == pytest.approx(timeout, abs=T)
+    assert trip.t_s - t_last <= 0.1  # a lost heartbeat drops the motor within 100 ms
     # the node resumes with the motor still commanded on: the trip is an e-stop condition for the cell
     rig.poll(1)
     assert rig.estop_values()[-1] is True
@@ -275,7 +277,7 @@ def test_plc_restart_keeps_indices_increasing() -> None:
     rig.poll(30)
     last = int(rig.indices(Stream.ROLLER)[-1])
     # the PLC reboots (new boot id, sequence from 0), the connection breaks
-    rig.plc = PlcCore(PlcSettings(boot_id=2), 1000.0, 4096, 4096, (-2500.0, 2500.0))
+    rig.plc = PlcCore(PlcSettings(boot_id=2, ring_slots=1024), 1000.0, 4096, 4096, (-2500.0, 2500.0))
     rig.k = 0
     rig.io.down = True
     rig.poll(1)

@@ -68,11 +68,11 @@ class PlcError(PlantError, ValueError):
 class PlcSettings:
     """Settings of the emulated PLC and of its load-cell amplifier (emulator options)."""
 
-    ring_slots: int = spec("slots", "ring buffer slots N (a power of two)", 16, 4096, integer=True, default=1024)
+    ring_slots: int = spec("slots", "ring buffer slots N (a power of two)", 16, 4096, integer=True, default=4096)
     ring_base: int = spec("register", "address of ring slot 0", HEADER_REGS + COMMAND_REGS, 30000,
                           integer=True, default=100)
     heartbeat_timeout_s: float = spec("s", "the motor drops when the owner's heartbeat is older", 0.005, 1.0,
-                                      default=0.08)
+                                      default=0.095)
     owner_timeout_s: float = spec("s", "an owner without an accepted write this long loses the command block",
                                   0.05, 60.0, default=1.0)
     contactor_delay_s: float = spec("s", "contactor closing/opening time after the coil switches", 0.0, 0.5,

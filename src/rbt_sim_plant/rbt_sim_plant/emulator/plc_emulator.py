@@ -4,7 +4,7 @@ would be, a separate process serving TCP.
 
     plc_emulator [--cell FILE] [--plant FILE] [--scenario NAME] [--seed N] [--host 127.0.0.1]
                  [--port 0] [--bench-port 0] [--unit-id 1] [--ready-file FILE] [--chunk-samples 2]
-                 [--ring-slots 1024] [--heartbeat-timeout-s 0.08] [--owner-timeout-s 1.0]
+                 [--ring-slots 4096] [--heartbeat-timeout-s 0.095] [--owner-timeout-s 1.0]
                  [--contactor-delay-s 0] [--contactor-timeout-s 0.2] [--adc-gain-n-per-count 0.1]
                  [--adc-zero-counts 8000] [--boot-id N] [--estop-latched-at-start]
 
@@ -65,6 +65,8 @@ logging.getLogger("pymodbus").setLevel(logging.CRITICAL)
 
 #: a wake-up this late is the emulator's own stall (not counted on the PLC's watchdog clock)
 STALL_S = 0.010
+#: event-loop iterations given to pending requests before each PLC cycle
+DRAIN_ITERATIONS = 4
 #: most samples produced in one wake-up when catching up
 MAX_CATCH_UP = 1000
 #: a truth subscriber this far behind (bytes buffered) is dropped
@@ -215,6 +217,11 @@ class Emulator:
             due = int((now - self.t0_mono) / T) + 1 - k
             if due <= 0:
                 continue
+            # requests that arrived while this process was not running are served first (a request
+            # takes a few loop iterations): the cycle must not call a heartbeat lost that is waiting
+            # in the socket
+            for _ in range(DRAIN_ITERATIONS):
+                await asyncio.sleep(0)
             contact = self.plc.cycle(self.watchdog_s())
             self.sim.set_motor_enabled(contact)
             block = self.sim.advance(min(due, MAX_CATCH_UP))
@@ -420,8 +427,23 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _die_with_the_launcher() -> None:
+    """Launched by scripts/launch_cell.sh (RBT_LAUNCH_PID): stop when it dies, even by SIGKILL."""
+    launcher = os.environ.get("RBT_LAUNCH_PID", "")
+    if not launcher.isdigit() or os.getppid() != int(launcher) or not sys.platform.startswith("linux"):
+        return  # not started by the launcher itself
+    import ctypes
+
+    pr_set_pdeathsig = 1
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, int(signal.SIGTERM), 0, 0, 0)
+    if os.getppid() != int(launcher):  # it died before the signal was armed
+        os.kill(os.getpid(), signal.SIGTERM)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    _die_with_the_launcher()
     try:
         if not 1 <= args.chunk_samples <= 50:
             raise ConfigError(f"--chunk-samples = {args.chunk_samples}: must be in [1, 50]")

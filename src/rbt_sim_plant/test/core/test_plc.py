@@ -209,7 +209,7 @@ def test_release_gives_up_ownership_and_stops_the_motor() -> None:
 
 
 def test_samples_in_the_ring() -> None:
-    p = plc(adc_gain_n_per_count=0.1, adc_zero_counts=8000)
+    p = plc(adc_gain_n_per_count=0.1, adc_zero_counts=8000, ring_slots=1024, heartbeat_timeout_s=0.08)
     ident = Identity.from_registers(p.read(0, 16))  # type: ignore[arg-type]
     assert ident.problems() == [] and ident.ring_slots == 1024 and ident.heartbeat_timeout_ms == 80
     # before the first sample every slot reads as the one a lap older, and "newest" is none (2^32 - 1)
@@ -229,7 +229,7 @@ def test_samples_in_the_ring() -> None:
 
 @pytest.mark.parametrize("kind", list(InjectedFault))
 def test_injected_faults_touch_exactly_the_next_samples(kind: InjectedFault) -> None:
-    p = plc()
+    p = plc(ring_slots=1024)
     p.inject(kind, 3)
     for k in range(6):
         p.store(k, 100 + k, 50, 10.0, False)
