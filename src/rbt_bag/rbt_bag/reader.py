@@ -388,6 +388,13 @@ def _file_records(fpath: Path, wanted: set[str], topics: Mapping[str, TopicInfo]
                 heapq.heappush(heap, (m.log_time_ns, 1, offset, j, m))
 
 
+def _concat(batches: Sequence[RecordBatch]) -> RecordBatch:
+    if len(batches) == 1:
+        return batches[0]
+    return RecordBatch([t for b in batches for t in b.topics], np.concatenate([b.log_time_ns for b in batches]),
+                       np.concatenate([b.publish_time_ns for b in batches]), [d for b in batches for d in b.data])
+
+
 def _same_qos(text: str, conn: Connection) -> bool:
     """The channel's offered_qos_profiles text holds the profiles rosbags parsed for ``conn``
     (libyaml through rbt_bag.qos; rosbags' own parser for what that refuses)."""
@@ -734,11 +741,23 @@ class Bag:
                 raise
             raise _damage_error(self.path, "read its messages", exc) from exc
 
-    def record_batches(self, topics: Iterable[str] | None = None) -> Iterator[RecordBatch]:
-        """:meth:`records` (log-time order) as column batches, a chunk at a time when the bag is one
-        file whose chunks follow each other in time (else in runs of :meth:`records`): what a copy
-        hands to :meth:`BagWriter.write_batch`."""
+    def record_batches(self, topics: Iterable[str] | None = None, size: int = 4096) -> Iterator[RecordBatch]:
+        """:meth:`records` (log-time order) as column batches of about ``size`` messages (whole
+        chunks when the bag is one file whose chunks follow each other in time, else runs of
+        :meth:`records`): what a copy hands to :meth:`BagWriter.write_batch`."""
         wanted = set(self._check_topics(topics))
+        pending: list[RecordBatch] = []
+        count = 0
+        for batch in self._chunk_batches(wanted):
+            pending.append(batch)
+            count += len(batch)
+            if count >= size:
+                yield _concat(pending)
+                pending, count = [], 0
+        if pending:
+            yield _concat(pending)
+
+    def _chunk_batches(self, wanted: set[str]) -> Iterator[RecordBatch]:
         try:
             found = _file_chunks(self.files[0], wanted, self._topics) if len(self.files) == 1 else None
             by_time = _disjoint_in_time(found[2]) if found is not None else None
