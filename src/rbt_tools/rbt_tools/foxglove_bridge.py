@@ -7,10 +7,12 @@ this machine only). In the Foxglove app: *Open connection* → *Foxglove WebSock
 
 - **Topics**: every ROS topic of the node's namespace, discovered continuously (late publishers
   too), as a ``cdr`` channel with its ``ros2msg`` schema (the type's ``.msg`` text and its
-  dependencies, as in the cell's bags). Raw subscriptions: the bytes are forwarded untouched, with
-  the bridge's receive time as log time. Transient-local topics (``cell/state``, ``test/result``,
-  ``calibration``, ...) are re-sent shortly after a client subscribes, so a late client sees the
-  current state (other clients subscribed then see that message twice).
+  dependencies, as in the cell's bags). Raw subscriptions, held only while a client subscribes to
+  the channel or to a channel derived from it (``estimate`` and ``cell/state`` always: they feed
+  ``test/points``): the bytes are forwarded untouched, with the bridge's receive time as log time.
+  Transient-local topics (``cell/state``, ``test/result``, ``calibration``, ...) reach a late
+  client: a new subscription gets the publisher's history, an existing one re-sends its latest
+  message 0.1 s after the client subscribed (other clients subscribed then see it twice).
 - **Per-sample channels** (always advertised): ``samples/roller_speed``, ``samples/idler_speed``
   (``rbt_msgs/msg/SpeedSample``), ``samples/load_cell`` (``ForceSample``) and ``samples/estimate``
   (``EstimateSample``: slip, μ, corrected μ, μ_tire, forces, acceleration, filtered speeds,
@@ -26,7 +28,8 @@ this machine only). In the Foxglove app: *Open connection* → *Foxglove WebSock
   after 10 s).
 
 Parameters (read-only): ``port`` (0: any free port, logged), ``address``, ``test_points_period_s``,
-``max_test_points``, ``services``. Exit 2 on an invalid parameter, 1 when the port cannot be
+``max_test_points``, ``client_backlog`` (messages queued per client; the oldest go beyond it),
+``services``. Exit 2 on an invalid parameter, 1 when the port cannot be
 bound; SIGINT/SIGTERM stop the server and exit 0.
 """
 
@@ -35,6 +38,7 @@ from __future__ import annotations
 import collections
 import importlib
 import threading
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -59,7 +63,13 @@ from rbt_tools.core.bridge import (
     served_topic,
     service_part_schemas,
 )
-from rbt_tools.core.per_sample import SAMPLE_TOPICS, TEST_POINTS_TOPIC, TestPointsTracker, encode_test_points
+from rbt_tools.core.per_sample import (
+    SAMPLE_TOPICS,
+    TEST_POINTS_TOPIC,
+    TestPointsTracker,
+    encode_test_points,
+    estimate_samples,
+)
 from rbt_tools.node_runner import run_node
 from rbt_tools.params import descriptor
 from rbt_tools.per_sample_msgs import BLOCK_TYPES, estimate_block, expand
@@ -70,8 +80,9 @@ DISCOVERY_PERIOD_S = 0.5
 #: delay of the re-sent latched messages after a subscription [s]: the SDK calls on_subscribe
 #: before the client's subscription is registered, so a message logged in the callback can be lost
 RESEND_PERIOD_S = 0.1
-#: smallest queue of a subscription (a transient-local publisher's history arrives at once)
-SUBSCRIPTION_DEPTH = 100
+#: smallest queue of a subscription: a transient-local publisher's history arrives at once, and a
+#: bridge starved of CPU for a while (a loaded machine) must not lose blocks (1000 = 10 s of blocks)
+SUBSCRIPTION_DEPTH = 1000
 #: longest wait for a ROS service's response [s]
 SERVICE_TIMEOUT_S = 10.0
 
@@ -111,6 +122,23 @@ def service_schema(srvtype: str) -> ServiceSchema:
                                                             data=request.encode("utf-8"))),
         response=MessageSchema(encoding="cdr", schema=Schema(name=f"{srvtype}_Response", encoding="ros2msg",
                                                              data=response.encode("utf-8"))))
+
+
+@dataclass
+class _Served:
+    """A ROS topic the bridge serves: its channel, what is derived from it, its (optional) subscription."""
+
+    topic: str
+    msgtype: str
+    cls: Any
+    qos: QoSProfile
+    latched: bool
+    channel: Channel
+    derived: list[Channel]
+    block: str | None  # the block topic (relative) it is, if any
+    state: bool  # the cell state
+    always: bool  # subscribed whether or not a client wants it
+    sub: Any = None
 
 
 class _Listener(ServerListener):
@@ -161,9 +189,9 @@ class FoxgloveBridge(Node):
         self.server = foxglove.start_server(
             name=f"rbt {ns}", host=self.config.address, port=self.config.port, capabilities=caps,
             supported_encodings=["cdr"] if self.config.services else None, server_listener=self._listener,
-            context=self._fox)
+            context=self._fox, message_backlog_size=self.config.client_backlog)
         self._channels: dict[str, Channel] = {}
-        self._subs: dict[str, Any] = {}
+        self._subs: dict[str, _Served | None] = {}
         self._latched: dict[int, tuple[Channel, bytes, int]] = {}  # channel id -> latest message
         self._forwards: dict[str, _ServiceForward] = {}
         self._warned: set[str] = set()
@@ -177,7 +205,7 @@ class FoxgloveBridge(Node):
         self._classes = {rel: message_class(t) for rel, t in BLOCK_TYPES.items()}
         self._cell_state_cls = message_class("rbt_msgs/msg/CellState")
         self.create_timer(DISCOVERY_PERIOD_S, self._discover)
-        self.create_timer(RESEND_PERIOD_S, self._resend_latched)
+        self.create_timer(RESEND_PERIOD_S, self._on_tick)
         self.create_timer(max(self.config.test_points_period_s, 0.05), self._publish_points)
         self.get_logger().info(f"Foxglove WebSocket server on ws://{self.config.address}:{self.server.port} "
                                f"serving {prefix}* (+ {', '.join(sorted(derived_topics(ns)))})")
@@ -186,7 +214,7 @@ class FoxgloveBridge(Node):
     def _read_config(self) -> BridgeConfig:
         defaults = BridgeConfig()
         values: dict[str, Any] = {}
-        for name in ("port", "test_points_period_s", "max_test_points"):
+        for name in ("port", "test_points_period_s", "max_test_points", "client_backlog"):
             s = spec_of(BridgeConfig, name)
             default = getattr(defaults, name)
             values[name] = self.declare_parameter(name, default, descriptor(s, read_only=True)).value
@@ -217,7 +245,7 @@ class FoxgloveBridge(Node):
             self._discover_services()
 
     def _subscribe(self, topic: str, msgtype: str, pubs: list[Any]) -> None:
-        """A raw subscription and a channel for ``topic`` (QoS: what every publisher offers)."""
+        """Advertise ``topic``; its raw subscription (QoS: what every publisher offers) comes with demand."""
         choice = choose_qos([_offered(p.qos_profile) for p in pubs], min_depth=SUBSCRIPTION_DEPTH)
         try:
             cls = message_class(msgtype)
@@ -235,8 +263,36 @@ class FoxgloveBridge(Node):
         rel = relative_name(topic, self._ns)
         block = rel if rel in SAMPLE_TOPICS and msgtype == BLOCK_TYPES[rel] else None
         state = rel == "cell/state" and msgtype == "rbt_msgs/msg/CellState"
-        clock, latest, cid = self._ros_clock, self._latched, channel.id()
-        log = channel.log
+        # the estimate and the cell state feed test/points: always subscribed; the rest on demand
+        derived = [self._sample_channels[block]] if block is not None else []
+        if block == "estimate" or state:
+            derived.append(self._points_channel)
+        served = _Served(topic, msgtype, cls, qos, latched, channel, derived, block, state,
+                         always=block == "estimate" or state)
+        self._channels[topic] = channel
+        self._subs[topic] = served
+        self.get_logger().info(f"serving {topic} [{msgtype}] {choice.reliability}/{choice.durability}"
+                               + ("" if served.always else " (subscribed while a client wants it)"))
+        self._reconcile()
+
+    def _reconcile(self) -> None:
+        """Hold a ROS subscription exactly for the topics a client (or test/points) needs now."""
+        for served in self._subs.values():
+            if served is None:
+                continue
+            want = served.always or served.channel.has_sinks() or any(c.has_sinks() for c in served.derived)
+            if want and served.sub is None:
+                served.sub = self.create_subscription(served.cls, served.topic, self._callback(served), served.qos,
+                                                      raw=True)
+            elif not want and served.sub is not None:
+                self.destroy_subscription(served.sub)
+                served.sub = None
+                self._latched.pop(served.channel.id(), None)  # may be stale once unsubscribed
+
+    def _callback(self, served: _Served) -> Any:
+        clock, latest, cid, channel, log = self._ros_clock, self._latched, served.channel.id(), served.channel, \
+            served.channel.log
+        latched, block, state = served.latched, served.block, served.state
 
         def callback(data: bytes) -> None:
             now = clock.now().nanoseconds
@@ -248,9 +304,7 @@ class FoxgloveBridge(Node):
             elif state:
                 self._on_state(data)
 
-        self._channels[topic] = channel
-        self._subs[topic] = self.create_subscription(cls, topic, callback, qos, raw=True)
-        self.get_logger().info(f"serving {topic} [{msgtype}] {choice.reliability}/{choice.durability}")
+        return callback
 
     def _discover_services(self) -> None:
         present: dict[str, str] = {}
@@ -273,6 +327,10 @@ class FoxgloveBridge(Node):
             self.get_logger().info(f"offering service {name} [{srvtype}]")
 
     # ------------------------------------------------------------------------------ messages
+    def _on_tick(self) -> None:
+        self._reconcile()
+        self._resend_latched()
+
     def _resend_latched(self) -> None:
         """Log the latest message of latched channels again after a client subscribed to them."""
         ids: set[int] = set()
@@ -296,11 +354,14 @@ class FoxgloveBridge(Node):
         try:
             msg = deserialize_message(data, self._classes[rel])
             if rel == "estimate":
-                self._points.on_estimate(estimate_block(msg))
+                block = estimate_block(msg)
+                self._points.on_estimate(block)
                 self._publish_points()
                 if not channel.has_sinks():
                     return
-            stamps, datas = expand(rel, msg)
+                stamps, datas = estimate_samples(block, str(msg.header.frame_id))
+            else:
+                stamps, datas = expand(rel, msg)
         except BlockError as exc:
             self._warn_once(f"block:{rel}", f"{rel}: a malformed block is not cut into samples: {exc}")
             return

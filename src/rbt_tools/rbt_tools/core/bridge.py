@@ -58,6 +58,9 @@ class BridgeConfig:
                                        default=0.2)
     max_test_points: int = spec("points", "most points a test/points message holds (beyond: thinned by 2)",
                                 2, 1_000_000, integer=True, default=4000)
+    client_backlog: int = spec("messages", "messages queued per client before its oldest are dropped (the SDK's "
+                               "message_backlog_size; 10000 = 2.5 s of the per-sample channels)", 100, 10_000_000,
+                               integer=True, default=10_000)
     address: str = "127.0.0.1"  # interface the server binds (default: this machine only)
     services: bool = True  # offer the station's ROS services to Foxglove clients
 
