@@ -47,7 +47,8 @@ class Unsupported(Exception):  # noqa: N818  (internal signal: use rosbags for t
 class _Item:
     kind: str  # 'scalar' | 'string' | 'array' | 'sequence'
     path: str
-    dtype: str
+    dtype: str  # of the value, of an element for 'array' and 'sequence'
+    count: int = 0  # elements of a fixed array
 
 
 def _items(store: Typestore, msgtype: str, prefix: str = "") -> list[_Item]:
@@ -70,15 +71,15 @@ def _items(store: Typestore, msgtype: str, prefix: str = "") -> list[_Item]:
             (sub_kind, sub_arg), count = arg
             if sub_kind != _NODE_BASE or sub_arg[0] not in _PRIMITIVES:
                 raise Unsupported(f"{msgtype}.{path}: sequence/array of {sub_arg}")
-            out.append(_Item("array" if kind == _NODE_ARRAY else "sequence", path,
-                             _PRIMITIVES[sub_arg[0]] + (f"({count})" if kind == _NODE_ARRAY else "")))
+            out.append(_Item("array" if kind == _NODE_ARRAY else "sequence", path, _PRIMITIVES[sub_arg[0]],
+                             int(count) if kind == _NODE_ARRAY else 0))
         else:
             raise Unsupported(f"{msgtype}.{path}: node type {kind}")
     return out
 
 
 def _size(dtype: str) -> int:
-    return np.dtype(dtype.split("(", maxsplit=1)[0]).itemsize
+    return np.dtype(dtype).itemsize
 
 
 def _align(pos: int, n: int) -> int:
@@ -120,12 +121,11 @@ def _layout(items: Sequence[_Item], lengths: Sequence[int]) -> _Layout:
             offsets.append(4 + pos + 4)
             pos += 4 + n
         elif it.kind == "array":
-            elem = it.dtype.split("(")[0]
-            pos = _align(pos, _size(elem))
+            pos = _align(pos, _size(it.dtype))
             names.append(it.path)
-            formats.append(it.dtype)
+            formats.append((it.dtype, (it.count,)))
             offsets.append(4 + pos)
-            pos += np.dtype(it.dtype).itemsize
+            pos += it.count * _size(it.dtype)
         else:  # sequence
             n = lengths[k]
             k += 1
@@ -154,7 +154,7 @@ def _lengths_of(items: Sequence[_Item], data: bytes) -> list[int] | None:
             if it.kind == "scalar":
                 pos = _align(pos, _size(it.dtype)) + _size(it.dtype)
             elif it.kind == "array":
-                pos = _align(pos, _size(it.dtype.split("(")[0])) + np.dtype(it.dtype).itemsize
+                pos = _align(pos, _size(it.dtype)) + it.count * _size(it.dtype)
             else:
                 pos = _align(pos, 4)
                 (n,) = _U32.unpack_from(body, pos)
