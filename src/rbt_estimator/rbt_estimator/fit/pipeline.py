@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 from rbt_common.cell import CellConfig
+from rbt_common.stations import station_metadata
 from rbt_common.tire import TireModelParams, mu
 
 from rbt_estimator.core.calibration import calibrate_run, identify_drive, with_calibration
@@ -25,6 +26,7 @@ from rbt_estimator.core.estimator import inertia_samples, reestimate, run_batch
 from rbt_estimator.core.store import load_calibration
 from rbt_estimator.core.types import STATUS_NOT_CALIBRATED, CalibrationRecord, EstimateBlock
 from rbt_estimator.fit import models as M
+from rbt_estimator.fit.axle import AxleConfig
 from rbt_estimator.fit.bagio import BagData, StationData, last_valid_calibration, read_bag
 from rbt_estimator.fit.errors import BagContentError
 from rbt_estimator.fit.points import (
@@ -92,6 +94,8 @@ class FitOptions:
     #: the tested tire's unloaded radius and vertical stiffness for the .tir file (not measured by the cell)
     tire_unloaded_radius_m: float | None = None
     tire_vertical_stiffness_n_m: float | None = None
+    #: the axle measures' settings (fit/axle.py: a bag with .../left and .../right stations)
+    axle: AxleConfig = field(default_factory=AxleConfig)
 
 
 @dataclass
@@ -645,12 +649,22 @@ class BagRuns:
 
 
 def process_bag_full(path: str | Path, o: FitOptions) -> BagRuns:
+    """Every station of a bag; each with its own recorded cell configuration and plant when the bag
+    records them per station (``KEY[NAMESPACE]``, rbt_common.stations: an axle's two stations),
+    else the bag's. ``BagRuns.cell`` / ``true_tire`` are the first station's."""
     bagd = read_bag(path)
-    cell, notes = resolve_cell(bagd.custom_data, o.cell, str(path))
-    cfg = estimator_config(cell)
-    true = true_tire_from_metadata(bagd.custom_data)
-    runs = [process_station(bagd, st, cfg, o, cell, true, notes) for st in bagd.stations.values()]
-    return BagRuns(runs, cell, notes, true, dict(bagd.custom_data))
+    runs: list[StationRun] = []
+    first: tuple[CellSource, list[str], TrueTire] | None = None
+    for st in bagd.stations.values():
+        custom = station_metadata(bagd.custom_data, st.namespace)
+        cell, notes = resolve_cell(custom, o.cell, f"{path} {st.namespace}" if len(bagd.stations) > 1 else str(path))
+        true = true_tire_from_metadata(custom)
+        station_bag = replace(bagd, custom_data=custom)
+        runs.append(process_station(station_bag, st, estimator_config(cell), o, cell, true, notes))
+        if first is None:
+            first = (cell, notes, true)
+    assert first is not None  # read_bag refuses a bag without a station
+    return BagRuns(runs, first[0], first[1], first[2], dict(bagd.custom_data))
 
 
 def process_bag(path: str | Path, o: FitOptions) -> list[StationRun]:

@@ -108,3 +108,51 @@ def plot_spinup(run: StationRun, path: Path) -> str | None:
     ax.grid(True, alpha=0.3)
     ax.legend(loc="best", fontsize=8)
     return _save(fig, path)
+
+
+def plot_axle_forces(ident: str, arrays: dict[str, Any], path: Path) -> str:
+    """Both wheels' brake forces over the pedal ramp: corrected, uncorrected (and truth), smoothed as compared."""
+    t = arrays["t_s"]
+    onset = int(arrays["onset"])
+    a = max(0, int(np.searchsorted(t, t[onset] - MARGIN_S)))
+    b = min(len(t), max(stop for _start, stop, _cut in arrays["sides"].values()) + 1)
+    tt = t[a:b] - t[onset]
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    colors = {"left": "tab:blue", "right": "tab:red"}
+    for side, c in colors.items():
+        ax.plot(tt, arrays["corrected"][side][a:b], color=c, lw=1.4, label=f"{side}, inertia-corrected")
+        ax.plot(tt, arrays["uncorrected"][side][a:b], "--", color=c, lw=1.0, label=f"{side}, uncorrected (today's testers)")
+        if "truth" in arrays:
+            ax.plot(tt, arrays["truth"][side][a:b], ":", color="k", lw=1.0,
+                    label="truth (sim/truth)" if side == "left" else None)
+        cut = arrays["sides"][side][2]
+        if a <= cut < b:
+            ax.axvline(t[cut] - t[onset], color=c, lw=0.8, alpha=0.6)
+    ax.axvspan(0.0, t[min(int(arrays["end"]), len(t) - 1)] - t[onset], color="0.92", zorder=0,
+               label="imbalance evaluated (to the first cut-off)")
+    ax.set_xlabel("time from the brake onset [s]")
+    ax.set_ylabel("brake force Fx [N]")
+    ax.set_title(f"{ident}: both wheels' brake forces (smoothed as compared)")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize=7)
+    return _save(fig, path)
+
+
+def plot_axle_imbalance(ident: str, arrays: dict[str, Any], path: Path) -> str:
+    """|F_L - F_R| / max(F_L, F_R) over time where it is evaluated: corrected, uncorrected (and truth)."""
+    t = arrays["t_s"]
+    onset, end = int(arrays["onset"]), int(arrays["end"])
+    sl = slice(onset, max(end, onset + 1))
+    tt = t[sl] - t[onset]
+    fig, ax = plt.subplots(figsize=(8, 4.0))
+    ax.plot(tt, 100.0 * arrays["corrected"]["imbalance"][sl], color="tab:blue", lw=1.4, label="inertia-corrected")
+    ax.plot(tt, 100.0 * arrays["uncorrected"]["imbalance"][sl], "--", color="tab:orange", lw=1.2,
+            label="uncorrected (today's testers)")
+    if "truth" in arrays:
+        ax.plot(tt, 100.0 * arrays["truth"]["imbalance"][sl], ":", color="k", lw=1.2, label="truth (sim/truth)")
+    ax.set_xlabel("time from the brake onset [s]")
+    ax.set_ylabel("imbalance |F_L - F_R| / max [%]")
+    ax.set_title(f"{ident}: imbalance at equal times (larger force >= {arrays['floor_n']:.0f} N)")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    return _save(fig, path)

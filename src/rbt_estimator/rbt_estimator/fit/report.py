@@ -18,7 +18,7 @@ import math
 import traceback
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -58,6 +58,8 @@ class BagOutcome:
     cell_source: str = ""
     cell_notes: list[str] = field(default_factory=list)
     true_curve_source: str = ""
+    #: axle tests of the bag (fit/axle.py summaries): its .../left and .../right stations paired by time
+    axles: list[dict[str, Any]] = field(default_factory=list)
 
 
 def _safe(name: str) -> str:
@@ -106,19 +108,46 @@ def process_one(path: str, options: FitOptions, out_dir: str, make_plots: bool =
             if (run.calibration is not None and run.calibration.valid
                     and run.calibration_kind in (CAL_SPINUP, CAL_TOPIC)):
                 res.identified.append((run.namespace, run.calibration, run.calibration_source))
+            cell = run.cell.cell if run.cell is not None else bag.cell.cell  # a station's own (an axle's)
             for w, t in zip(run.windows, run.tests, strict=True):
                 res.refs.append(TestRef(t["key"], t["id"], run.side, t["wheel_load_n"], t["normal_force_n"],
                                         run.points[t["key"]], "truth" in t, run.true_tire, run.true_curve_source,
-                                        bag=run.bag, station=run.namespace, cell=bag.cell.cell,
+                                        bag=run.bag, station=run.namespace, cell=cell,
                                         tire_identity=run.tire_identity, stint=wheel_stint(run.series, w.start),
                                         complete=t["status"] == "complete"))
             if make_plots:
-                res.plots.update(_plots_for(run, Path(out_dir), bag.cell.cell.roller_radius_m,
-                                            bag.cell.cell.idler_radius_m))
+                res.plots.update(_plots_for(run, Path(out_dir), cell.roller_radius_m, cell.idler_radius_m))
+        res.axles = _axles_of(bag.runs, bag.custom_data, options, Path(out_dir), res.plots if make_plots else None)
         return res
     except Exception as exc:
         tb = traceback.format_exception_only(type(exc), exc)[-1].strip()
         return BagOutcome(bag=path, ok=False, error=tb)
+
+
+def _axles_of(runs: list[StationRun], custom: dict[str, str], options: FitOptions, out_dir: Path,
+              plots: dict[str, list[str]] | None) -> list[dict[str, Any]]:
+    """The axle tests of one bag (fit/axle.py): every .../left + .../right station pair, their tests
+    paired by time; with ``plots``, each axle's force and imbalance plots are added there."""
+    from rbt_common.stations import station_metadata
+
+    from rbt_estimator.fit.axle import axle_pairs, axle_truth_from_metadata, compute_axle, pair_windows
+
+    out: list[dict[str, Any]] = []
+    for left, right in axle_pairs(runs):
+        truth = {s: axle_truth_from_metadata(station_metadata(custom, r.namespace), s)
+                 for s, r in (("left", left), ("right", right))}
+        prefix = left.namespace.rstrip("/").rsplit("/", 1)[0]
+        for i, (wl, wr) in enumerate(pair_windows(left, right, options.axle.pair_min_overlap_s), start=1):
+            res = compute_axle(left, right, wl, wr, options.axle, i, truth)
+            ident = f"{left.bag}{prefix}/axle-{i}"
+            res.summary["id"] = ident
+            if plots is not None:
+                from rbt_estimator.fit import plots as P
+
+                plots[ident] = [P.plot_axle_forces(ident, res.arrays, out_dir / f"{_safe(ident)}_forces.png"),
+                                P.plot_axle_imbalance(ident, res.arrays, out_dir / f"{_safe(ident)}_imbalance.png")]
+            out.append(res.summary)
+    return out
 
 
 #: names of the passes of run_batch_bags (the ``on_pass`` callback's first argument)
@@ -263,9 +292,11 @@ def build_report(outcomes: list[BagOutcome], options: FitOptions, out_dir: Path,
     refs: list[TestRef] = []
     plots: dict[str, list[str]] = {}
     sources: list[dict[str, Any]] = []
+    axles: list[dict[str, Any]] = []
     for o in outcomes:
         if not o.ok:
             continue
+        axles.extend(o.axles)
         sources.append({"bag": o.bag, "cell": o.cell_source, "cell_notes": o.cell_notes,
                         "true_curve": o.true_curve_source})
         for st in o.stations:
@@ -302,9 +333,11 @@ def build_report(outcomes: list[BagOutcome], options: FitOptions, out_dir: Path,
                                   [t["key"]], options)
             t["tir_file"] = t["tir"]["file"]
     write_points_csv(out_dir / "points.csv", refs)
-    verdict = verdicts(tests, rules, options.retainer_fitted)
+    verdict = verdicts(tests, rules, options.retainer_fitted, axles=axles or None)
     for t in tests:
         t["verdict"] = verdict["efficiency"].get(t["key"])
+    for a, av in zip(axles, verdict["axles"], strict=True):
+        a["verdict"] = av
     report = {
         "report_version": REPORT_VERSION,
         "calibration": top_cal,
@@ -317,6 +350,7 @@ def build_report(outcomes: list[BagOutcome], options: FitOptions, out_dir: Path,
                      "groups": [{"id": c["id"], "tests": c["tests"], "basis": c["basis"]} for c in combined],
                      "not_combined": alone},
         "verdicts": verdict,
+        "axles": axles,
         "errors": [{"bag": o.bag, "error": o.error} for o in outcomes if not o.ok],
         "bags": [o.bag for o in outcomes],
         "sources": sources,
@@ -325,7 +359,8 @@ def build_report(outcomes: list[BagOutcome], options: FitOptions, out_dir: Path,
                     "models": list(options.models), "loss": options.loss, "f_scale": options.f_scale,
                     "retainer_fitted": options.retainer_fitted,
                     "tire_unloaded_radius_m": options.tire_unloaded_radius_m,
-                    "tire_vertical_stiffness_n_m": options.tire_vertical_stiffness_n_m},
+                    "tire_vertical_stiffness_n_m": options.tire_vertical_stiffness_n_m,
+                    "axle": asdict(options.axle)},
         "notes": [
             "mu / peak_mu / peak_mu_corrected: braking efficiency Fx/W (tester verdicts); mu_tire: tire-surface "
             "friction Fx/N with N = W/cos(beta/2) (tire models; docs/model.md)",
@@ -339,6 +374,12 @@ def build_report(outcomes: list[BagOutcome], options: FitOptions, out_dir: Path,
             "(1 kHz, filtered), so the true uncertainty is larger",
             "verdicts: a test is judged only when complete, with its efficiency known (corrected needs a Jc) and, "
             "when mu_p >= sin(beta), a retainer; otherwise 'no verdict' / 'incomplete' with the reason",
+            "axles (docs/axle.md): the .../left and .../right stations of a bag, their tests paired by time; imbalance "
+            "= max |F_L - F_R| / max(F_L, F_R) at equal times until the first wheel's slip cut-off, peak_ratio = "
+            "weaker / stronger brake force, efficiency = (F_L + F_R) / (W_L + W_R), drag = force with the brake "
+            "released (rolling resistance + binding, split by settings.rolling_resistance), ovality = 2 A / mean of "
+            "the once-per-revolution fluctuation; sigma = 1 standard uncertainty (noise and Jc), not the bias of a "
+            "maximum; axle.html shows each axle",
         ],
         "plots": plots,
         "points_csv": "points.csv",
@@ -346,6 +387,8 @@ def build_report(outcomes: list[BagOutcome], options: FitOptions, out_dir: Path,
     report = dict(_jsonable(report))
     (out_dir / "report.json").write_text(json.dumps(report, indent=1) + "\n", encoding="utf-8")
     write_html(out_dir / "report.html", report, out_dir)
+    if axles:
+        write_axle_html(out_dir / "axle.html", report, out_dir)
     return report
 
 
@@ -448,6 +491,10 @@ def write_html(path: Path, report: dict[str, Any], out_dir: Path) -> None:
         f"source: {html.escape(str(c.get('source')))}, bag {html.escape(str(c.get('source_bag')))}; "
         f"used by tests: {html.escape(', '.join(c.get('used_by_tests') or []) or '-')}</p>",
     ]
+    if report.get("axles"):
+        parts.append("<h2>Axles</h2><p>Left and right stations paired by time; definitions in docs/axle.md; "
+                     "each axle's forces, imbalance over time and verdict table: <a href='axle.html'>axle.html</a>."
+                     "</p>" + _axle_summary_table(report["axles"]))
     if report["errors"]:
         parts.append("<h2 class='fail'>Skipped bags</h2><ul>" + "".join(
             f"<li>{html.escape(e['bag'])}: {html.escape(e['error'])}</li>" for e in report["errors"]) + "</ul>")
@@ -491,9 +538,122 @@ def write_html(path: Path, report: dict[str, Any], out_dir: Path) -> None:
         parts.append("<h2>Tests not combined</h2><ul>" + "".join(
             f"<li>{html.escape(x['test'])}: {html.escape(x['reason'])}</li>" for x in nc) + "</ul>")
     shown = {n for t in report["tests"] for n in report["plots"].get(t["key"], [])}
+    axle_ids = {a["id"] for a in report.get("axles") or []}
     for key, names in report["plots"].items():
         for name in names:
-            if name not in shown and not key.startswith("combined-"):
+            if name not in shown and not key.startswith("combined-") and key not in axle_ids:
                 parts.append(_img(out_dir, name))
+    parts.append("</body></html>")
+    path.write_text("\n".join(parts), encoding="utf-8")
+
+
+def _pct(v: Any, sigma: Any = None, nd: int = 2) -> str:
+    if v is None:
+        return "-"
+    txt = f"{100.0 * float(v):.{nd}f} %"
+    return txt + (f" &plusmn; {100.0 * float(sigma):.{nd}f}" if sigma is not None else "")
+
+
+def _pp(v: Any, nd: int = 2) -> str:
+    """A difference of two fractions in percentage points."""
+    return "-" if v is None else f"{100.0 * float(v):+.{nd}f} pp"
+
+
+def _n(v: Any, sigma: Any = None, nd: int = 1) -> str:
+    if v is None:
+        return "-"
+    return f"{float(v):.{nd}f}" + (f" &plusmn; {float(sigma):.{nd}f}" if sigma is not None else "") + " N"
+
+
+def _axle_summary_table(axles: list[dict[str, Any]]) -> str:
+    rows = ["<table><tr><th>axle</th><th>imbalance at equal times (corrected)</th><th>uncorrected</th>"
+            "<th>weaker/stronger</th><th>efficiency (F_L+F_R)/(W_L+W_R)</th><th>verdict</th></tr>"]
+    for a in axles:
+        v = a.get("verdict") or {}
+        rows.append(f"<tr><td>{html.escape(a['id'])}</td><td>{_pct(a['imbalance'].get('value'), a['imbalance'].get('sigma'))}"
+                    f"</td><td>{_pct(a['uncorrected']['imbalance'].get('value'))}</td>"
+                    f"<td>{_pct(a['peak_ratio'].get('value'), a['peak_ratio'].get('sigma'))}</td>"
+                    f"<td>{_pct(a['efficiency'].get('value'), a['efficiency'].get('sigma'))}</td>"
+                    f"<td>{html.escape(str(v.get('severity', '-')))}</td></tr>")
+    return "".join(rows) + "</table>"
+
+
+def write_axle_html(path: Path, report: dict[str, Any], out_dir: Path) -> None:
+    """The axle page: per axle the wheels' forces over the pedal ramp, the imbalance over time, the
+    measures with their uncertainties (and against sim/truth when the bags hold it), the verdict table."""
+    v = report["verdicts"]
+    parts = [
+        "<!doctype html><html><head><meta charset='utf-8'><title>rbt axle report</title><style>",
+        "body{font-family:sans-serif;max-width:1100px;margin:auto;padding:1em}table{border-collapse:collapse;"
+        "margin:.5em 0}td,th{border:1px solid #bbb;padding:2px 6px;font-size:13px}img{max-width:100%}"
+        ".fail{color:#b00}.pass{color:#070}figure{margin:.5em 0}</style></head><body>",
+        "<h1>Axle report</h1>",
+        f"<p>Rule set {html.escape(v['rule_set'])}; overall verdict <b>{html.escape(v['overall'])}</b> &mdash; "
+        f"{html.escape(v['overall_reason'])}. <a href='report.html'>Per-wheel report</a>. Values &plusmn; 1 sigma "
+        "(load-cell noise and the Jc uncertainty; a maximum's selection bias is not included).</p>",
+    ]
+    for a in report["axles"]:
+        st = a["settings"]
+        parts += [f"<h2 id='{html.escape(a['id'])}'>{html.escape(a['id'])}</h2>",
+                  f"<p>left {html.escape(a['stations']['left'])} test {html.escape(a['tests']['left'])}; right "
+                  f"{html.escape(a['stations']['right'])} test {html.escape(a['tests']['right'])}; smoothing "
+                  f"{st['smoothing_s']:g} s, imbalance floor {st['imbalance_floor_n']:.0f} N, slip cut-off "
+                  f"{st['cutoff_slip']:g}, rolling resistance: {html.escape(str(st['rolling_resistance']))}, wheel "
+                  f"radius {html.escape(str(st['wheel_radius_m']))} m</p>"]
+        tr = a.get("truth")
+        err = (tr or {}).get("errors", {})
+        head = "<tr><th>axle measure</th><th>corrected</th><th>uncorrected (today's testers)</th>" + (
+            "<th>truth</th><th>error corrected</th><th>error uncorrected</th>" if tr else "") + "</tr>"
+        body = []
+        for key, label in (("imbalance", "imbalance at equal times (max over the ramp)"),
+                           ("peak_ratio", "weaker / stronger wheel brake force"),
+                           ("efficiency", "efficiency (F_L + F_R) / (W_L + W_R)")):
+            c, u = a[key], a["uncorrected"][key]
+            row = f"<tr><td>{label}</td><td>{_pct(c.get('value'), c.get('sigma'))}</td><td>{_pct(u.get('value'))}</td>"
+            if tr:
+                row += (f"<td>{_pct(tr[key].get('value'))}</td><td>{_pp(err['corrected'][key])}</td>"
+                        f"<td>{_pp(err['uncorrected'][key])}</td>")
+            body.append(row + "</tr>")
+        parts.append("<table>" + head + "".join(body) + "</table>")
+        whead = ("<tr><th>wheel</th><th>W</th><th>brake force corrected</th><th>uncorrected</th><th>drag, brake "
+                 "released</th><th>rolling resistance</th><th>binding</th><th>ovality 2A/mean</th><th>peak-to-peak"
+                 "</th><th>disc ovality A/(mean - drag)</th></tr>")
+        wrows = []
+        for side in ("left", "right"):
+            w = a["wheels"][side]
+            ov = w.get("ovality") or {}
+            wrows.append(f"<tr><td>{side}</td><td>{_n(w['wheel_load_n'], None, 0)}</td>"
+                         f"<td>{_n(w['brake_force_n'], w['brake_force_sigma_n'])}</td>"
+                         f"<td>{_n(w['brake_force_uncorrected_n'])}</td><td>{_n(w['drag_n'], w['drag_sigma_n'], 2)}</td>"
+                         f"<td>{_n(w.get('rolling_resistance_n'), None, 2)}</td>"
+                         f"<td>{_n(w.get('binding_n'), w.get('binding_sigma_n'), 2)}</td>"
+                         f"<td>{_pct(ov.get('value'), ov.get('sigma'))}</td>"
+                         f"<td>{_n(ov.get('peak_to_peak_n'), ov.get('peak_to_peak_sigma_n'))}</td>"
+                         f"<td>{_pct(ov.get('disc_ovality'), ov.get('disc_ovality_sigma'))}"
+                         f"{'' if ov.get('value') is not None else ' ' + html.escape(str(ov.get('reason', '')))}</td></tr>")
+        parts.append("<table>" + whead + "".join(wrows) + "</table>")
+        if tr:
+            tw = tr["wheels"]
+            parts.append("<p>Truth (sim/truth and the simulated brakes): " + "; ".join(
+                f"{side}: drag {_n(tw[side].get('drag_n'), None, 2)} (error {_n(tw[side].get('drag_error_n'), None, 2)}), "
+                f"binding {_n(tw[side].get('binding_force_n'), None, 2)} (error {_n(tw[side].get('binding_error_n'), None, 2)}), "
+                f"disc ovality {_pct(tw[side].get('disc_ovality'))}, ovality amplitude relative error corrected "
+                f"{_pct(tw[side].get('ovality_amplitude_rel_error'))} / uncorrected "
+                f"{_pct(tw[side].get('ovality_amplitude_rel_error_uncorrected'))}" for side in ("left", "right")) + "</p>")
+        av = a.get("verdict") or {}
+        vrows = ["<tr><th>measure</th><th>side</th><th>rule</th><th>value</th><th>severity</th><th>note</th></tr>"]
+        for r in av.get("rows", []):
+            note = r.get("reason") or ("; ".join(r.get("reasons") or []))
+            if r.get("near_limit"):
+                note = (note + "; " if note else "") + "within 2 sigma of the limit"
+            val = _pct(r.get("value"), r.get("sigma"))
+            vrows.append(f"<tr><td>{html.escape(r['measure'])}</td><td>{html.escape(str(r.get('side', 'axle')))}</td>"
+                         f"<td>{html.escape(r['rule'])}</td><td>{val}</td>"
+                         f"<td class='{'pass' if r['severity'] == 'pass' else 'fail'}'>{html.escape(r['severity'])}</td>"
+                         f"<td>{html.escape(note or '')}</td></tr>")
+        parts += [f"<h3>Verdict ({html.escape(str(av.get('quantity')))} values, {html.escape(str(av.get('brake')))} brake): "
+                  f"{html.escape(str(av.get('severity')))}</h3>", "<table>" + "".join(vrows) + "</table>"]
+        for name in report["plots"].get(a["id"], []):
+            parts.append(_img(out_dir, name))
     parts.append("</body></html>")
     path.write_text("\n".join(parts), encoding="utf-8")

@@ -17,6 +17,24 @@ a vehicle-level efficiency needs every wheel and the vehicle mass, which a bag d
 Imbalance ratio = lower / higher peak brake force of the left and right wheel of one axle
 (EU/MOT form: "a wheel below 70 % of the other"); the German form (difference relative to the
 higher value, "<= 25 %") is ``min_ratio: 0.75``.
+
+An optional ``axle:`` section judges the axle measures of fit/axle.py (a bag with a ``left`` and a
+``right`` station; docs/axle.md)::
+
+      axle:
+        brake: service                    # service | parking: which brake the rule set is for
+        quantity: corrected               # corrected | uncorrected: which measures are judged
+        max_imbalance:                    # |F_L - F_R| / max(F_L, F_R) at equal times over the ramp
+          - {limit: 0.25, severity: major}          # German HU service brake: <= 25 %
+        min_efficiency: 0.50              # (F_L + F_R) / (W_L + W_R); null: not judged
+        efficiency_severity: major
+        max_ovality: []                   # fluctuation 2 A / mean over a wheel revolution
+        max_binding_fraction_of_w: []     # binding / W of that wheel
+
+The top-level ``imbalance`` rules (``min_ratio``) judge the axle's peak ratio (lower / higher
+brake force). With an ``axle:`` section and axle results, the axle verdicts replace the pairing
+of left and right tests by their per-wheel efficiency. A value within 2 sigma of its limit is
+judged on the value and flagged ``near_limit`` (its uncertainty could move it across).
 """
 
 from __future__ import annotations
@@ -31,6 +49,9 @@ import yaml
 from rbt_estimator.fit.errors import RuleSetError
 
 SEVERITIES = ("pass", "minor", "major", "dangerous")
+AXLE_BRAKES = ("service", "parking")
+#: a judged value within this many sigma of its limit is flagged near_limit
+NEAR_LIMIT_SIGMAS = 2.0
 
 
 @dataclass(frozen=True)
@@ -47,6 +68,68 @@ class ImbalanceRule:
 
 
 @dataclass(frozen=True)
+class LimitRule:
+    """A measure above ``limit`` (a fraction) has ``severity``."""
+
+    limit: float
+    severity: str
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.limit, int | float) and math.isfinite(self.limit) and 0.0 <= self.limit <= 10.0):
+            raise RuleSetError(f"axle limit = {self.limit!r}: allowed [0, 10] (a fraction)")
+        if self.severity not in SEVERITIES[1:]:
+            raise RuleSetError(f"axle severity = {self.severity!r}: allowed {list(SEVERITIES[1:])}")
+
+
+@dataclass(frozen=True)
+class AxleRules:
+    """The ``axle:`` section of a rule set (see the module docstring)."""
+
+    brake: str = "service"
+    quantity: str = "corrected"
+    max_imbalance: tuple[LimitRule, ...] = ()
+    min_efficiency: float | None = None
+    efficiency_severity: str = "major"
+    max_ovality: tuple[LimitRule, ...] = ()
+    max_binding_fraction_of_w: tuple[LimitRule, ...] = ()
+
+    def __post_init__(self) -> None:
+        if self.brake not in AXLE_BRAKES:
+            raise RuleSetError(f"axle.brake = {self.brake!r}: allowed {list(AXLE_BRAKES)}")
+        if self.quantity not in ("corrected", "uncorrected"):
+            raise RuleSetError(f"axle.quantity = {self.quantity!r}: allowed corrected | uncorrected")
+        e = self.min_efficiency
+        if e is not None and not (isinstance(e, int | float) and math.isfinite(e) and 0.0 <= e <= 3.0):
+            raise RuleSetError(f"axle.min_efficiency = {e!r}: allowed [0, 3] ((F_L + F_R)/(W_L + W_R)) or null")
+        if self.efficiency_severity not in SEVERITIES[1:]:
+            raise RuleSetError(f"axle.efficiency_severity = {self.efficiency_severity!r}: allowed "
+                               f"{list(SEVERITIES[1:])}")
+
+
+_AXLE_LISTS = ("max_imbalance", "max_ovality", "max_binding_fraction_of_w")
+
+
+def axle_rules_from_dict(d: object) -> AxleRules:
+    if not isinstance(d, dict):
+        raise RuleSetError(f"axle = {d!r}: must be a mapping")
+    known = {f for f in AxleRules.__dataclass_fields__}
+    for k in d:
+        if k not in known:
+            raise RuleSetError(f"rule_set.axle.{k}: unknown key; known: {sorted(known)}")
+    kw: dict[str, Any] = {k: v for k, v in d.items() if k not in _AXLE_LISTS}
+    for k in _AXLE_LISTS:
+        if k in d:
+            rules = d[k] if d[k] is not None else []
+            if not isinstance(rules, list):
+                raise RuleSetError(f"axle.{k} = {rules!r}: must be a list of {{limit, severity}}")
+            try:
+                kw[k] = tuple(LimitRule(**r) for r in rules)
+            except TypeError as exc:
+                raise RuleSetError(f"axle.{k}: {exc}") from exc
+    return AxleRules(**kw)
+
+
+@dataclass(frozen=True)
 class RuleSet:
     name: str = "eu_2014_45_m1"
     efficiency_quantity: str = "corrected"
@@ -55,6 +138,8 @@ class RuleSet:
     imbalance: tuple[ImbalanceRule, ...] = field(default_factory=lambda: (
         ImbalanceRule(0.70, "major"), ImbalanceRule(0.50, "dangerous", steered_axle_only=True)))
     steered_axle: bool = True
+    #: the axle measures' rules (None: the axle measures are reported, only the peak ratio is judged)
+    axle: AxleRules | None = None
 
     def __post_init__(self) -> None:
         if self.efficiency_quantity not in ("corrected", "uncorrected"):
@@ -73,11 +158,14 @@ def rules_from_dict(d: dict[str, Any]) -> RuleSet:
     body = d.get("rule_set", d)
     if not isinstance(body, dict):
         raise RuleSetError(f"rule_set = {body!r}: must be a mapping")
-    known = {"name", "efficiency_quantity", "min_efficiency", "efficiency_severity", "imbalance", "steered_axle"}
+    known = {"name", "efficiency_quantity", "min_efficiency", "efficiency_severity", "imbalance", "steered_axle",
+             "axle"}
     for k in body:
         if k not in known:
             raise RuleSetError(f"rule_set.{k}: unknown key; known: {sorted(known)}")
-    kw: dict[str, Any] = {k: v for k, v in body.items() if k != "imbalance"}
+    kw: dict[str, Any] = {k: v for k, v in body.items() if k not in ("imbalance", "axle")}
+    if body.get("axle") is not None:
+        kw["axle"] = axle_rules_from_dict(body["axle"])
     if "imbalance" in body:
         rules = body["imbalance"]
         if not isinstance(rules, list):
@@ -177,11 +265,112 @@ def judge_test(t: dict[str, Any], rules: RuleSet, retainer_fitted: bool = False)
     return {**ident, **v}
 
 
-def verdicts(tests: list[dict[str, Any]], rules: RuleSet, retainer_fitted: bool = False) -> dict[str, Any]:
+def _limit_row(measure: str, rule: str, value: float | None, sigma: float | None, *, rules: tuple[LimitRule, ...],
+               why_none: str) -> dict[str, Any]:
+    """One measure against its maximum limits (the worst exceeded severity)."""
+    if value is None or not math.isfinite(value):
+        return {"measure": measure, "rule": rule, "value": None, "sigma": sigma, "severity": NO_VERDICT,
+                "judged": False, "reason": why_none}
+    sev, limit_hit = "pass", None
+    for r in rules:
+        if value > r.limit and SEVERITIES.index(r.severity) > SEVERITIES.index(sev):
+            sev, limit_hit = r.severity, r.limit
+    near = [r.limit for r in rules if sigma is not None and abs(value - r.limit) < NEAR_LIMIT_SIGMAS * sigma]
+    row: dict[str, Any] = {"measure": measure, "rule": rule, "value": value, "sigma": sigma, "severity": sev,
+                           "judged": True, "limit_exceeded": limit_hit}
+    if near:
+        row["near_limit"] = near
+    return row
+
+
+def judge_axle(axle: dict[str, Any], rules: RuleSet) -> dict[str, Any]:
+    """The verdict rows of one axle of fit/axle.py and their worst severity.
+
+    Peak ratio: the top-level ``imbalance`` rules (min_ratio, steered_axle_only); the rest from the
+    ``axle:`` section when the rule set has one (reported as not judged otherwise)."""
+    ar = rules.axle or AxleRules()
+    src = axle if ar.quantity == "corrected" else {**axle, **(axle.get("uncorrected") or {})}
+    rows: list[dict[str, Any]] = []
+    pr = src.get("peak_ratio") or {}
+    ratio, s_ratio = pr.get("value"), pr.get("sigma")
+    if ratio is None:
+        rows.append({"measure": "peak_ratio", "rule": "weaker wheel / stronger wheel brake force", "value": None,
+                     "severity": NO_VERDICT, "judged": False, "reason": pr.get("reason", "no peak ratio")})
+    else:
+        sev, hits, near = "pass", [], []
+        for r in rules.imbalance:
+            if r.steered_axle_only and not rules.steered_axle:
+                continue
+            if ratio < r.min_ratio:
+                sev = _worst(sev, r.severity)
+                hits.append(f"weaker wheel below {r.min_ratio:.0%} of the other")
+            if s_ratio is not None and abs(ratio - r.min_ratio) < NEAR_LIMIT_SIGMAS * s_ratio:
+                near.append(r.min_ratio)
+        row = {"measure": "peak_ratio", "rule": "weaker / stronger brake force >= "
+               + ", ".join(f"{r.min_ratio:g} ({r.severity})" for r in rules.imbalance), "value": ratio,
+               "sigma": s_ratio, "imbalance_percent": 100.0 * (1.0 - ratio), "severity": sev, "judged": True,
+               "reasons": hits, "weaker": pr.get("weaker")}
+        if near:
+            row["near_limit"] = near
+        rows.append(row)
+    if rules.axle is not None:
+        imb = src.get("imbalance") or {}
+        rows.append(_limit_row("imbalance", "max |F_L - F_R| / max(F_L, F_R) at equal times <= "
+                               + ", ".join(f"{r.limit:g} ({r.severity})" for r in ar.max_imbalance),
+                               imb.get("value"), imb.get("sigma"), rules=ar.max_imbalance,
+                               why_none=imb.get("reason", "no imbalance")))
+        eff = src.get("efficiency") or {}
+        if ar.min_efficiency is not None:
+            v, sg = eff.get("value"), eff.get("sigma")
+            if v is None:
+                rows.append({"measure": "efficiency", "rule": f"(F_L + F_R)/(W_L + W_R) >= {ar.min_efficiency:g}",
+                             "value": None, "severity": NO_VERDICT, "judged": False,
+                             "reason": eff.get("reason", "no efficiency")})
+            else:
+                row = {"measure": "efficiency", "rule": f"(F_L + F_R)/(W_L + W_R) >= {ar.min_efficiency:g} "
+                       f"({ar.brake} brake)", "value": v, "sigma": sg, "judged": True,
+                       "severity": "pass" if v >= ar.min_efficiency else ar.efficiency_severity}
+                if sg is not None and abs(v - ar.min_efficiency) < NEAR_LIMIT_SIGMAS * sg:
+                    row["near_limit"] = [ar.min_efficiency]
+                rows.append(row)
+        for side in ("left", "right"):
+            wh = (axle.get("wheels") or {}).get(side) or {}
+            ov = wh.get("ovality") or {}
+            if ar.max_ovality:
+                rows.append({**_limit_row("ovality", "fluctuation 2 A / mean over a wheel revolution <= "
+                                          + ", ".join(f"{r.limit:g} ({r.severity})" for r in ar.max_ovality),
+                                          ov.get("value"), ov.get("sigma"), rules=ar.max_ovality,
+                                          why_none=ov.get("reason", "no ovality")), "side": side})
+            if ar.max_binding_fraction_of_w:
+                w = wh.get("wheel_load_n")
+                b, sb = wh.get("binding_n"), wh.get("binding_sigma_n")
+                frac = b / w if b is not None and w else None
+                rows.append({**_limit_row("binding", "binding / W <= " + ", ".join(
+                    f"{r.limit:g} ({r.severity})" for r in ar.max_binding_fraction_of_w), frac,
+                    sb / w if sb is not None and w else None, rules=ar.max_binding_fraction_of_w,
+                    why_none=wh.get("reason", "no binding")), "side": side})
+    judged = [row for row in rows if row.get("judged")]
+    worst = "pass"
+    for row in judged:
+        worst = _worst(worst, row["severity"])
+    all_judged = len(judged) == len(rows)
+    severity = worst if worst != "pass" or all_judged else NO_VERDICT
+    return {"axle": axle.get("id"), "left": (axle.get("tests") or {}).get("left"),
+            "right": (axle.get("tests") or {}).get("right"), "rows": rows, "severity": severity,
+            "judged": bool(judged) and (worst != "pass" or all_judged), "quantity": ar.quantity,
+            "brake": ar.brake, "rule": "axle measures (fit/axle.py)",
+            **({} if all_judged else {"reason": "; ".join(f"{row['measure']}: {row.get('reason')}" for row in rows
+                                                           if not row.get("judged"))})}
+
+
+def verdicts(tests: list[dict[str, Any]], rules: RuleSet, retainer_fitted: bool = False,
+             axles: list[dict[str, Any]] | None = None) -> dict[str, Any]:
     """Per-test efficiency (keyed by the test's unique key), per left/right pair imbalance, overall.
 
     ``overall`` is the worst severity judged when one fails; otherwise "pass" only when every test
     was judged; else NO_VERDICT with ``overall_reason`` (no test at all, or tests not judged).
+    ``axles`` (fit/axle.py summaries): their verdicts (:func:`judge_axle`) replace the pairing of
+    left and right tests by order.
     """
     per_test: dict[str, dict[str, Any]] = {}
     for i, t in enumerate(tests):
@@ -195,8 +384,8 @@ def verdicts(tests: list[dict[str, Any]], rules: RuleSet, retainer_fitted: bool 
     keys = list(per_test)
     left = [(k, t) for k, t in zip(keys, tests, strict=True) if t.get("side") == "left"]
     right = [(k, t) for k, t in zip(keys, tests, strict=True) if t.get("side") == "right"]
-    pairs = []
-    for (lk, lt), (rk, rt) in zip(left, right, strict=False):
+    pairs = [judge_axle(a, rules) for a in axles] if axles else []
+    for (lk, lt), (rk, rt) in ([] if axles else zip(left, right, strict=False)):
         lv, rv = per_test[lk], per_test[rk]
         if not (lv["judged"] and rv["judged"]):
             pairs.append({"left": lk, "right": rk, "severity": NO_VERDICT, "judged": False,
@@ -206,6 +395,7 @@ def verdicts(tests: list[dict[str, Any]], rules: RuleSet, retainer_fitted: bool 
         pairs.append({"left": lk, "right": rk, "judged": True, **v})
     judged = [v for v in [*per_test.values(), *pairs] if v.get("judged")]
     not_judged = [v for v in per_test.values() if not v.get("judged")]
+    axles_not_judged = [v for v in pairs if axles and not v.get("judged")]
     worst = "pass"
     for v in judged:
         worst = _worst(worst, v["severity"])
@@ -215,13 +405,22 @@ def verdicts(tests: list[dict[str, Any]], rules: RuleSet, retainer_fitted: bool 
         overall, why = worst, f"{sum(v['severity'] != 'pass' for v in judged)} judged value(s) fail"
         if not_judged:
             why += f"; {len(not_judged)} test(s) not judged"
-    elif not_judged:
+        if axles_not_judged:
+            why += f"; {len(axles_not_judged)} axle(s) not judged"
+    elif not_judged or axles_not_judged:
         overall = NO_VERDICT
-        why = (f"{len(not_judged)} of {len(per_test)} test(s) not judged: "
-               + "; ".join(f"{v['test']}: {v['reason']}" for v in not_judged))
+        parts = []
+        if not_judged:
+            parts.append(f"{len(not_judged)} of {len(per_test)} test(s) not judged: "
+                         + "; ".join(f"{v['test']}: {v['reason']}" for v in not_judged))
+        if axles_not_judged:
+            parts.append(f"{len(axles_not_judged)} axle(s) not judged: "
+                         + "; ".join(f"{v['axle']}: {v.get('reason', '')}" for v in axles_not_judged))
+        why = "; ".join(parts)
     else:
         overall, why = "pass", f"every test judged ({len(per_test)}) passes"
-    return {"rule_set": rules.name, "efficiency": per_test, "imbalance": pairs, "overall": overall,
+    return {"rule_set": rules.name, "efficiency": per_test, "imbalance": pairs, "axles": pairs if axles else [],
+            "overall": overall,
             "overall_reason": why, "judged_tests": sum(1 for v in per_test.values() if v["judged"]),
             "not_judged_tests": len(not_judged), "retainer_fitted": retainer_fitted,
             "climb_out": [{"test": k, **(t.get("climb_out") or {})} for k, t in zip(keys, tests, strict=True)

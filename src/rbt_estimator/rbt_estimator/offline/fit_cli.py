@@ -3,6 +3,8 @@
     fit BAG [BAG ...] --out DIR [--cell FILE] [--use-bag-estimate] [--causal]
         [--calibration FILE] [--jc KG_M2] [--rules FILE] [--retainer] [--tire-radius M]
         [--tire-vertical-stiffness N_M] [--workers N] [--models M ...] [--no-plots]
+        [--wheel-radius M] [--rolling-resistance lower-wheel|coefficient|none] [--rolling-resistance-coeff F]
+        [--cutoff-slip F]
 
 Writes DIR/report.json (docs/interfaces.md keys), DIR/points.csv, PNG plots, DIR/report.html
 (self-contained) and a complete PAC2002 ``.tir`` file per identified Magic Formula fit. The
@@ -16,6 +18,13 @@ parameter file with a ``cell:`` section), else the one the bag records (metadata
 or the recorder's ``tester_configuration``); a bag with neither is refused (never the paper's
 tester). A simulated bag's true tire curve comes from the plant model it records (else no truth
 comparison of curves).
+
+A bag with a ``.../left`` and a ``.../right`` station (an axle) also gets the axle measures
+(fit/axle.py, docs/axle.md): its left and right tests paired by time, imbalance at equal times,
+peak ratio, axle efficiency, drag with the brake released split into rolling resistance and
+binding (``--rolling-resistance``), ovality per wheel revolution (needs the wheels' rolling radius:
+``--wheel-radius``, else ``--tire-radius``), judged by the rule set's ``axle:`` section; report.json
+key ``axles`` and the page DIR/axle.html.
 
 Exit codes: 0 every bag processed and something judged, 3 some bags skipped, 1 no bag processed,
 4 bags processed but no test judged (no test, incomplete tests, no calibration ...: the verdict
@@ -79,12 +88,24 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--models", nargs="+", default=list(MODEL_NAMES), choices=list(MODEL_NAMES))
     ap.add_argument("--no-plots", action="store_true", help="skip PNGs (faster)")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
+    ax = ap.add_argument_group("axle measures (bags with .../left and .../right stations; docs/axle.md)")
+    ax.add_argument("--wheel-radius", type=float, default=None, metavar="M",
+                    help="rolling radius r_w of the tested wheels [m]: the wheel revolution for the ovality "
+                         "(wheel angle = idler angle r_id / r_w; default: --tire-radius, else no ovality)")
+    ax.add_argument("--rolling-resistance", choices=["lower-wheel", "coefficient", "none"], default="lower-wheel",
+                    help="how the drag with the brake released splits into rolling resistance and binding: the "
+                         "wheel with the lower drag/W has no binding (default), a given coefficient, or not at all")
+    ax.add_argument("--rolling-resistance-coeff", type=float, default=None, metavar="F",
+                    help="rolling-resistance coefficient f_r for --rolling-resistance coefficient")
+    ax.add_argument("--cutoff-slip", type=float, default=None, metavar="F",
+                    help="a wheel's axle evaluation ends at this slip (lock-up / the tester's cut-off; default 0.3)")
     return ap
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     from rbt_estimator.core.errors import EstimatorError
+    from rbt_estimator.fit.axle import AxleConfig
     from rbt_estimator.fit.pipeline import FitOptions
     from rbt_estimator.fit.report import build_report, run_batch_bags
     from rbt_estimator.fit.sources import cell_source_from_file
@@ -102,11 +123,22 @@ def main(argv: list[str] | None = None) -> int:
     except EstimatorError as exc:
         print(f"fit: {exc}", file=sys.stderr)
         return 2
+    try:
+        axle_kw: dict[str, Any] = {"rolling_resistance": args.rolling_resistance.replace("-", "_"),
+                                   "rolling_resistance_coeff": args.rolling_resistance_coeff,
+                                   "wheel_radius_m": args.wheel_radius if args.wheel_radius is not None
+                                   else args.tire_radius}
+        if args.cutoff_slip is not None:
+            axle_kw["cutoff_slip"] = args.cutoff_slip
+        axle = AxleConfig(**axle_kw)
+    except ValueError as exc:
+        print(f"fit: {exc}", file=sys.stderr)
+        return 2
     opts = FitOptions(cell=cell, use_bag_estimate=args.use_bag_estimate, causal=args.causal,
                       calibration_file=args.calibration, inertia_jc_kg_m2=args.jc,
                       calibration_from="--jc" if args.jc is not None else "", models=tuple(args.models),
                       retainer_fitted=args.retainer, tire_unloaded_radius_m=args.tire_radius,
-                      tire_vertical_stiffness_n_m=args.tire_vertical_stiffness)
+                      tire_vertical_stiffness_n_m=args.tire_vertical_stiffness, axle=axle)
     progress = None if args.no_progress else _PassBars()
     try:
         outcomes = run_batch_bags(args.bags, opts, args.out, workers=max(1, args.workers),

@@ -210,4 +210,4 @@ def test_shipped_axle_scenarios_and_record() -> None:
 
     rec = yaml.safe_load(axle_record(ax))["axle"]
     assert rec["left"]["binding_torque_nm"] == 25.0 and rec["left"]["ovality"]["amplitude"] == 0.15
-    assert rec["right"]["namespace"] == "/rbt/right" and rec["pedal"]["start_s"] == 6.0
+    assert rec["right"]["namespace"] == "/rbt/right" and rec["pedal"]["start_s"] == 6.5
