@@ -243,50 +243,10 @@ def decode_columns(store: Typestore, msgtype: str, datas: Sequence[bytes]) -> di
     for it in items:
         out[it.path] = np.empty(n, dtype=it.dtype) if it.kind == "scalar" else [None] * n
     for key, group in groups.items():
-        rows = group
-        lay = codec.layout(key)
-        if len(datas[rows[0]]) != lay.size:
-            slow.extend(rows)
-            continue
-        blob = b"".join([datas[i] for i in rows])
-        arr = np.frombuffer(blob, dtype=lay.dtype)
-        raw = np.frombuffer(blob, dtype=np.uint8).reshape(len(rows), lay.size)
-        ok = (raw[:, 0] == 0) & (raw[:, 1] == 1)
-        for off, value in lay.lengths:
-            ok &= raw[:, off:off + 4].copy().view("<u4")[:, 0] == value
-        if not ok.all():
-            bad = [rows[j] for j in np.flatnonzero(~ok).tolist()]
-            slow.extend(bad)  # another layout with the same size: rare, rosbags decodes them
-            keep = np.flatnonzero(ok)
-            rows = [rows[j] for j in keep.tolist()]
-            arr = arr[keep]
-            if not rows:
-                continue
-        _check_against_rosbags(store, msgtype, datas[rows[0]], items, arr[0])
-        if len(rows) == n:  # the usual case: every message in one layout, in order
-            for it in items:
-                col = arr[it.path]
-                if it.kind == "scalar":
-                    out[it.path] = np.ascontiguousarray(col)
-                elif it.kind == "string":
-                    out[it.path] = [b.decode("utf-8") for b in col.tolist()] if col.dtype.kind == "S" else [""] * n
-                else:
-                    out[it.path] = list(col)
-            continue
-        idx = np.asarray(rows)
-        for it in items:
-            col = arr[it.path]
-            if it.kind == "scalar":
-                out[it.path][idx] = col
-            elif it.kind == "string":
-                texts = [b.decode("utf-8") for b in col.tolist()] if col.dtype.kind == "S" else [""] * len(rows)
-                target = out[it.path]
-                for r, t in zip(rows, texts, strict=True):
-                    target[r] = t
-            else:
-                target = out[it.path]
-                for r, v in zip(rows, col, strict=True):
-                    target[r] = v
+        try:
+            slow.extend(_decode_group(codec, key, group, datas, out))
+        except Exception:  # a layout this module gets wrong must not decide: rosbags decodes the group
+            slow.extend(group)
     if slow:
         for i in slow:
             msg = store.deserialize_cdr(datas[i], msgtype)
@@ -297,6 +257,56 @@ def decode_columns(store: Typestore, msgtype: str, datas: Sequence[bytes]) -> di
                 else:
                     out[it.path][i] = value
     return out
+
+
+def _decode_group(codec: _Codec, key: tuple[int, ...], group: list[int], datas: Sequence[bytes],
+                  out: dict[str, Column]) -> list[int]:
+    """Decode the messages ``group`` (one layout, ``key``) into ``out``; returns the rows left to rosbags."""
+    rows = list(group)
+    lay = codec.layout(key)
+    n = len(datas)
+    items = codec.items
+    if len(datas[rows[0]]) != lay.size:
+        return rows
+    blob = b"".join([datas[i] for i in rows])
+    arr = np.frombuffer(blob, dtype=lay.dtype)
+    raw = np.frombuffer(blob, dtype=np.uint8).reshape(len(rows), lay.size)
+    ok = (raw[:, 0] == 0) & (raw[:, 1] == 1)
+    for off, value in lay.lengths:
+        ok &= raw[:, off:off + 4].copy().view("<u4")[:, 0] == value
+    left: list[int] = []
+    if not ok.all():  # another layout of the same size (rare): rosbags decodes those
+        left = [rows[j] for j in np.flatnonzero(~ok).tolist()]
+        keep = np.flatnonzero(ok)
+        rows = [rows[j] for j in keep.tolist()]
+        arr = arr[keep]
+        if not rows:
+            return left
+    _check_against_rosbags(codec.store, codec.msgtype, datas[rows[0]], items, arr[0])
+    if len(rows) == n:  # the usual case: every message in one layout, in order
+        for it in items:
+            col = arr[it.path]
+            if it.kind == "scalar":
+                out[it.path] = np.ascontiguousarray(col)
+            elif it.kind == "string":
+                out[it.path] = [b.decode("utf-8") for b in col.tolist()] if col.dtype.kind == "S" else [""] * n
+            else:
+                out[it.path] = list(col)
+        return left
+    idx = np.asarray(rows)
+    for it in items:
+        col = arr[it.path]
+        target = out[it.path]
+        if it.kind == "scalar":
+            target[idx] = col
+        elif it.kind == "string":
+            texts = [b.decode("utf-8") for b in col.tolist()] if col.dtype.kind == "S" else [""] * len(rows)
+            for r, t in zip(rows, texts, strict=True):
+                target[r] = t
+        else:
+            for r, v in zip(rows, col, strict=True):
+                target[r] = v
+    return left
 
 
 def _check_against_rosbags(store: Typestore, msgtype: str, data: bytes, items: Sequence[_Item], row: Any) -> None:

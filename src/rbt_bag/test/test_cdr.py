@@ -114,3 +114,19 @@ def test_encode_checks_its_columns() -> None:
         encode_columns(STORE, "rbt_msgs/msg/PresenceSwitch", 2, cols)
     with pytest.raises(NotImplementedError):
         encode_columns(STORE, "std_msgs/msg/Float64MultiArray", 0, {})
+
+
+def test_a_layout_that_disagrees_with_rosbags_leaves_the_group_to_rosbags(monkeypatch: pytest.MonkeyPatch) -> None:
+    from rbt_bag import cdr
+
+    def disagree(*_: object) -> None:
+        raise AssertionError("column layout disagrees with rosbags")
+
+    monkeypatch.setattr(cdr, "_check_against_rosbags", disagree)
+    rng = random.Random(12)
+    msgs = [_speed(rng) for _ in range(40)]
+    datas = [bytes(STORE.serialize_cdr(m, "rbt_msgs/msg/SpeedSamples")) for m in msgs]
+    cols = decode_columns(STORE, "rbt_msgs/msg/SpeedSamples", datas)
+    for i, m in enumerate(msgs):
+        assert cols["header.frame_id"][i] == m.header.frame_id
+        np.testing.assert_array_equal(cols["count"][i], m.count)
