@@ -293,7 +293,9 @@ def judge_axle(axle: dict[str, Any], rules: RuleSet) -> dict[str, Any]:
     rows: list[dict[str, Any]] = []
     pr = src.get("peak_ratio") or {}
     ratio, s_ratio = pr.get("value"), pr.get("sigma")
-    if ratio is None:
+    if not rules.imbalance:
+        pass  # the rule set has no peak-ratio rule (e.g. HU judges the equal-time difference)
+    elif ratio is None:
         rows.append({"measure": "peak_ratio", "rule": "weaker wheel / stronger wheel brake force", "value": None,
                      "severity": NO_VERDICT, "judged": False, "reason": pr.get("reason", "no peak ratio")})
     else:
@@ -313,12 +315,13 @@ def judge_axle(axle: dict[str, Any], rules: RuleSet) -> dict[str, Any]:
         if near:
             row["near_limit"] = near
         rows.append(row)
-    if rules.axle is not None:
+    if rules.axle is not None and ar.max_imbalance:
         imb = src.get("imbalance") or {}
         rows.append(_limit_row("imbalance", "max |F_L - F_R| / max(F_L, F_R) at equal times <= "
                                + ", ".join(f"{r.limit:g} ({r.severity})" for r in ar.max_imbalance),
                                imb.get("value"), imb.get("sigma"), rules=ar.max_imbalance,
                                why_none=imb.get("reason", "no imbalance")))
+    if rules.axle is not None:
         eff = src.get("efficiency") or {}
         if ar.min_efficiency is not None:
             v, sg = eff.get("value"), eff.get("sigma")
@@ -349,6 +352,11 @@ def judge_axle(axle: dict[str, Any], rules: RuleSet) -> dict[str, Any]:
                     f"{r.limit:g} ({r.severity})" for r in ar.max_binding_fraction_of_w), frac,
                     sb / w if sb is not None and w else None, rules=ar.max_binding_fraction_of_w,
                     why_none=wh.get("reason", "no binding")), "side": side})
+    if not rows:
+        return {"axle": axle.get("id"), "left": (axle.get("tests") or {}).get("left"),
+                "right": (axle.get("tests") or {}).get("right"), "rows": [], "severity": NO_VERDICT,
+                "judged": False, "quantity": ar.quantity, "brake": ar.brake, "rule": "axle measures (fit/axle.py)",
+                "reason": f"the rule set {rules.name} has no axle rule (peak ratio, axle: section)"}
     judged = [row for row in rows if row.get("judged")]
     worst = "pass"
     for row in judged:

@@ -339,3 +339,15 @@ def test_report_has_the_axle_page(cases: dict[str, Case], tmp_path: Path) -> Non
     page = (out / "axle.html").read_text()
     assert "imb/rbt/axle-1" in page and "Verdict" in page and page.count("data:image/png") == 2
     assert "axle.html" in (out / "report.html").read_text()
+
+
+RULES_DIR = Path(__file__).resolve().parents[2] / "config"
+
+
+@pytest.mark.parametrize(("name", "expected"), [("rules_eu_2014_45_m1", "pass"), ("rules_de_hu_service", "major"),
+                                                ("rules_de_hu_parking", "pass"), ("rules_au_nz_heavy", "pass")])
+def test_shipped_rule_sets_on_the_imbalanced_axle(cases: dict[str, Case], name: str, expected: str) -> None:
+    """The 30 % brake imbalance whose wheels both lock: the EU ratio of the peaks cannot see it,
+    HU's 25 % equal-time limit fails it, HU's parking limit (50 %) and AU/NZ's 30 % pass it (29 %)."""
+    r = V.load_rules(RULES_DIR / f"{name}.yaml")
+    assert V.judge_axle(cases["imbalance"].axle, r)["severity"] == expected
