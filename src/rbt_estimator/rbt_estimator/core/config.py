@@ -72,8 +72,13 @@ class EstimatorTuning:
     transient_sigmas: float = spec(
         "-", "a load-cell innovation beyond this many of its sigmas marks a model transient (flag TRANSIENT)",
         1.0, 1.0e6, default=6.0)
+    event_detect_sigmas: float = spec(
+        "-", "a load-cell innovation beyond this many sigmas outside a known motor event is taken as an "
+        "unannounced event (the filter re-converges as at a motor switch); 0 = off", 0.0, 1.0e6, default=20.0)
     transient_hold_s: float = spec("s", "samples stay flagged TRANSIENT this long after the last large "
                                    "innovation or a motor event (offline: also before)", 0.0, 10.0, default=0.01)
+    event_hold_s: float = spec("s", "samples stay flagged TRANSIENT this long after a motor event (known or "
+                               "detected): the filter's event transient rings ~15 ms", 0.0, 10.0, default=0.02)
     tare_min_rest_s: float = spec("s", "standstill needed before a motor switch-on to tare the load cell",
                                   0.0, 60.0, default=0.05)
     # 0.3 s: over the hold-out grid (2 motors x 2 testers x 2 sensor sets x 12 seeds) the errors

@@ -43,7 +43,10 @@ from rbt_estimator.core.types import (
     STATUS_STREAM_MISSING,
     STATUS_TRANSIENT,
     STATUS_WARMUP,
+    BoolArray,
     EstimateBlock,
+    FloatArray,
+    IntArray,
 )
 
 __all__ = [
@@ -82,6 +85,7 @@ class EstimatorState:
     motor: Events = ()  # pending motor events (stamp, enabled), time ordered
     motor_on: bool | None = None  # motor state after the last applied event (None: unknown)
     roller_filter: FilterState | None = None
+    roller_filter_off: FilterState | None = None  # the drive-off model, run beside (filtering.off_config)
     idler_filter: FilterState | None = None
     design_key: tuple[float, int, int] | None = None
     segment: int = -1
@@ -143,12 +147,14 @@ def _redesign(state: EstimatorState) -> EstimatorState:
     r = state.roller
     if r.period_s <= 0.0:
         return state
-    rf, fi = filtering.design(state.config, r.period_s, r.counts_per_rev,
-                              state.idler.counts_per_rev or r.counts_per_rev)
+    cpr_i = state.idler.counts_per_rev or r.counts_per_rev
+    rf, fi = filtering.design(state.config, r.period_s, r.counts_per_rev, cpr_i)
+    off = filtering.off_config(state.config)
+    rf_off = filtering.design(off, r.period_s, r.counts_per_rev, cpr_i)[0] if off is not None else None
     flags = r.flags.copy()
     if len(flags):
         flags[0] |= RESET
-    return replace(state, roller_filter=rf, idler_filter=fi,
+    return replace(state, roller_filter=rf, idler_filter=fi, roller_filter_off=rf_off,
                    design_key=(r.period_s, r.counts_per_rev, state.idler.counts_per_rev),
                    roller=replace(r, flags=flags))
 
@@ -190,7 +196,17 @@ def _emit(state: EstimatorState, final: bool) -> tuple[EstimatorState, list[Esti
     w0 = float(omega_meas[0]) if math.isfinite(float(omega_meas[0])) else 0.0
     nx = rf.filt.model.A.shape[0]
     x0r = tuple([0.0, w0] + [0.0] * (nx - 2))
-    rf, xr, since, tvi = filtering.run_filter(rf, (angle, U), x0r, restart, event)
+    sigma_u = cfg.load_cell_sigma_n * cfg.lever_arm_m
+    known_event = event
+    rf, xr, since, tvi, event = _filter_detecting_events(rf, angle, U, x0r, restart, event, state.last_load_post_nm,
+                                                         cfg.event_detect_sigmas * sigma_u)
+    # the drive-off model beside it, on the same events; its states are used after a known switch-off
+    rf_off = state.roller_filter_off
+    drive_off = np.zeros(k, dtype=bool)
+    xr_off: FloatArray | None = None
+    if rf_off is not None:
+        rf_off, xr_off, _, _ = filtering.run_filter(rf_off, (angle, U), x0r, restart, event)
+        drive_off = _motor_off_mask(known_event, enabled, state.motor_on)
     iw = float(np.nan_to_num(state.idler.omega[0])) if len(state.idler.omega) else 0.0
     ifl, xi, _, _ = filtering.run_filter(ifl, (np.where(idler_ok, iv, np.nan),), (0.0, iw, 0.0), restart)
     flags[since < rf.filt.warmup_samples] |= STATUS_WARMUP
@@ -199,13 +215,19 @@ def _emit(state: EstimatorState, final: bool) -> tuple[EstimatorState, list[Esti
     u_post = xr @ rf.filt.model.C[2]
     u_pred = np.concatenate(([state.last_load_post_nm], u_post[:-1]))
     u_pred[restart] = np.nan
-    sigma_u = cfg.load_cell_sigma_n * cfg.lever_arm_m
     hold = round(cfg.transient_hold_s / r.period_s)
     trans, carry = tare.transient_mask(U - u_pred, sigma_u, n_sigmas=cfg.transient_sigmas, event=event,
-                                       hold_samples=hold, carry=state.transient_carry)
+                                       hold_samples=hold, carry=state.transient_carry,
+                                       event_hold_samples=round(cfg.event_hold_s / r.period_s))
     flags[trans] |= STATUS_TRANSIENT
     # outputs
     outs, sample_status = compute_outputs(cfg, state.inertia_jc_kg_m2, xr, xi, rf.filt.model.C, flags, idler_ok)
+    if xr_off is not None and rf_off is not None and np.any(drive_off):
+        outs_off, status_off = compute_outputs(cfg, state.inertia_jc_kg_m2, xr_off, xi, rf_off.filt.model.C, flags,
+                                               idler_ok)
+        outs = {key: np.where(drive_off, outs_off[key], v) for key, v in outs.items()}
+        sample_status = np.where(drive_off, status_off, sample_status)
+        xr = np.where(drive_off[:, None], xr_off, xr)
     wheel = align.presence_at(state.presence, t) | (np.abs(np.nan_to_num(xi[:, 1])) > cfg.calib_max_idler_speed_rad_s)
     # split into contiguous blocks at restarts (index jumps) and where a new tare starts (a block's
     # load_cell_zero_n is then the zero of every one of its samples)
@@ -229,15 +251,75 @@ def _emit(state: EstimatorState, final: bool) -> tuple[EstimatorState, list[Esti
             sample_status=sample_status[sl] & PUBLIC_MASK, inertia_jc_kg_m2=state.inertia_jc_kg_m2,
             roller_counts_per_rev=state.design_key[1], idler_counts_per_rev=state.design_key[2],
             roller_angle_rad=angle[sl], idler_angle_rad=iv[sl], load_torque_nm=U[sl], wheel_present=wheel[sl],
-            roller_state=xr[sl], idler_state=xi[sl], transient_index=tvi[sl],
+            roller_state=xr[sl], idler_state=xi[sl], transient_index=tvi[sl], drive_off=drive_off[sl],
             load_cell_zero_n=float(zero[b - 1])))
     t_last = int(t[-1])
     state = replace(state, roller=align.drop_first(r, k), force=align.trim(state.force, t_last),
                     idler=align.trim(state.idler, t_last), presence=align.trim_presence(state.presence, t_last),
                     motor=motor_pending, motor_on=motor_on,
-                    roller_filter=rf, idler_filter=ifl, segment=seg, emitted_index=int(idx[-1]),
+                    roller_filter=rf, idler_filter=ifl, roller_filter_off=rf_off, segment=seg,
+                    emitted_index=int(idx[-1]),
                     tare=tare_state, transient_carry=carry, last_load_post_nm=float(u_post[-1]))
     return state, blocks
+
+
+def _motor_off_mask(event: BoolArray, enabled: list[bool], motor_on: bool | None) -> BoolArray:
+    """Per sample: the motor is known to be off (after a known switch-off, before the next switch-on)."""
+    n = len(event)
+    off = np.zeros(n, dtype=bool)
+    state_off = motor_on is False
+    starts = sorted({0, *np.flatnonzero(event).tolist(), n})  # an event on sample 0 is one start
+    k_event = 0
+    for a, b in itertools.pairwise(starts):
+        if event[a]:
+            if k_event < len(enabled):
+                state_off = not enabled[k_event]
+            k_event += 1
+        off[a:b] = state_off
+    return off
+
+
+#: the filter runs in pieces of this many samples while it looks for unannounced events (bounds the
+#: cost of re-running a piece; the filter is bit-exact for any split, so the outputs do not depend on it)
+DETECT_PIECE = 4096
+
+
+def _filter_detecting_events(  # noqa: PLR0917
+        rf: FilterState, angle: FloatArray, U: FloatArray, x0r: tuple[float, ...], restart: BoolArray,
+        event: BoolArray, last_u_post: float, threshold_nm: float,
+) -> tuple[FilterState, FloatArray, IntArray, IntArray, BoolArray]:
+    """The roller filter, with a sample whose load-cell innovation exceeds ``threshold_nm`` and lies
+    outside every known event's transient treated as an event of its own (the drive switched, or the
+    load jumped, without the estimator being told): the filter then re-converges within the event
+    transient instead of the ~130 ms its random walks need. Causal: the decision at a sample depends
+    only on the samples before it, so streaming and batch agree."""
+    if threshold_nm <= 0.0 or rf.transient is None:
+        out = filtering.run_filter(rf, (angle, U), x0r, restart, event)
+        return (*out, event)
+    n = len(U)
+    event = event.copy()
+    xs, sinces, tvis = [], [], []
+    cur = rf
+    for a in range(0, n, DETECT_PIECE):
+        b = min(n, a + DETECT_PIECE)
+        while True:
+            nxt, xr, since, tvi = filtering.run_filter(cur, (angle[a:b], U[a:b]), x0r, restart[a:b], event[a:b])
+            u_post = xr @ cur.filt.model.C[2]
+            u_pred = np.concatenate(([last_u_post], u_post[:-1]))
+            u_pred[restart[a:b]] = np.nan
+            # outside known transients and the filter's warm-up (its first predictions are not yet a model)
+            big = ((np.abs(np.nan_to_num(U[a:b] - u_pred)) > threshold_nm) & (tvi < 0) & ~event[a:b]
+                   & (since >= cur.filt.warmup_samples))
+            hit = np.flatnonzero(big)
+            if not len(hit):
+                break
+            event[a + int(hit[0])] = True
+        xs.append(xr)
+        sinces.append(since)
+        tvis.append(tvi)
+        cur = nxt
+        last_u_post = float(u_post[-1])
+    return cur, np.concatenate(xs), np.concatenate(sinces), np.concatenate(tvis), event
 
 
 def run_batch(config: EstimatorConfig, blocks: Iterable[Block],

@@ -64,6 +64,14 @@ def design(config: EstimatorConfig, period_s: float, cpr_roller: int,
     return FilterState(filt, transient=tr), FilterState(lti.SteadyStateFilter.design(mi))
 
 
+def off_config(config: EstimatorConfig) -> EstimatorConfig | None:
+    """The drive-off model's configuration (no torque-speed slope: the motor is off), or None when
+    it equals the drive-on model (kinematic filter, or an identified slope of 0)."""
+    if not config.use_drive_model or config.drive_damping_nm_s_rad == 0.0:
+        return None
+    return config.replace(drive_damping_nm_s_rad=0.0)
+
+
 def _fill_invalid(col: FloatArray, first_val: float) -> FloatArray:
     """Hold the last valid value over non-finite samples (first_val before the first valid one)."""
     bad = ~np.isfinite(col)

@@ -15,7 +15,7 @@ import numpy as np
 
 from rbt_estimator.core import lti
 from rbt_estimator.core.config import EstimatorConfig
-from rbt_estimator.core.filtering import FilterState, design
+from rbt_estimator.core.filtering import FilterState, design, off_config
 from rbt_estimator.core.outputs import compute_outputs
 from rbt_estimator.core.types import (
     STATUS_LOW_SPEED,
@@ -55,8 +55,17 @@ def reestimate(config: EstimatorConfig, blocks: Sequence[EstimateBlock], inertia
         xi = np.concatenate([b.idler_state for b in seg])
         tvi = np.concatenate([b.transient_index if len(b.transient_index) == len(b)
                               else np.full(len(b), -1, dtype=np.int64) for b in seg])
+        off = np.concatenate([b.drive_off if len(b.drive_off) == len(b) else np.zeros(len(b), dtype=bool)
+                              for b in seg])
+        xr_causal = xr
         if zero_phase:
-            xr = smooth_roller(rf, xr, tvi)
+            # the drive-on model's pieces are smoothed each on its own (a drive-off piece holds the
+            # other model's states: nothing is smoothed across a switch), the drive-off ones stay causal
+            xr = xr.copy()
+            edges = [0, *(np.flatnonzero(off[1:] != off[:-1]) + 1).tolist(), len(off)]
+            for a, c in itertools.pairwise(edges):
+                if not off[a]:
+                    xr[a:c] = smooth_roller(rf, xr_causal[a:c], tvi[a:c])
             xi = fi.filt.smooth(xi) if np.all(np.isfinite(xi)) else xi
         # flags that depend on the outputs are recomputed; the smoother has no warm-up
         clear = STATUS_NOT_CALIBRATED | STATUS_LOW_SPEED | (STATUS_WARMUP if zero_phase else 0)
@@ -65,6 +74,16 @@ def reestimate(config: EstimatorConfig, blocks: Sequence[EstimateBlock], inertia
             flags = _dilate_back(flags, round(config.transient_hold_s / b0.sample_period_s))
         idler_ok = np.isfinite(np.concatenate([b.idler_omega_rad_s for b in seg]))
         outs, new_flags = compute_outputs(config, jc, xr, xi, rf.filt.model.C, flags, idler_ok)
+        off_cfg = off_config(config)
+        if off_cfg is not None and np.any(off):
+            # after a known switch-off the drive-off model's causal states (the smoother's model is the
+            # drive-on one, and nothing is smoothed across the switch)
+            rf_off = design(off_cfg, b0.sample_period_s, b0.roller_counts_per_rev,
+                            b0.idler_counts_per_rev or b0.roller_counts_per_rev)[0]
+            outs_off, flags_off = compute_outputs(config, jc, xr_causal, xi, rf_off.filt.model.C, flags, idler_ok)
+            outs = {key: np.where(off, outs_off[key], v) for key, v in outs.items()}
+            new_flags = np.where(off, flags_off, new_flags)
+            xr = np.where(off[:, None], xr_causal, xr)
         k = 0
         for b in seg:
             n = len(b)

@@ -77,24 +77,27 @@ def apply_tare(ts: TareState, t_ns: IntArray, angle_rad: FloatArray, force_n: Fl
 
 
 def transient_mask(innovation_nm: FloatArray, sigma_nm: float, *, n_sigmas: float, event: BoolArray,
-                   hold_samples: int, carry: int) -> tuple[BoolArray, int]:
+                   hold_samples: int, carry: int, event_hold_samples: int | None = None) -> tuple[BoolArray, int]:
     """Samples to flag TRANSIENT, and the hold still running into the next chunk.
 
-    A sample is flagged when |innovation| > n_sigmas*sigma, when it is a motor event sample, and for
-    ``hold_samples`` samples after either (``carry`` = hold left over from the previous chunk).
+    A sample is flagged when |innovation| > n_sigmas*sigma, for ``hold_samples`` samples after it,
+    and from a motor event sample for ``event_hold_samples`` samples (default: ``hold_samples``; the
+    filter's event transient rings that long) (``carry`` = hold left over from the previous chunk).
     """
     n = len(innovation_nm)
-    trigger = (np.abs(np.nan_to_num(innovation_nm)) > n_sigmas * sigma_nm) | event
+    ev_hold = hold_samples if event_hold_samples is None else event_hold_samples
     flag = np.zeros(n, dtype=bool)
     flag[: min(carry, n)] = True
-    idx = np.flatnonzero(trigger)
-    if len(idx):
-        # each trigger flags [i, i + hold]; a running max of the last trigger index does it vectorised
+    rest = max(0, carry - n)
+    idx_all = np.arange(n)
+    for trigger, h in (((np.abs(np.nan_to_num(innovation_nm)) > n_sigmas * sigma_nm), hold_samples), (event, ev_hold)):
+        idx = np.flatnonzero(trigger)
+        if not len(idx):
+            continue
+        # each trigger flags [i, i + h]; a running max of the last trigger index does it vectorised
         last = np.full(n, -(10**12), dtype=np.int64)
         last[idx] = idx
         last = np.maximum.accumulate(last)
-        flag |= (np.arange(n) - last) <= hold_samples
-    rest = max(0, carry - n)
-    if len(idx):
-        rest = max(rest, int(idx[-1]) + hold_samples + 1 - n)
+        flag |= (idx_all - last) <= h
+        rest = max(rest, int(idx[-1]) + h + 1 - n)
     return flag, rest

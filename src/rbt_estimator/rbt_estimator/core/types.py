@@ -106,6 +106,8 @@ class EstimateBlock:
     # per sample: index into the motor-event transient of the roller filter (-1: steady state);
     # 0 marks the sample a motor event applies from (the smoother needs it)
     transient_index: IntArray = field(repr=False, default_factory=lambda: np.zeros(0, dtype=np.int64))
+    # per sample: the drive-off model produced it (after a motor switch-off: no torque-speed slope)
+    drive_off: BoolArray = field(repr=False, default_factory=lambda: np.zeros(0, dtype=bool))
     # load-cell zero subtracted from every sample of the block (tare at standstill: core/tare.py) [N]
     load_cell_zero_n: float = 0.0
 

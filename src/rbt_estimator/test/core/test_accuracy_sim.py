@@ -109,6 +109,13 @@ def test_motor_switch_off_is_not_smoothed_backwards(case: str, seed: int) -> Non
         err[name + "_causal"] = (np.concatenate([b.mu_corrected for b in causal]) - mu_true)[pre]
     e = err["with"]
     assert np.sqrt(np.mean(e**2)) <= 0.004 and np.max(np.abs(e)) <= 0.03, (np.sqrt(np.mean(e**2)), np.abs(e).max())
-    assert np.max(np.abs(err["without"])) > 0.1  # the bug, reproduced (0.13 - 0.17)
+    # without the motor/command events the estimator detects the switch itself (a load-cell innovation
+    # beyond event_detect_sigmas): the smoother does not smear it either (measured 0.008 - 0.009 max)
+    e = err["without"]
+    assert np.max(np.abs(e)) <= 0.03, np.abs(e).max()
+    # with the detector off, the bug, reproduced (0.13 - 0.17)
+    blind = cfg.replace(event_detect_sigmas=0.0)
+    mc = np.concatenate([b.mu_corrected for b in smooth(blind, run_batch(blind, blocks, r.inertia_jc_kg_m2))])
+    assert np.max(np.abs((mc - mu_true)[pre])) > 0.1
     # before the switch the causal filter cannot know about it: events change no bit there
     np.testing.assert_array_equal(err["with_causal"], err["without_causal"])

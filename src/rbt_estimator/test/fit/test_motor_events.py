@@ -75,9 +75,9 @@ def test_fit_uses_motor_commands_of_the_bag(sim_off: Any, tmp_path: Path, demo_b
     # paper_25 seed 0, 200 ms before the switch) and ~0.0025 RMS elsewhere, so the window's peak is
     # within 0.01 of the truth's
     assert abs(peaks[True] - true_peak) < 0.01, (peaks, true_peak)
-    # without them the step is smeared into the window's end and over-reads the peak (~0.05 on a
-    # session bag); 0.03 = well above the 0.01 bound, so the test detects the missing events
-    assert peaks[False] - true_peak > 0.03, (peaks, true_peak)
+    # without them the estimator detects the switch itself (an unannounced event: core/estimator.py),
+    # so the step is not smeared into the window's end either (before the detector: ~0.05 over-read)
+    assert abs(peaks[False] - true_peak) < 0.01, (peaks, true_peak)
     # the headline peak is the fitted one: a smeared last sample does not move it (both within the
     # 1 % peak target of the fit's acceptance numbers)
     for with_cmd in (True, False):

@@ -206,9 +206,10 @@ def test_motor_commands_of_the_bag_are_used(tmp_path: Path, calibration_file: Pa
             assert "2 motor commands" in printed.out  # the initial state (on) and the switch off
         mu_c = _cat(_read(out, "/estimate"), "mu_corrected")
         errs[with_cmd] = np.abs(mu_c - mu_true)[k - 200:k]
-    # offline max target 0.03 (measured 0.005 with the commands, 0.14 without: the smeared step)
+    # offline max target 0.03 (measured 0.005 with the commands; without them the estimator detects
+    # the switch as an unannounced event: 0.008, before the detector 0.14, the smeared step)
     assert errs[True].max() <= 0.03, errs[True].max()
-    assert errs[False].max() > 0.1, errs[False].max()
+    assert errs[False].max() <= 0.03, errs[False].max()
 
 
 @pytest.fixture(scope="module")
@@ -239,11 +240,13 @@ def test_transient_flags_a_motor_switch_off_nobody_announced(unannounced_switch_
     assert not np.any(flagged[k - 200:k - 10])
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "TRANSIENT holds 10 ms after the last large load-cell innovation, but after an unannounced switch-off "
-    "the drive model stays wrong for ~130 ms (causal: 0.41 unflagged at +16 ms; zero-phase: the step "
-    "smeared 50 ms backwards, 0.14 at -11 ms): the output there is neither right nor flagged"))
-@pytest.mark.parametrize("mode", ["causal", "zero_phase"])
+@pytest.mark.parametrize("mode", [
+    pytest.param("causal", marks=pytest.mark.xfail(strict=True, reason=(
+        "the unannounced switch is detected (an event of its own: the filter re-converges within ~15 ms, "
+        "and the switch is no longer smeared offline), but the causal filter keeps the drive-on model "
+        "after it (it cannot tell a switch-off from a load step): 0.065 unflagged at +29 ms; with the "
+        "motor/command event the drive-off model takes over and the same run stays within 0.025"))),
+    "zero_phase"])
 def test_unflagged_samples_after_an_unannounced_switch_off_are_right(unannounced_switch_off: dict[str, Any],
                                                                       mode: str) -> None:
     """core/tare.py: 'the output there is either right or flagged'. Right = within 0.04 of the
