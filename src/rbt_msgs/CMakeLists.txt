@@ -15,6 +15,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/InertiaCalibration.msg"
   "msg/CellState.msg"
   "msg/MotorCommand.msg"
+  "msg/MotorStatus.msg"
   "msg/TestResult.msg"
   "msg/SpeedSample.msg"
   "msg/ForceSample.msg"

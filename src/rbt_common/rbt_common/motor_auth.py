@@ -16,8 +16,8 @@ The mechanism (docs/driver.md, "Motor authority") has two halves:
   the authority; a new one may take it only after the holder fell silent for the heartbeat
   timeout (the controller restarted). The motor is on only while the holder's last command is
   "on", its last message is younger than the heartbeat timeout and the e-stop is released.
-  Only commands switch the motor on; a heartbeat whose state is "off" switches it off (the
-  command may still be on its way), one that says "on" only keeps the session alive.
+  Only commands switch the motor (on or off); a heartbeat only keeps the session alive (the two
+  topics are not delivered in order: a heartbeat sent just before a command may arrive after it).
 
 Without a key (``open``) the session, sequence and heartbeat rules still hold, but a tool that
 copies the session id from the topic can forge commands: for development only; the launched
@@ -129,6 +129,10 @@ class MotorSigner:
         self.session = session or new_session_id()
         self._seq = {Kind.COMMAND: 0, Kind.HEARTBEAT: 0}
 
+    def last_sequence(self, kind: Kind) -> int:
+        """The sequence of the last message of ``kind`` signed (0: none yet)."""
+        return self._seq[kind]
+
     def next(self, kind: Kind, enable: bool) -> SignedCommand:
         self._seq[kind] += 1
         seq = self._seq[kind]
@@ -201,7 +205,7 @@ class MotorGate:
         if cmd.kind is Kind.COMMAND:
             s = replace(s, command_seq=cmd.sequence, enable=cmd.enable)
         else:
-            s = replace(s, heartbeat_seq=cmd.sequence, enable=s.enable and cmd.enable)
+            s = replace(s, heartbeat_seq=cmd.sequence)
         self.state = replace(s, last_ns=now_ns)
         return True, f"{what} accepted"
 

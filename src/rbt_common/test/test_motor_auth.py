@@ -48,15 +48,15 @@ def test_a_lost_heartbeat_stops_the_motor_after_the_timeout() -> None:
     assert not on and "heartbeat lost" in why
 
 
-def test_a_heartbeat_never_switches_the_motor_on_but_its_off_switches_it_off() -> None:
+def test_only_commands_switch_the_motor_a_heartbeat_keeps_the_session_alive() -> None:
     g, c = _gate(), MotorSigner(KEY)
     g.offer(c.next(Kind.COMMAND, False), 0)
     assert g.offer(c.next(Kind.HEARTBEAT, True), MS)[0]  # accepted (liveness) ...
     assert not g.motor_on(2 * MS)[0]  # ... but only a command switches on
+    stale = c.next(Kind.HEARTBEAT, False)  # sent just before the "on" command, delivered after it
     g.offer(c.next(Kind.COMMAND, True), 3 * MS)
-    assert g.motor_on(4 * MS)[0]
-    g.offer(c.next(Kind.HEARTBEAT, False), 5 * MS)  # the "off" command may still be on its way
-    assert not g.motor_on(6 * MS)[0]
+    assert g.offer(stale, 4 * MS)[0]
+    assert g.motor_on(5 * MS)[0]
 
 
 @pytest.mark.parametrize("key", [KEY, None])

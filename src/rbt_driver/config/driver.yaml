@@ -54,9 +54,10 @@
       peak_window_samples: 5
       # Motor authority (docs/driver.md): the heartbeat on motor/heartbeat (the plant stops the motor
       # when it is older than its motor_heartbeat_timeout_s, 0.5 s = 10 periods); motor/status must
-      # follow a command within 0.2 s (the plant reports every 0.1 s and on every change).
+      # show the last command taken within 0.5 s (the plant applies it at its next block and reports
+      # every 0.1 s and on every change; it was seen to pause up to 0.3 s on a loaded 2-core machine).
       motor_heartbeat_period_s: 0.05
-      motor_feedback_timeout_s: 0.2
+      motor_feedback_timeout_s: 0.5
       # Rollers speeding up with the motor commanded off (a motor that does not obey, a wheel driven
       # by the vehicle): fitted acceleration over 0.1 s above 5 rad/s^2 is a FAULT. Encoder
       # quantisation gives a slope noise of ~0.5 rad/s^2 (1 sigma) over 10 block means; a coasting

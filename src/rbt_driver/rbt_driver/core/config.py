@@ -113,7 +113,7 @@ class DriverConfig:
     beta_rad: float = math.radians(58.2)
     peak_window_samples: int = 5
     motor_heartbeat_period_s: float = 0.05
-    motor_feedback_timeout_s: float = 0.2
+    motor_feedback_timeout_s: float = 0.5
     runaway_accel_rad_s2: float = 5.0
     runaway_window_s: float = 0.1
     alarm_hold_s: float = 2.0

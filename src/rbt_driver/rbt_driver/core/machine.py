@@ -216,6 +216,8 @@ class DriverState:
     implausible: tuple[tuple[Stream, str], ...] = ()  # sensors whose last block is not plausible
     estimate_flags: int = 0  # flags of the last estimate block
     motor_changed_ns: int = 0  # when the motor command last changed
+    last_command_ns: int = 0  # when the last motor command (a change or a re-assertion) was sent
+    feedback_since_ns: int | None = None  # first motor/status received
     runaway: SteadyWindow = field(default_factory=SteadyWindow)  # roller speed with the motor off
     feedback: MotorFeedbackObs | None = None  # last motor/status
     last_reassert_ns: int | None = None
@@ -223,7 +225,7 @@ class DriverState:
 
 
 def initial_state(t_ns: int = 0) -> DriverState:
-    return DriverState(entered_ns=t_ns, started_ns=t_ns)
+    return DriverState(entered_ns=t_ns, started_ns=t_ns, motor_changed_ns=t_ns, last_command_ns=t_ns)
 
 
 def startup_actions(s: DriverState) -> list[Action]:
@@ -242,7 +244,7 @@ def _go(s: DriverState, cell: Cell, reason: str, t_ns: int, out: list[Action]) -
     motor = cell in MOTOR_ON_STATES
     if motor != s.motor_on:
         out.append(MotorAction(motor, reason))
-        s = replace(s, motor_changed_ns=t_ns, runaway=SteadyWindow())
+        s = replace(s, motor_changed_ns=t_ns, last_command_ns=t_ns, runaway=SteadyWindow())
     if cell in (Cell.SPINNING_UP, Cell.CALIBRATING) and s.cell != cell:
         s = replace(s, steady=SteadyWindow(), steady_since_ns=None)
     if cell not in (Cell.SPINNING_UP, Cell.READY):
@@ -363,7 +365,7 @@ def _reassert(s: DriverState, t_ns: int, why: str, out: list[Action]) -> DriverS
     if s.last_reassert_ns is not None and t_ns - s.last_reassert_ns < REASSERT_EVERY_NS:
         return s
     out.append(MotorAction(s.motor_on, f"re-asserted motor {'on' if s.motor_on else 'off'}: {why}"))
-    return replace(s, last_reassert_ns=t_ns)
+    return replace(s, last_reassert_ns=t_ns, last_command_ns=t_ns)
 
 
 def _motor_fault(cfg: DriverConfig, s: DriverState, t_ns: int, out: list[Action], *, key: str,
@@ -450,30 +452,50 @@ def _on_foreign_motor(cfg: DriverConfig, s: DriverState, ev: ForeignMotorObs, ou
 
 
 def _on_feedback(cfg: DriverConfig, s: DriverState, ev: MotorFeedbackObs, out: list[Action]) -> DriverState:
+    """motor/status. It is judged only when it reflects the last command sent (the executor applies a
+    command a block later and reports every 0.1 s: an older report says nothing about it)."""
     prev = s.feedback
-    s = replace(s, feedback=ev)
+    s = replace(s, feedback=ev, feedback_since_ns=ev.t_ns if s.feedback_since_ns is None else s.feedback_since_ns)
     if ev.session and not ev.held_by_us:
         s = _alarm(cfg, s, ev.t_ns, out, key="motor:session", held=False,
                    text=f"the motor is held by another controller session ({ev.session[:8]})")
     else:
         s = _clear_alarm(s, "motor:session")
     if prev is not None and ev.refused > prev.refused:
+        # a constant text: refreshing the alarm does not republish the state (motor/status has the reason)
         s = _alarm(cfg, s, ev.t_ns, out, key="motor:refused",
-                   text=f"the motor refused {ev.refused - prev.refused} command(s) ({ev.reason})")
+                   text="the motor refused commands that are not this controller's (see motor/status)")
+    if not _feedback_current(s):
+        return s
+    s = _clear_alarm(s, "motor:not_taken")
     if ev.on and not s.motor_on:
         return _motor_fault(cfg, s, ev.t_ns, out, key="motor:disobeys",
                             text=f"motor on (motor/status: {ev.reason}) while the controller commands off")
-    return _check_feedback(cfg, s, ev.t_ns, out)
+    if not ev.on and s.motor_on and s.cell in MOTOR_ON_STATES:
+        return _stop_everything(s, ev.t_ns, Cell.FAULT, f"the motor did not switch on (motor/status: {ev.reason})",
+                                out)
+    return s
+
+
+def _feedback_current(s: DriverState) -> bool:
+    """The last motor/status reflects the last command sent (received after it, its sequence)."""
+    fb = s.feedback
+    return fb is not None and fb.up_to_date and fb.t_ns >= s.last_command_ns
 
 
 def _check_feedback(cfg: DriverConfig, s: DriverState, t_ns: int, out: list[Action]) -> DriverState:
-    """Motor commanded on, the feedback still off ``motor_feedback_timeout_s`` after the command."""
+    """An executor that reports (motor/status) but has not taken the last command within
+    ``motor_feedback_timeout_s`` (counted from the command, or from its first report)."""
     fb = s.feedback
-    if (s.motor_on and fb is not None and not fb.on and s.cell in MOTOR_ON_STATES
-            and fb.t_ns - s.motor_changed_ns >= round(cfg.motor_feedback_timeout_s * NS_PER_S)):
-        return _stop_everything(s, t_ns, Cell.FAULT, f"the motor did not switch on within "
-                                f"{cfg.motor_feedback_timeout_s:g} s (motor/status: {fb.reason})", out)
-    return s
+    if fb is None or s.feedback_since_ns is None or _feedback_current(s) or (fb.session and not fb.held_by_us):
+        return s  # no feedback (hardware without it), up to date, or held by another session (an alarm)
+    since = max(s.last_command_ns, s.feedback_since_ns)
+    if t_ns - since <= round(cfg.motor_feedback_timeout_s * NS_PER_S) or any(a.key == "motor:not_taken"
+                                                                           for a in s.alarms):
+        return s
+    return _alarm(cfg, s, t_ns, out, key="motor:not_taken", held=False,
+                  text=f"the motor did not take the last command within {cfg.motor_feedback_timeout_s:g} s "
+                  f"(motor/status: {fb.reason})")
 
 
 def _check_runaway(cfg: DriverConfig, s: DriverState, ev: SensorObs, w_mean: float, out: list[Action]) -> DriverState:

@@ -65,11 +65,11 @@ STATUS_STREAM_CONFLICT = 4096
 STATUS_NAMES = {STATUS_GAP: "GAP", STATUS_INVALID_INPUT: "INVALID_INPUT", STATUS_SENSOR_TIMEOUT: "SENSOR_TIMEOUT",
                 STATUS_NEGATIVE_SPEED: "NEGATIVE_SPEED", STATUS_STREAM_MISSING: "STREAM_MISSING",
                 STATUS_STREAM_CONFLICT: "STREAM_CONFLICT"}
-#: an estimate with one of these flags is not a basis for starting motion
-STATUS_NOT_PLAUSIBLE = (STATUS_GAP | STATUS_INVALID_INPUT | STATUS_SENSOR_TIMEOUT | STATUS_STREAM_MISSING
-                        | STATUS_STREAM_CONFLICT)
+#: an estimate with one of these flags is not a basis for starting motion (a gap or a missing
+#: partner sample after a gap is history: the streams' silence limits judge whether they are live)
+STATUS_NOT_PLAUSIBLE = STATUS_INVALID_INPUT | STATUS_SENSOR_TIMEOUT | STATUS_STREAM_CONFLICT
 #: during a test, one of these (or a NaN slip) means the slip cut-off would be blind: motor off
-STATUS_BLIND = STATUS_NOT_PLAUSIBLE | STATUS_NEGATIVE_SPEED
+STATUS_BLIND = STATUS_NOT_PLAUSIBLE | STATUS_GAP | STATUS_STREAM_MISSING | STATUS_NEGATIVE_SPEED
 
 
 def status_names(flags: int) -> str:
@@ -202,6 +202,7 @@ class MotorFeedbackObs:
     session: str
     refused: int  # motor messages the executor refused so far
     reason: str
+    up_to_date: bool = True  # it reflects this controller's last motor command (held by us, its sequence)
 
 
 Command = CalibrateCmd | StartTestCmd | StopCmd | EStopCmd | ResetCmd

@@ -65,11 +65,13 @@ def estimate_obs(msg: Any, t_ns: int) -> EstimateObs:
         status=int(getattr(msg, "status", 0)))
 
 
-def motor_feedback_obs(msg: Any, own_session: str, t_ns: int) -> MotorFeedbackObs:
-    """``motor/status`` (MotorCommand: enable = the motor is on, sequence = commands refused)."""
-    session = str(getattr(msg, "session", ""))
-    return MotorFeedbackObs(t_ns, bool(msg.enable), session == own_session, session,
-                            int(getattr(msg, "sequence", 0)), str(msg.reason))
+def motor_feedback_obs(msg: Any, own_session: str, own_last_command: int, t_ns: int) -> MotorFeedbackObs:
+    """``motor/status`` (MotorStatus); ``own_last_command``: the sequence of our last motor/command."""
+    session = str(msg.session)
+    ours = session == own_session
+    reason = str(msg.reason) + (f"; last refused: {msg.last_refused}" if msg.last_refused else "")
+    return MotorFeedbackObs(t_ns, bool(msg.on), ours, session, int(msg.refused), reason,
+                            ours and int(msg.command_sequence) >= own_last_command)
 
 
 def calibration_obs(msg: Any, t_ns: int) -> CalibrationObs:

@@ -14,7 +14,7 @@ Topics (relative to the namespace, default /rbt):
   every motor message carries the session, a sequence number and an HMAC under the cell's key
   (``motor_key_file``); the node also subscribes ``motor/command`` (a command it did not send, or
   one of its own received twice, is a foreign command: alarm, own state re-asserted) and
-  ``motor/status`` (the executor's feedback: the motor on while commanded off is a FAULT), and
+  ``motor/status`` (MotorStatus, the executor's feedback: the motor on while commanded off is a FAULT), and
   counts the publishers of its topics on the graph every ``graph_check_period_s`` (more than one
   on a sensor, estimate or motor topic is an alarm).
 
@@ -91,6 +91,7 @@ from rbt_msgs.msg import (
     ForceSamples,
     InertiaCalibration,
     MotorCommand,
+    MotorStatus,
     PresenceSwitch,
     SpeedSamples,
     TestResult,
@@ -134,6 +135,7 @@ class DriverNode(Node):
             floating_point_range=[FloatingPointRange(from_value=0.05, to_value=60.0)])).value)
         self._signer = MotorSigner(read_key(key_file) if key_file else None)
         self._sent: OrderedDict[int, bool] = OrderedDict()  # own command sequence -> echo received
+        self._refused_seen = 0  # motor messages the executor reported refused (logged)
         self.driver = Driver(self.config, self._now())
         self._pub_motor = self.create_publisher(MotorCommand, "motor/command", LATCHED_QOS)
         self._pub_heartbeat = self.create_publisher(MotorCommand, "motor/heartbeat", HEARTBEAT_QOS)
@@ -153,7 +155,7 @@ class DriverNode(Node):
         for cls, topic, make, qos in subs:
             self.create_subscription(cls, topic, self._callback(make, topic), qos)
         self.create_subscription(MotorCommand, "motor/command", self._on_motor_command, MOTOR_SUB_QOS)
-        self.create_subscription(MotorCommand, "motor/status", self._on_motor_status, LATCHED_QOS)
+        self.create_subscription(MotorStatus, "motor/status", self._on_motor_status, LATCHED_QOS)
         self.create_service(Trigger, "~/calibrate", self._srv_calibrate)
         self.create_service(StartTest, "~/start_test", self._srv_start)
         self.create_service(Trigger, "~/stop", self._srv_stop)
@@ -247,8 +249,14 @@ class DriverNode(Node):
         counts = tuple((t, self.count_publishers(f"{ns}/{t}")) for t in WATCHED_PUBLISHERS)
         self._feed(GraphObs(self._now(), counts))
 
-    def _on_motor_status(self, msg: MotorCommand) -> None:
-        self._feed(convert.motor_feedback_obs(msg, self._signer.session, self._now()))
+    def _on_motor_status(self, msg: MotorStatus) -> None:
+        refused = int(msg.refused)
+        if refused > self._refused_seen:
+            self.get_logger().warning(f"motor/status: {refused - self._refused_seen} motor message(s) refused: "
+                                      f"{msg.last_refused}", throttle_duration_sec=1.0)
+        self._refused_seen = max(self._refused_seen, refused)
+        self._feed(convert.motor_feedback_obs(msg, self._signer.session, self._signer.last_sequence(Kind.COMMAND),
+                                              self._now()))
 
     def _on_motor_command(self, msg: MotorCommand) -> None:
         """Every motor/command, own ones included: tell our echoes from foreign or replayed commands."""

@@ -58,9 +58,11 @@ def _to_testing(c: Cell_, test_id: str = "t1") -> None:
     assert c.cell is Cell.TESTING
 
 
-def _feedback(c: Cell_, on: bool, *, ours: bool = True, refused: int = 0, reason: str = "ok") -> None:
+def _feedback(c: Cell_, on: bool, *, ours: bool = True, refused: int = 0, reason: str = "ok",
+              current: bool = True) -> None:
+    """A motor/status received 1 ms later; ``current``: it reflects the last command sent."""
     c.t_ns += MS
-    c.send(MotorFeedbackObs(c.t_ns, on, ours, "s" * 32 if ours else "f" * 32, refused, reason))
+    c.send(MotorFeedbackObs(c.t_ns, on, ours, "s" * 32 if ours else "f" * 32, refused, reason, ours and current))
 
 
 def _alarms(c: Cell_) -> tuple[str, ...]:
@@ -131,21 +133,28 @@ def test_motor_feedback_on_while_commanded_off_is_a_fault_with_the_off_re_assert
     assert len(c.motor()) == n_motor + 2
 
 
-def test_motor_feedback_that_stays_off_after_a_command_on_is_a_fault() -> None:
+def test_motor_feedback_off_after_the_command_on_was_taken_is_a_fault() -> None:
     c = ready_cell()
     _feedback(c, False)
     assert _start(c).accepted and c.state.motor_on
-    t_on = c.t_ns
-    _feedback(c, False, reason="controller heartbeat lost")  # at once: within the limit
+    _feedback(c, False, current=False)  # a report from before the command: not judged
     assert c.cell is Cell.SPINNING_UP
-    c.run(0.15)
-    _feedback(c, False)  # 160 ms after the command: still within 0.2 s
+    _feedback(c, False, reason="e-stop pressed")  # the command was taken, the motor stays off
+    assert c.cell is Cell.FAULT and "did not switch on (motor/status: e-stop pressed)" in c.states()[-1].reason
+
+
+def test_an_executor_that_does_not_take_the_command_is_an_alarm_and_in_motion_a_fault() -> None:
+    c = ready_cell()
+    _feedback(c, False)
+    assert _start(c).accepted
+    t_cmd = c.t_ns
+    for _ in range(45):  # reports every 10 ms that do not reflect the command: 0.45 s, within 0.5 s
+        c.block()
+        _feedback(c, False, current=False)
     assert c.cell is Cell.SPINNING_UP
-    c.run(0.05)
-    _feedback(c, False, reason="controller heartbeat lost")
-    assert c.t_ns - t_on >= round(c.cfg.motor_feedback_timeout_s * 1e9)
-    assert c.cell is Cell.FAULT and "did not switch on" in c.states()[-1].reason
-    assert "controller heartbeat lost" in c.states()[-1].reason
+    c.run(0.1, until=lambda: c.cell is Cell.FAULT)
+    assert c.cell is Cell.FAULT and "did not take the last command within 0.5 s" in c.states()[-1].reason
+    assert 0.5 < (c.t_ns - t_cmd) * 1e-9 <= 0.5 + BLOCK_NS * 1e-9 + 0.002
 
 
 def test_the_motor_held_by_another_session_or_refusing_commands_is_an_alarm() -> None:
@@ -156,7 +165,7 @@ def test_the_motor_held_by_another_session_or_refusing_commands_is_an_alarm() ->
     _feedback(c, False, ours=True)
     assert not _alarms(c)
     _feedback(c, False, refused=3, reason="last refused: no controller session")
-    assert any("refused 3 command(s)" in a for a in _alarms(c))
+    assert any("the motor refused commands" in a for a in _alarms(c))
 
 
 def test_rollers_accelerating_with_the_motor_off_is_a_fault() -> None:
@@ -273,7 +282,7 @@ def test_motion_is_refused_when_the_estimator_is_dead() -> None:
     assert not c.motor()
 
 
-@pytest.mark.parametrize("flag", [STATUS_SENSOR_TIMEOUT, STATUS_INVALID_INPUT, STATUS_STREAM_CONFLICT, STATUS_GAP])
+@pytest.mark.parametrize("flag", [STATUS_SENSOR_TIMEOUT, STATUS_INVALID_INPUT, STATUS_STREAM_CONFLICT])
 def test_motion_is_refused_on_estimates_that_are_not_plausible(flag: int) -> None:
     c = ready_cell()
     c.block()

@@ -113,7 +113,13 @@ def _restore(g: Graph) -> None:
     g.probe.wait_for(lambda: len(g.load_cell) > n_lc + 5 and len(g.presence) > n_pres, 5.0, "sensors flowing")
     if c.state in (CellState.FAULT, CellState.EMERGENCY_STOP):
         c.wait(lambda: c.states[-1].msg.wheel_present, 5.0, "the wheel flag")
+        # a reset needs live and plausible streams: the estimator's blocks flagged while a sensor
+        # was dead may still be arriving (it lags the sensors by up to a few hundred ms under load)
+        deadline = time.monotonic() + 5.0
         res = c.reset()
+        while not res.success and "not ready for motion" in res.message and time.monotonic() < deadline:
+            c.spin_for(0.1)
+            res = c.reset()
         assert res.success, res.message
     c.wait(lambda: c.state in (CellState.IDLE, CellState.STOPPED) and c.states[-1].msg.wheel_present, 10.0,
            "IDLE or STOPPED with the wheel")
@@ -271,15 +277,22 @@ def test_load_cell_dies_mid_test(graph: Graph) -> None:
     res = c.inject_fault("load_cell", 1)  # DEAD
     assert res.success, res.message
     state, cmd = _motor_off_after(graph, i)
-    assert state.state == CellState.FAULT and "sensor timeout: load_cell silent" in state.reason
+    # two detections race: the estimator flags its estimates SENSOR_TIMEOUT once the load cell is
+    # silent for its partner timeout (0.1 s of stream time) and the driver stops the motor on that
+    # estimate (docs/driver.md: a blind estimate); the driver's own watchdog (sensor_timeout_s
+    # 0.25 s) is the fallback when the estimator lags
+    assert state.state == CellState.FAULT and ("sensor timeout: load_cell silent" in state.reason
+                                               or "SENSOR_TIMEOUT" in state.reason), state.reason
     last = max(_ns(m.header.stamp) for m in graph.load_cell if _ns(m.header.stamp) < _ns(state.header.stamp))
-    # expiry: the last block's (published at its first sample time) + the timeout
+    # expiry: the last block's (published at its first sample time) + the driver's timeout
     expiry_to_detection = (_ns(state.header.stamp) - last) * 1e-9 - SENSOR_TIMEOUT_S
     _check_motor_off(graph, "load_cell_dies", state, cmd,
-                     {"timeout_expiry_to_detection_ms": expiry_to_detection * 1e3})
-    # the watchdog runs at 200 Hz: detection within a watchdog period of the expiry, plus delivery
-    # jitter and the timer's scheduling delay (a few ms idle; up to tens of ms on a loaded 2-core box)
-    assert 0.0 < expiry_to_detection <= WATCHDOG_S + 0.05, MEASURED["load_cell_dies"]
+                     {"timeout_expiry_to_detection_ms": expiry_to_detection * 1e3,
+                      "detected_on_the_flagged_estimate": float("SENSOR_TIMEOUT" in state.reason)})
+    # the watchdog runs at 200 Hz: detection at the latest within a watchdog period of the expiry,
+    # plus delivery jitter and the timer's scheduling delay (a few ms idle; up to tens of ms on a
+    # loaded 2-core box); the flagged estimate comes earlier (a negative value)
+    assert expiry_to_detection <= WATCHDOG_S + 0.05, MEASURED["load_cell_dies"]
     # a reset is refused while the load cell is still silent
     assert not c.reset().success
     _restore(graph)

@@ -93,6 +93,7 @@ class EstimatorNode(Node):
             ForceSamples,
             InertiaCalibration,
             MotorCommand,
+            MotorStatus,
             PresenceSwitch,
             SpeedSamples,
         )
@@ -136,7 +137,7 @@ class EstimatorNode(Node):
         # the executor's feedback names the controller session holding the motor (docs/driver.md):
         # commands of any other session (a foreign tool, a replay) are no motor events
         self._motor_session: str | None = None
-        self.create_subscription(MotorCommand, "motor/status", self._on_motor_status, latched)
+        self.create_subscription(MotorStatus, "motor/status", self._on_motor_status, latched)
         self.create_service(Calibrate, "estimator/calibrate", self._on_calibrate)
         self.create_timer(0.5, self._watchdog)
         self._load_calibration()

@@ -3,10 +3,10 @@
 Publishes (relative names) ``sensors/roller_speed``, ``sensors/idler_speed`` (SpeedSamples),
 ``sensors/load_cell`` (ForceSamples), ``sensors/wheel_present`` (PresenceSwitch) and ``sim/truth``
 (PlantTruth), reliable + transient local, keep last 100. Subscribes ``motor/command``
-(MotorCommand, reliable, transient local, depth 1), ``motor/heartbeat`` (MotorCommand) and
-``emergency_stop`` (std_msgs/Bool); publishes ``motor/status`` (MotorCommand: ``enable`` = the
-simulated motor is on, ``session`` = the controller session holding the motor, ``reason`` = why,
-``sequence`` = motor messages refused so far) on every change and every 0.1 s.
+(MotorCommand, reliable, transient local, depth 20), ``motor/heartbeat`` (MotorCommand) and
+``emergency_stop`` (std_msgs/Bool); publishes ``motor/status`` (MotorStatus: the simulated motor
+on or off, the session holding it and its last accepted command, why, the refusals) on every
+change and every 0.1 s.
 
 Motor authority (rbt_common.motor_auth, docs/driver.md): until a controller session claims the
 motor, the scenario's motor timeline applies (``motor_enabled_at_start``, scripted events). From
@@ -85,7 +85,7 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Bool
 from std_srvs.srv import SetBool, Trigger
 
-from rbt_msgs.msg import MotorCommand
+from rbt_msgs.msg import MotorCommand, MotorStatus
 from rbt_msgs.srv import InjectFault
 from rbt_sim_plant.core.errors import FaultError, PlantError, ScenarioError
 from rbt_sim_plant.core.faults import SensorFaults
@@ -104,7 +104,11 @@ MAX_CATCH_UP_BLOCKS = 50
 BRAKE_SCENARIO = "brake_scenario"
 #: motor/status is re-published this often besides on every change [s]
 MOTOR_STATUS_PERIOD_S = 0.1
-HEARTBEAT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+#: motor/command subscription: every message is judged (a depth of 1 would let a later command of
+#: another publisher replace an earlier one before the callback takes it)
+COMMAND_SUB_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+HEARTBEAT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=20, reliability=ReliabilityPolicy.RELIABLE,
                            durability=DurabilityPolicy.VOLATILE)
 ESTOP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -188,19 +192,19 @@ class SimPlantNode(Node):
         key_file = str(g("motor_key_file").value)
         self._gate = MotorGate(read_key(key_file) if key_file else None, float(g("motor_heartbeat_timeout_s").value))
         self._controlled = False  # a controller session holds the motor (the scenario's timeline no longer applies)
-        self._motor_reason = "scenario"
-        self._last_refusals = 0
+        self._motor_reason = "the scenario's motor timeline (no controller session yet)"
         self.add_on_set_parameters_callback(self._check_params)
         self.add_post_set_parameters_callback(self._apply_params)
         self._rtf = float(g("real_time_factor").value)
         self._pubs = {t: self.create_publisher(cls, t, SENSOR_QOS) for t, cls in MSG_CLASSES.items()}
         self._clock_pub = self.create_publisher(Clock, "/clock", 10) if self._rtf != 1.0 else None
-        self.create_subscription(MotorCommand, MOTOR_COMMAND, lambda m: self._on_motor(m, Kind.COMMAND), COMMAND_QOS)
+        self.create_subscription(MotorCommand, MOTOR_COMMAND, lambda m: self._on_motor(m, Kind.COMMAND),
+                                 COMMAND_SUB_QOS)
         self.create_subscription(MotorCommand, "motor/heartbeat", lambda m: self._on_motor(m, Kind.HEARTBEAT),
                                  HEARTBEAT_QOS)
         self.create_subscription(Bool, "emergency_stop", self._on_estop, ESTOP_QOS)
-        self._status_pub = self.create_publisher(MotorCommand, "motor/status", COMMAND_QOS)
-        self._status_last: tuple[bool, str, str] | None = None
+        self._status_pub = self.create_publisher(MotorStatus, "motor/status", COMMAND_QOS)
+        self._status_last: tuple[Any, ...] | None = None
         self._status_wall = 0.0
         self.create_service(SetBool, "sim/set_wheel_present", self._on_wheel)
         self.create_service(Trigger, "sim/start_brake", self._on_start_brake)
@@ -288,17 +292,16 @@ class SimPlantNode(Node):
 
     def _publish_status(self, force: bool = False) -> None:
         st = self._gate.state
-        key = (self._sim.motor_enabled, st.session, self._motor_reason)
+        key = (self._sim.motor_enabled, st.session, st.command_seq, self._motor_reason, st.refused)
         now = time.monotonic()
-        if not force and key == self._status_last and st.refused == self._last_refusals:
+        if not force and key == self._status_last:
             return
-        self._status_last, self._status_wall, self._last_refusals = key, now, st.refused
-        m = MotorCommand()
+        self._status_last, self._status_wall = key, now
+        m = MotorStatus()
         set_stamp(m.header.stamp, self.get_clock().now().nanoseconds)
-        m.enable = self._sim.motor_enabled
-        m.session = st.session
-        m.sequence = st.refused
-        m.reason = self._motor_reason + (f"; last refused: {st.last_refusal}" if st.last_refusal else "")
+        m.on, m.commanded = self._sim.motor_enabled, st.enable
+        m.session, m.command_sequence = st.session, st.command_seq
+        m.refused, m.reason, m.last_refused = st.refused, self._motor_reason, st.last_refusal
         self._status_pub.publish(m)
 
     def _on_wheel(self, req: SetBool.Request, res: SetBool.Response) -> SetBool.Response:
