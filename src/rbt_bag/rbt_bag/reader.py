@@ -185,6 +185,7 @@ class _FileFacts:
 
     custom: dict[str, str] = field(default_factory=dict)
     serialized_metadata: str | None = None
+    summary: Any = None  # the mcap library's Summary (chunk indexes, channels, schemas)
     ros_distro: str | None = None
     type_hashes: dict[str, str] = field(default_factory=dict)
     #: topic -> (schema name, message encoding, offered_qos_profiles text) of its channel
@@ -219,6 +220,7 @@ def _file_facts(fpath: Path) -> _FileFacts:
         summary = reader.get_summary()
         if summary is None:
             raise BagFormatError(f"{fpath}: MCAP file has no summary (not closed); run `recover`")
+        facts.summary = summary
         for chan in summary.channels.values():
             schema = summary.schemas.get(chan.schema_id)
             if schema is not None and schema.encoding not in _ROSBAGS_ENCODINGS:
@@ -282,20 +284,21 @@ def _chunk_columns(fpath: Path, stream: IO[bytes], index: Any, chans: Mapping[in
     logs: list[int] = []
     pubs: list[int] = []
     datas: list[bytes] = []
+    add_cid, add_log, add_pub, add_data = cids.append, logs.append, pubs.append, datas.append
     pos, end = 0, len(raw)
     while pos < end:
         op, length = unpack_record(raw, pos)
-        body, nxt = pos + 9, pos + 9 + length
+        nxt = pos + 9 + length
         if nxt > end:
             raise BagFormatError(f"{fpath}: record overruns its chunk at offset "
                                  f"{index.chunk_start_offset}; rebuild the bag with `recover`")
         if op == 0x05:
-            cid, _seq, log_ns, pub_ns = unpack_message(raw, body)
+            cid, _seq, log_ns, pub_ns = unpack_message(raw, pos + 9)
             if cid in chans:
-                cids.append(cid)
-                logs.append(log_ns)
-                pubs.append(pub_ns)
-                datas.append(raw[body + 22:nxt])
+                add_cid(cid)
+                add_log(log_ns)
+                add_pub(pub_ns)
+                add_data(raw[pos + 31:nxt])
         pos = nxt
     return cids, logs, pubs, datas
 
@@ -320,12 +323,10 @@ class RecordBatch:
         return len(self.data)
 
 
-def _file_chunks(fpath: Path, wanted: set[str], topics: Mapping[str, TopicInfo]
+def _file_chunks(summary: Any, wanted: set[str], topics: Mapping[str, TopicInfo]
                  ) -> tuple[Any, dict[int, tuple[str, str]], list[Any]] | None:
     """(summary, wanted channel id -> (topic, type), the chunk indexes holding them in offset
-    order); None when the file has no chunk indexes."""
-    with open(fpath, "rb") as stream:
-        summary = make_reader(stream, validate_crcs=True).get_summary()
+    order) of a file's summary (read when the bag was opened); None without chunk indexes."""
     if summary is None or not summary.chunk_indexes:
         return None
     chans: dict[int, tuple[str, str]] = {}
@@ -349,11 +350,11 @@ def _disjoint_in_time(indexes: Sequence[Any]) -> list[Any] | None:
     return by_time
 
 
-def _file_records(fpath: Path, wanted: set[str], topics: Mapping[str, TopicInfo], log_time_order: bool
-                  ) -> Iterator[BagMessage]:
+def _file_records(fpath: Path, summary: Any, wanted: set[str], topics: Mapping[str, TopicInfo],
+                  log_time_order: bool) -> Iterator[BagMessage]:
     """Message records of one file (see :meth:`Bag.records`); a chunk is decompressed when it is
     reached, so memory holds about one chunk (a few while chunks overlap in time)."""
-    found = _file_chunks(fpath, wanted, topics)
+    found = _file_chunks(summary, wanted, topics)
     with open(fpath, "rb") as stream:
         if found is None:  # messages outside chunks: the library reads them
             reader = make_reader(stream, validate_crcs=True)
@@ -728,7 +729,8 @@ class Bag:
         mcap library record by record."""
         wanted = set(self._check_topics(topics))
         try:
-            per_file = [_file_records(f, wanted, self._topics, log_time_order) for f in self.files]
+            per_file = [_file_records(f, facts.summary, wanted, self._topics, log_time_order)
+                        for f, facts in zip(self.files, self._facts, strict=True)]
             if log_time_order and len(per_file) > 1:
                 yield from heapq.merge(*per_file, key=lambda m: m.log_time_ns)
             else:
@@ -759,7 +761,7 @@ class Bag:
 
     def _chunk_batches(self, wanted: set[str]) -> Iterator[RecordBatch]:
         try:
-            found = _file_chunks(self.files[0], wanted, self._topics) if len(self.files) == 1 else None
+            found = _file_chunks(self._facts[0].summary, wanted, self._topics) if len(self.files) == 1 else None
             by_time = _disjoint_in_time(found[2]) if found is not None else None
             if found is None or by_time is None:
                 yield from self._batched(self.records(wanted))
