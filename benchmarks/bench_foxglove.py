@@ -110,6 +110,7 @@ def _client_figures(client: FoxgloveClient, topics: list[str], dt: float) -> dic
     sample_lat: list[float] = []
     hop_lat: list[float] = []
     gaps = 0
+    by_topic: dict[str, int] = {}
     for t in topics:
         got = client.received(t)
         total += len(got)
@@ -126,7 +127,9 @@ def _client_figures(client: FoxgloveClient, topics: list[str], dt: float) -> dic
         if t in SAMPLE_TOPICS:
             sample_lat += lat
             idx = sorted(int(m.index) for _, m in msgs)
-            gaps += sum(b - a - 1 for a, b in itertools.pairwise(idx) if b > a + 1)
+            missing = sum(b - a - 1 for a, b in itertools.pairwise(idx) if b > a + 1)
+            gaps += missing
+            by_topic[t.rsplit("/", 1)[1]] = missing
         elif t in SENSORS or t.endswith("/estimate"):
             block_lat += lat
             hop_lat += [(r.recv_wall_ns - r.log_time_ns) * 1e-6 for r, _ in msgs]
@@ -135,18 +138,24 @@ def _client_figures(client: FoxgloveClient, topics: list[str], dt: float) -> dic
     out["bridge_to_client_p50_ms"], out["bridge_to_client_p99_ms"] = _pct(hop_lat, 0.5), _pct(hop_lat, 0.99)
     out["sample_latency_p50_ms"], out["sample_latency_p99_ms"] = _pct(sample_lat, 0.5), _pct(sample_lat, 0.99)
     out["sample_index_gaps"] = float(gaps)
+    out["gaps_by_topic"] = by_topic  # type: ignore[assignment]
     return out
 
 
-def _bag_gaps(bag: Path, windows: list[tuple[int, int]]) -> int:
+def _bag_gaps(bag: Path, windows: list[tuple[int, int]], topics: list[str]) -> int:
+    """Index jumps of the recorded block streams inside the windows (a lost or dropped block)."""
     from rbt_bag.reader import open_bag
+
+    def n(msg: Any) -> int:
+        for name in ("angular_velocity", "force", "slip"):
+            if hasattr(msg, name):
+                return len(getattr(msg, name))
+        raise KeyError("not a block message")
 
     gaps = 0
     with open_bag(bag) as b:
-        for t in SENSORS:
-            firsts = [(m.log_time_ns, int(msg.first_index),
-                       len(msg.angular_velocity if hasattr(msg, "angular_velocity") else msg.force))
-                      for m, msg in b.decoded([t])]
+        for t in topics:
+            firsts = [(m.log_time_ns, int(msg.first_index), n(msg)) for m, msg in b.decoded([t])]
             for (t1, f1, n1), (_t2, f2, _n2) in itertools.pairwise(firsts):
                 if any(a <= t1 <= e for a, e in windows) and f2 != f1 + n1:
                     gaps += 1
@@ -204,8 +213,10 @@ def run() -> list[dict[str, object]]:
                                       ("block_latency_p99_ms", "ms"), ("bridge_to_client_p50_ms", "ms"),
                                       ("bridge_to_client_p99_ms", "ms"), ("sample_latency_p50_ms", "ms"),
                                       ("sample_latency_p99_ms", "ms"), ("sample_index_gaps", "samples")):
-                        rows.append({"name": f"{label}: {key}", "value": figs[key], "unit": unit,
-                                     "note": f"{len(chosen)} channels, {dt:.1f} s window"})
+                        note = f"{len(chosen)} channels, {dt:.1f} s window"
+                        if key == "sample_index_gaps":
+                            note += f"; by channel {figs['gaps_by_topic']}"
+                        rows.append({"name": f"{label}: {key}", "value": figs[key], "unit": unit, "note": note})
                 for node, pct in cpu.items():
                     if node == "benchmark client" and client is None and topics is None:
                         continue
@@ -221,7 +232,11 @@ def run() -> list[dict[str, object]]:
         rows.append({"name": "recorder dropped (whole run, all topics)", "value": float(dropped), "unit": "messages",
                      "note": f"rbt_recorder_counts over {len(counts)} topics; target 0"})
         rows.append({"name": "recorded sensor index gaps during the client phases", "value": float(
-            _bag_gaps(bag, windows)), "unit": "gaps", "note": "roller, idler, load cell first_index continuity"})
+            _bag_gaps(bag, windows, SENSORS)), "unit": "gaps",
+            "note": "roller, idler, load cell first_index continuity"})
+        rows.append({"name": "recorded estimate index gaps during the client phases", "value": float(
+            _bag_gaps(bag, windows, [f"{NS}/estimate"])), "unit": "gaps",
+            "note": "the estimator's own output (a client-side estimate gap with one here is the source's)"})
         rows.append({"name": "bridge exit code", "value": float(bridge.returncode or 0), "unit": "",
                      "note": "SIGINT: 0 expected"})
     return rows
