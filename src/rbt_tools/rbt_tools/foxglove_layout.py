@@ -45,13 +45,18 @@ DRIVER_BUTTONS: tuple[tuple[str, str, str, str], ...] = (
 )
 
 
+#: SDK panel type -> the panel id prefix of the app's exported layouts, where the two differ
+_EXPORTED_PANEL_IDS = {"ServiceCall": "CallService", "ThreeDee": "3D"}
+
+
 def _panel(panel: fl.BasePanel, key: str) -> tuple[str, dict[str, Any]]:
     """(panel id, config) in the app's layout format, from an SDK panel."""
     d = json.loads(panel.to_json())
     config = dict(d.get("config") or {})
     if d.get("title"):
         config["foxglovePanelTitle"] = d["title"]
-    return f"{d['panelType']}!{key}", config
+    kind = str(d["panelType"])
+    return f"{_EXPORTED_PANEL_IDS.get(kind, kind)}!{key}", config
 
 
 def _split(first: Any, second: Any, direction: str, percent: float) -> dict[str, Any]:

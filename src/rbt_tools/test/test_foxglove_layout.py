@@ -33,7 +33,8 @@ def test_layout_loads_and_every_panel_is_placed_once() -> None:
     placed = layout_panel_ids(layout)
     assert len(placed) == len(set(placed)) and set(placed) == set(layout["configById"])
     kinds = {pid.split("!", 1)[0] for pid in placed}
-    assert {"Plot", "StateTransitions", "RawMessages", "ServiceCall"} <= kinds
+    # the panel ids of the app's exported layouts (the SDK's "ServiceCall" is "CallService" there)
+    assert {"Plot", "StateTransitions", "RawMessages", "CallService"} == kinds
     for node in _splits(layout["layout"]):
         assert node["direction"] in ("row", "column") and 0.0 < node["splitPercentage"] < 100.0
 
