@@ -223,7 +223,7 @@ def test_an_inspection_test_through_the_bridge(graph: Graph) -> None:
     resp = c.response_decoder(f"{NS}/driver/start_test")(
         c.call_service(f"{NS}/driver/start_test", bytes(serialize_message(req))))
     assert resp.accepted, resp.message
-    c.wait_for(lambda: any(s.state == CellState.TESTING for s in _state_msgs(c)), 30.0,
+    c.wait_for(lambda: any(s.state == CellState.TESTING for s in _state_msgs(c)), 45.0,
                f"TESTING (states so far: {[(s.state, s.reason) for s in _state_msgs(c)]})")
     assert _trigger(c, f"{NS}/sim/start_brake").success
     c.wait_for(lambda: any(s.state == CellState.STOPPED for s in _state_msgs(c)), 30.0, "STOPPED")

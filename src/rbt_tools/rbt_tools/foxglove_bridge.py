@@ -173,7 +173,10 @@ class _ServiceForward:
         if not done.wait(SERVICE_TIMEOUT_S):
             self.client.remove_pending_request(future)
             raise TimeoutError(f"{self.name}: no response within {SERVICE_TIMEOUT_S:g} s")
-        return bytes(serialize_message(future.result()))
+        response = future.result()
+        if response is None:
+            raise RuntimeError(f"{self.name}: the call failed: {future.exception()}")
+        return bytes(serialize_message(response))
 
 
 class FoxgloveBridge(Node):
