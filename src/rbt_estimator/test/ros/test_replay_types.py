@@ -33,7 +33,7 @@ def test_msg_class_resolves_messages_and_service_parts() -> None:
     assert msg_class("std_srvs/srv/SetBool_Request") is SetBool.Request
     with pytest.raises(UnknownTypeError, match="package vendor_pkg_not_installed is not installed"):
         msg_class(MISSING)
-    with pytest.raises(UnknownTypeError, match="std_msgs.msg has no Strin"):
+    with pytest.raises(UnknownTypeError, match=r"std_msgs\.msg has no Strin"):
         msg_class("std_msgs/msg/Strin")
     with pytest.raises(UnknownTypeError, match="not a ROS 2 interface type"):
         msg_class("std_msgs/String")
