@@ -93,6 +93,7 @@ class EstimatorState:
     tare: tare.TareState = field(default_factory=tare.TareState)
     transient_carry: int = 0  # TRANSIENT hold left over for the next samples
     last_load_post_nm: float = math.nan  # the filter's last U estimate (the next innovation's prediction)
+    last_roller_x: tuple[float, ...] = ()  # the drive-on filter's last state (starts the drive-off one)
 
 
 def initial_state(config: EstimatorConfig, inertia_jc_kg_m2: float = math.nan) -> EstimatorState:
@@ -205,8 +206,27 @@ def _emit(state: EstimatorState, final: bool) -> tuple[EstimatorState, list[Esti
     drive_off = np.zeros(k, dtype=bool)
     xr_off: FloatArray | None = None
     if rf_off is not None:
-        rf_off, xr_off, _, _ = filtering.run_filter(rf_off, (angle, U), x0r, restart, event)
         drive_off = _motor_off_mask(known_event, enabled, state.motor_on)
+        if np.any(drive_off):
+            # the drive-off model runs only while the motor is off: at the switch it starts from the
+            # drive-on filter's state (same state vector), the switch's event impulse does the rest
+            k0 = int(np.argmax(drive_off))
+            if k0 > 0 or (rf_off.z is None and rf_off.tv < 0):
+                x_prev = tuple(float(v) for v in xr[k0 - 1]) if k0 > 0 else state.last_roller_x
+                if x_prev:
+                    # the drive-on state's T_drive is T0 in T = T0 - b*omega: the drive-off model's is T
+                    b_slope = cfg.drive_damping_nm_s_rad
+                    alpha = (x_prev[2] - b_slope * x_prev[1] - x_prev[4]) / cfg.drive_inertia_kg_m2
+                    x_prev = (x_prev[0], x_prev[1], x_prev[2] - b_slope * x_prev[1], x_prev[3] - b_slope * alpha,
+                              *x_prev[4:])
+                    rf_off = replace(rf_off, z=filtering.state_to_modal(rf_off.filt, x_prev), tv=-1, x_tv=(),
+                                     hold=(float(angle[max(k0 - 1, 0)]), float(U[max(k0 - 1, 0)])))
+            rf_off, part, _, _ = filtering.run_filter(rf_off, (angle[k0:], U[k0:]), x0r, restart[k0:], event[k0:])
+            xr_off = np.empty_like(xr)
+            xr_off[:k0] = xr[:k0]
+            xr_off[k0:] = part
+        if not drive_off[-1]:  # the motor is on again: the drive-off filter is idle
+            rf_off = replace(rf_off, z=None, tv=-1, x_tv=(), hold=())
     iw = float(np.nan_to_num(state.idler.omega[0])) if len(state.idler.omega) else 0.0
     ifl, xi, _, _ = filtering.run_filter(ifl, (np.where(idler_ok, iv, np.nan),), (0.0, iw, 0.0), restart)
     flags[since < rf.filt.warmup_samples] |= STATUS_WARMUP
@@ -220,6 +240,7 @@ def _emit(state: EstimatorState, final: bool) -> tuple[EstimatorState, list[Esti
                                        hold_samples=hold, carry=state.transient_carry,
                                        event_hold_samples=round(cfg.event_hold_s / r.period_s))
     flags[trans] |= STATUS_TRANSIENT
+    xr_on_last = xr[-1]
     # outputs
     outs, sample_status = compute_outputs(cfg, state.inertia_jc_kg_m2, xr, xi, rf.filt.model.C, flags, idler_ok)
     if xr_off is not None and rf_off is not None and np.any(drive_off):
@@ -259,7 +280,8 @@ def _emit(state: EstimatorState, final: bool) -> tuple[EstimatorState, list[Esti
                     motor=motor_pending, motor_on=motor_on,
                     roller_filter=rf, idler_filter=ifl, roller_filter_off=rf_off, segment=seg,
                     emitted_index=int(idx[-1]),
-                    tare=tare_state, transient_carry=carry, last_load_post_nm=float(u_post[-1]))
+                    tare=tare_state, transient_carry=carry, last_load_post_nm=float(u_post[-1]),
+                    last_roller_x=tuple(float(v) for v in xr_on_last))
     return state, blocks
 
 
@@ -297,6 +319,21 @@ def _filter_detecting_events(  # noqa: PLR0917
         out = filtering.run_filter(rf, (angle, U), x0r, restart, event)
         return (*out, event)
     n = len(U)
+
+    def first_hit(cur: FilterState, a: int, xr: FloatArray, since: IntArray, tvi: IntArray,  # noqa: PLR0917
+                  last: float) -> int:
+        u_post = xr @ cur.filt.model.C[2]
+        u_pred = np.concatenate(([last], u_post[:-1]))
+        u_pred[restart[a:a + len(xr)]] = np.nan
+        # outside known transients and the filter's warm-up (its first predictions are not yet a model)
+        big = ((np.abs(np.nan_to_num(U[a:a + len(xr)] - u_pred)) > threshold_nm) & (tvi < 0)
+               & ~event[a:a + len(xr)] & (since >= cur.filt.warmup_samples))
+        hit = np.flatnonzero(big)
+        return int(hit[0]) if len(hit) else -1
+
+    whole = filtering.run_filter(rf, (angle, U), x0r, restart, event)
+    if first_hit(rf, 0, whole[1], whole[2], whole[3], last_u_post) < 0:  # the common case: one pass
+        return (*whole, event)
     event = event.copy()
     xs, sinces, tvis = [], [], []
     cur = rf
@@ -304,21 +341,15 @@ def _filter_detecting_events(  # noqa: PLR0917
         b = min(n, a + DETECT_PIECE)
         while True:
             nxt, xr, since, tvi = filtering.run_filter(cur, (angle[a:b], U[a:b]), x0r, restart[a:b], event[a:b])
-            u_post = xr @ cur.filt.model.C[2]
-            u_pred = np.concatenate(([last_u_post], u_post[:-1]))
-            u_pred[restart[a:b]] = np.nan
-            # outside known transients and the filter's warm-up (its first predictions are not yet a model)
-            big = ((np.abs(np.nan_to_num(U[a:b] - u_pred)) > threshold_nm) & (tvi < 0) & ~event[a:b]
-                   & (since >= cur.filt.warmup_samples))
-            hit = np.flatnonzero(big)
-            if not len(hit):
+            hit = first_hit(cur, a, xr, since, tvi, last_u_post)
+            if hit < 0:
                 break
-            event[a + int(hit[0])] = True
+            event[a + hit] = True
         xs.append(xr)
         sinces.append(since)
         tvis.append(tvi)
         cur = nxt
-        last_u_post = float(u_post[-1])
+        last_u_post = float((xr @ cur.filt.model.C[2])[-1])
     return cur, np.concatenate(xs), np.concatenate(sinces), np.concatenate(tvis), event
 
 

@@ -94,7 +94,7 @@ def _modal_to_state(filt: lti.SteadyStateFilter, z: npt.NDArray[np.complex128]) 
     return tuple(out)
 
 
-def _state_to_modal(filt: lti.SteadyStateFilter, x: Sequence[float]) -> npt.NDArray[np.complex128]:
+def state_to_modal(filt: lti.SteadyStateFilter, x: Sequence[float]) -> npt.NDArray[np.complex128]:
     """z = V^-1 x in plain Python (fixed summation order)."""
     out = []
     for row in filt.Vinv.tolist():
@@ -165,7 +165,7 @@ def run_filter(f: FilterState, y: Sequence[FloatArray], x0_of: tuple[float, ...]
                 tv += end - pos
                 x_tv = tuple(float(v) for v in x[-1])
                 if tv >= tr.samples:  # covariance back at the steady state: constant gain again
-                    z = _state_to_modal(f.filt, x_tv)
+                    z = state_to_modal(f.filt, x_tv)
                     tv, x_tv = -1, ()
             else:
                 assert z is not None
