@@ -19,6 +19,13 @@ the plant (inertias, motor, noise) is read: the calibration run identifies Jc, t
 and noise and the drive's free-acceleration line, and the braking data of IN_BAG (or of
 `--drive-bag`) the drive inertia (docs/estimator.md). The output bag keeps IN_BAG's custom metadata.
 Exit codes: 0 done, 1 bad input (unreadable bag, missing sensor topics, no cell configuration), 2 usage.
+
+A bag with several stations (namespaces with ``sensors/roller_speed``, e.g. an axle's ``/rbt/left``
+and ``/rbt/right``) is estimated station by station: each with its own cell configuration (its
+``rbt.cell_yaml[NAMESPACE]`` record, rbt_common.stations, else the shared one, else ``--cell``),
+its own Jc (identified on its own no-wheel data, or on the same station of ``--calibration-bag``;
+``--calibration FILE`` holds one station's record and is refused) and its drive inertia; the
+output gets ``<namespace>/estimate`` and ``<namespace>/calibration`` for every station.
 """
 
 from __future__ import annotations
@@ -33,13 +40,14 @@ import os
 import sys
 import warnings
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import yaml
 from rbt_common.errors import BlockError, ConfigError
+from rbt_common.stations import station_key, station_metadata
 
 from rbt_estimator.core.calibration import calibrate_run, identify_drive, with_calibration
 from rbt_estimator.core.config import EstimatorConfig, config_from_mapping, load_config
@@ -78,11 +86,18 @@ def bag_custom_data(path: str) -> dict[str, str]:
     return dict(_read_bag(path).custom_data)
 
 
-def resolve_cell(cell_file: str | None, bag_path: str) -> tuple[EstimatorConfig, str]:
-    """The estimator configuration from ``--cell`` or the bag's recorded cell configuration."""
+def resolve_cell(cell_file: str | None, bag_path: str, namespace: str | None = None) -> tuple[EstimatorConfig, str]:
+    """The estimator configuration from ``--cell`` or the bag's recorded cell configuration (of the
+    station ``namespace`` when given: its own record, else the shared one)."""
     if cell_file:
         return load_config(cell_file), cell_file
-    text = bag_custom_data(bag_path).get(CELL_YAML_KEY)
+    custom = bag_custom_data(bag_path)
+    key = CELL_YAML_KEY
+    if namespace is not None:
+        if station_key(CELL_YAML_KEY, namespace) in custom:
+            key = station_key(CELL_YAML_KEY, namespace)
+        custom = station_metadata(custom, namespace)
+    text = custom.get(CELL_YAML_KEY)
     if not text:
         raise InputError(f"{bag_path} records no cell configuration ({CELL_YAML_KEY}) and no --cell FILE was "
                          "given: the tester's geometry and sensors are needed (see docs/interfaces.md, "
@@ -90,24 +105,35 @@ def resolve_cell(cell_file: str | None, bag_path: str) -> tuple[EstimatorConfig,
     tree = yaml.safe_load(text)
     if not isinstance(tree, dict):
         raise InputError(f"{bag_path}: {CELL_YAML_KEY} does not hold a mapping")
-    return config_from_mapping(tree), f"{bag_path} ({CELL_YAML_KEY})"
+    return config_from_mapping(tree), f"{bag_path} ({key})"
 
 
-def _topic_kind(name: str) -> str | None:
-    """Match sensor topics with or without a namespace prefix (/rbt/sensors/...)."""
+def _topic_kind(name: str, namespace: str | None = None) -> str | None:
+    """Match sensor topics with or without a namespace prefix (/rbt/sensors/...); with ``namespace``,
+    only that station's (``<namespace>/sensors/...``)."""
     for suffix, kind in _SENSOR_SUFFIXES.items():
-        if name == suffix or name.endswith("/" + suffix):
+        if namespace is not None:
+            if name == f"{namespace.rstrip('/')}/{suffix}":
+                return kind
+        elif name == suffix or name.endswith("/" + suffix):
             return kind
     return None
 
 
-def _blocks(bag: Any) -> list[Any]:
+def stations_of(bag: Any) -> list[str]:
+    """The station namespaces of a bag: every prefix with a ``sensors/roller_speed`` topic, sorted."""
+    return sorted(name[: -len(TOPIC_ROLLER)].rstrip("/") for name in bag.topics()
+                  if name == TOPIC_ROLLER or name.endswith("/" + TOPIC_ROLLER))
+
+
+def _blocks(bag: Any, namespace: str | None = None) -> list[Any]:
     """The estimator inputs of a bag in log-time order (speed and force blocks, presence samples,
     motor events): the sensor topics read in one pass and decoded column-wise (rbt_bag.cdr, numpy
-    views on the CDR arrays). A topic whose stored schema cannot decode it is skipped, said on stderr."""
+    views on the CDR arrays). A topic whose stored schema cannot decode it is skipped, said on stderr.
+    ``namespace``: only that station's topics."""
     from rbt_bag.errors import SchemaWarning
 
-    kinds = {name: _topic_kind(name) for name in bag.topics()}
+    kinds = {name: _topic_kind(name, namespace) for name in bag.topics()}
     wanted = [n for n, k in kinds.items() if k is not None]
     for name, info in bag.unreadable_topics().items():
         if name in wanted:
@@ -164,6 +190,8 @@ class _BagInputs:
     custom_data: dict[str, str]
     blocks: list[Any] | None = None
     has_motor: bool = False
+    #: one station's inputs of a several-station bag: namespace -> (blocks, has a motor/command topic)
+    station_blocks: dict[str, tuple[list[Any], bool]] = field(default_factory=dict)
 
 
 #: input bags read in this process: path -> (file signature, inputs); a rewritten bag is read again
@@ -178,8 +206,9 @@ def _signature(path: str) -> tuple[Any, ...]:
     return tuple((name, st.st_size, st.st_mtime_ns) for name, st in stats)
 
 
-def _read_bag(path: str, with_blocks: bool = False) -> _BagInputs:
-    """The inputs of the bag at ``path``, each part read at most once per process and bag state."""
+def _read_bag(path: str, with_blocks: bool = False, namespace: str | None = None) -> _BagInputs:
+    """The inputs of the bag at ``path``, each part read at most once per process and bag state
+    (``namespace``: one station's blocks, in ``station_blocks``)."""
     from rbt_bag.reader import open_bag
 
     key = os.path.realpath(path)
@@ -198,7 +227,14 @@ def _read_bag(path: str, with_blocks: bool = False) -> _BagInputs:
         _INPUTS[key] = (sig, inputs)
         while len(_INPUTS) > _MAX_INPUTS:
             _drop_input(next(iter(_INPUTS)))
-    if with_blocks and inputs.blocks is None:
+    if with_blocks and namespace is not None:
+        if namespace not in inputs.station_blocks:
+            _check_topics(inputs.bag, path, namespace)
+            with _gc_paused():
+                inputs.station_blocks[namespace] = (
+                    _blocks(inputs.bag, namespace),
+                    any(_topic_kind(n, namespace) == "motor" for n in inputs.bag.topics()))
+    elif with_blocks and inputs.blocks is None:
         _check_topics(inputs.bag, path)
         inputs.has_motor = any(_topic_kind(n) == "motor" for n in inputs.bag.topics())
         with _gc_paused():
@@ -243,20 +279,29 @@ def _open_input(path: str) -> Any:
     return open_bag(path)
 
 
-def _check_topics(bag: Any, path: str) -> None:
-    kinds = {_topic_kind(n) for n in bag.topics()}
+def _check_topics(bag: Any, path: str, namespace: str | None = None) -> None:
+    kinds = {_topic_kind(n, namespace) for n in bag.topics()}
     missing = [t for t, k in ((TOPIC_ROLLER, ROLLER), (TOPIC_FORCE, "force")) if k not in kinds]
     if missing:
-        raise InputError(f"{path} has no {', '.join(missing)} topic (it has {sorted(bag.topics())})")
+        where = f" for the station {namespace}" if namespace is not None else ""
+        raise InputError(f"{path} has no {', '.join(missing)} topic{where} (it has {sorted(bag.topics())})")
 
 
-def run_bag(path: str, config: EstimatorConfig) -> tuple[list[EstimateBlock], int, int | None]:
+def _inputs_of(path: str, namespace: str | None) -> tuple[list[Any], bool]:
+    inputs = _read_bag(path, with_blocks=True, namespace=namespace)
+    if namespace is not None:
+        return inputs.station_blocks[namespace]
+    return inputs.blocks or [], inputs.has_motor
+
+
+def run_bag(path: str, config: EstimatorConfig, namespace: str | None = None
+            ) -> tuple[list[EstimateBlock], int, int | None]:
     """The causal core over a bag's sensor topics and motor commands (Jc unknown); also the roller
-    block size and the number of motor commands (None: the bag has no motor/command topic)."""
-    inputs = _read_bag(path, with_blocks=True)
-    blocks = inputs.blocks or []
+    block size and the number of motor commands (None: the bag has no motor/command topic).
+    ``namespace``: one station of a several-station bag."""
+    blocks, has_motor = _inputs_of(path, namespace)
     sizes = [len(b) for b in blocks if getattr(b, "sensor", None) == ROLLER]
-    n_motor = sum(isinstance(b, MotorEvent) for b in blocks) if inputs.has_motor else None
+    n_motor = sum(isinstance(b, MotorEvent) for b in blocks) if has_motor else None
     return run_batch(config, blocks), (max(set(sizes), key=sizes.count) if sizes else 10), n_motor
 
 
@@ -265,9 +310,9 @@ def identify(blocks: list[EstimateBlock], config: EstimatorConfig, source: str) 
     return calibrate_run(blocks, config, stamp, source)
 
 
-def read_inputs(path: str) -> list[Any]:
-    """The input blocks of a bag (sensor blocks, motor events, presence)."""
-    return list(_read_bag(path, with_blocks=True).blocks or [])
+def read_inputs(path: str, namespace: str | None = None) -> list[Any]:
+    """The input blocks of a bag (sensor blocks, motor events, presence); ``namespace``: one station's."""
+    return list(_inputs_of(path, namespace)[0])
 
 
 def _namespace_of(bag: Any) -> str:
@@ -370,10 +415,11 @@ def _estimate_messages(store: Any, blocks: list[EstimateBlock], size: int | None
 
 
 def write_output(in_path: str, out_path: str, blocks: list[EstimateBlock], record: CalibrationRecord,
-                 block_size: int | None = None) -> int:
+                 block_size: int | None = None, *, namespace: str | None = None) -> int:
     """Copy IN_BAG (its stored records as they are, every topic with its stored schema) and add
     estimate + calibration, the estimates cut into messages of ``block_size`` samples (None: one per
-    block); returns the number of estimate messages."""
+    block); returns the number of estimate messages. ``namespace``: the station they belong to
+    (default: the bag's first roller topic's)."""
     from rbt_bag.qos import qos_profile
     from rbt_bag.types import typestore
     from rbt_bag.writer import BagWriter
@@ -381,7 +427,7 @@ def write_output(in_path: str, out_path: str, blocks: list[EstimateBlock], recor
     store = typestore()
     bag = _open_input(in_path)
     try:
-        ns = _namespace_of(bag)
+        ns = _namespace_of(bag) if namespace is None else namespace.rstrip("/") + "/"
         est_topic, cal_topic = ns + TOPIC_ESTIMATE, ns + TOPIC_CALIBRATION
         if est_topic in bag.topics() or cal_topic in bag.topics():
             raise InputError(f"{in_path} already holds {est_topic} or {cal_topic}: give a bag without them")
@@ -464,9 +510,88 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+@dataclass
+class _StationResult:
+    """One station of a several-station bag, estimated."""
+
+    namespace: str
+    blocks: list[EstimateBlock]
+    record: CalibrationRecord
+    block_size: int
+    n_motor: int | None
+    note: str
+
+
+def _estimate_station(args: argparse.Namespace, ns: str) -> _StationResult:
+    """The single-station pipeline of :func:`main` for the station ``ns`` of IN_BAG."""
+    config, cell_source = resolve_cell(args.cell, args.in_bag, ns)
+    blocks, block_size, n_motor = run_bag(args.in_bag, config, ns)
+    if not blocks:
+        raise InputError(f"{args.in_bag} {ns}: no roller samples to estimate from")
+    if args.calibration_bag:
+        if ns not in stations_of(_read_bag(args.calibration_bag).bag):
+            raise InputError(f"--calibration-bag {args.calibration_bag} has no station {ns}: each station's Jc is "
+                             "identified on the same station's no-wheel data")
+        record = identify(run_bag(args.calibration_bag, config, ns)[0], config, f"{args.calibration_bag} {ns}")
+    else:
+        record = identify(blocks, config, f"{args.in_bag} {ns}")
+    jc = record.inertia_jc_kg_m2 if record.valid else math.nan
+    note = f"{ns}: cell configuration from {cell_source}"
+    if not record.valid:
+        print(f"estimate: {ns}: Jc not identified, corrected values are NaN: {record.message}", file=sys.stderr)
+    elif not math.isfinite(record.drive_inertia_kg_m2):
+        drive_src = args.drive_bag or args.in_bag
+        try:
+            record = identify_drive(record, config, read_inputs(drive_src, ns), f"{drive_src} {ns}")
+        except EstimatorError as exc:
+            note += f"; drive inertia not identified ({exc}): kinematic filter"
+    filt = with_calibration(config, record)
+    if filt is not config:
+        blocks, _, _ = run_bag(args.in_bag, filt, ns)
+    if filt.use_drive_model:
+        note += f"; drive J_d = {record.drive_inertia_kg_m2:.4g} +- {record.drive_inertia_stddev_kg_m2:.2g} kg m^2"
+    return _StationResult(ns, reestimate(filt, blocks, jc, zero_phase=not args.causal), record, block_size, n_motor,
+                          note)
+
+
+def _main_stations(args: argparse.Namespace, stations: list[str]) -> int:
+    """Several stations: each estimated on its own, written one after the other into the copy."""
+    import shutil
+    import tempfile
+
+    if args.calibration:
+        raise InputError(f"{args.in_bag} holds {len(stations)} stations ({', '.join(stations)}) and a calibration "
+                         "record is one station's: identify each station's Jc on its own no-wheel data (the default) "
+                         "or on --calibration-bag BAG")
+    if args.save_calibration:
+        raise InputError("--save-calibration writes one record: not for a bag with several stations")
+    results = [_estimate_station(args, ns) for ns in stations]
+    with tempfile.TemporaryDirectory(prefix="estimate_") as tmp:
+        src = args.in_bag
+        n = 0
+        for i, r in enumerate(results):
+            dst = args.out if i == len(results) - 1 else str(Path(tmp) / f"step{i}")
+            n += write_output(src, dst, r.blocks, r.record, r.block_size, namespace=r.namespace)
+            if src != args.in_bag:
+                shutil.rmtree(src, ignore_errors=True)
+            src = dst
+    mode = "causal" if args.causal else "zero-phase"
+    for r in results:
+        jc_txt = (f"Jc = {r.record.inertia_jc_kg_m2:.5f} +- {r.record.inertia_jc_stddev_kg_m2:.5f} kg m^2"
+                  if r.record.valid else "Jc not identified")
+        motor_txt = "no motor events (no motor/command topic)" if r.n_motor is None else f"{r.n_motor} motor commands"
+        print(f"estimate: {r.note}", file=sys.stderr)
+        print(f"estimate: {r.namespace}: {sum(len(b) for b in r.blocks)} samples ({mode}); {jc_txt}; {motor_txt}")
+    print(f"estimate: {len(results)} stations, {n} estimate messages; wrote {args.out}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
+        stations = stations_of(_read_bag(args.in_bag).bag)
+        if len(stations) > 1:
+            return _main_stations(args, stations)
         config, cell_source = resolve_cell(args.cell, args.in_bag)
         blocks, block_size, n_motor = run_bag(args.in_bag, config)
         if not blocks:
