@@ -13,6 +13,9 @@ if [ -z "${ROS_DOMAIN_ID:-}" ]; then
   export ROS_DOMAIN_ID
 fi
 export RMW_IMPLEMENTATION=${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}
+# the ROS 2 distribution of the pinned wheels (requirements.lock: ros-jazzy-*); a regular install sets it
+# in its setup.bash. Bags record it as ros_distro.
+export ROS_DISTRO=${ROS_DISTRO:-jazzy}
 # Faster participant announcements on localhost (see the file for why); yours wins if set.
 export FASTRTPS_DEFAULT_PROFILES_FILE=${FASTRTPS_DEFAULT_PROFILES_FILE:-$RBT_ROOT/config/fastdds_localhost.xml}
 export PYTHONDONTWRITEBYTECODE=${PYTHONDONTWRITEBYTECODE:-}
