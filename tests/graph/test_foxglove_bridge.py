@@ -306,6 +306,20 @@ def test_a_late_client_gets_the_latched_cell_state(graph: Graph) -> None:
     assert (got.state, _ns(got.header.stamp), got.reason) == (want.state, _ns(want.header.stamp), want.reason)
 
 
+def test_a_client_offering_the_older_subprotocol_name(graph: Graph) -> None:
+    # foxglove.websocket.v1 (ws-protocol's name; older Foxglove Studio, Lichtblick, PlotJuggler):
+    # the SDK refuses it, the bridge's relay admits it as the same protocol
+    from rbt_tools.foxglove_client import FoxgloveClient
+
+    with FoxgloveClient(graph.url, subprotocol="foxglove.websocket.v1") as old:
+        assert old.subprotocol == "foxglove.websocket.v1"
+        old.wait_for_topics([f"{NS}/samples/load_cell"], 20.0)
+        old.subscribe(f"{NS}/samples/load_cell")
+        old.wait_for_messages(f"{NS}/samples/load_cell", 50, 20.0)
+        s = old.decoder(f"{NS}/samples/load_cell")(old.received(f"{NS}/samples/load_cell")[-1].payload)
+    assert s.header.frame_id == "load_cell"
+
+
 def test_the_layout_names_only_what_the_bridge_advertises(graph: Graph) -> None:
     import json
 

@@ -29,8 +29,11 @@ this machine only). In the Foxglove app: *Open connection* → *Foxglove WebSock
 
 Parameters (read-only): ``port`` (0: any free port, logged), ``address``, ``test_points_period_s``,
 ``max_test_points``, ``client_backlog`` (messages queued per client; the oldest go beyond it),
-``services``. Exit 2 on an invalid parameter, 1 when the port cannot be
-bound; SIGINT/SIGTERM stop the server and exit 0.
+``services``, ``legacy_subprotocol`` (true: clients that offer only the protocol's older name
+``foxglove.websocket.v1``, which the SDK refuses, are admitted through a byte relay in front of
+the SDK's server, ``rbt_tools.ws_proxy``; the SDK's server then listens on 127.0.0.1 only).
+Exit 2 on an invalid parameter, 1 when the port cannot be bound; SIGINT/SIGTERM stop the server
+and exit 0.
 """
 
 from __future__ import annotations
@@ -74,6 +77,7 @@ from rbt_tools.node_runner import run_node
 from rbt_tools.params import descriptor
 from rbt_tools.per_sample_msgs import BLOCK_TYPES, estimate_block, expand
 from rbt_tools.stamps import stamp_ns
+from rbt_tools.ws_proxy import SubprotocolRelay
 
 #: how often the graph is searched for new topics and services [s]
 DISCOVERY_PERIOD_S = 0.5
@@ -189,10 +193,22 @@ class FoxgloveBridge(Node):
         self._fox = foxglove.Context()
         self._listener = _Listener()
         caps = [Capability.Services] if self.config.services else []
+        relay = self.config.legacy_subprotocol
+        # with the relay, the SDK's server listens on this machine only and the relay on the public port
         self.server = foxglove.start_server(
-            name=f"rbt {ns}", host=self.config.address, port=self.config.port, capabilities=caps,
+            name=f"rbt {ns}", host="127.0.0.1" if relay else self.config.address,
+            port=0 if relay else self.config.port, capabilities=caps,
             supported_encodings=["cdr"] if self.config.services else None, server_listener=self._listener,
             context=self._fox, message_backlog_size=self.config.client_backlog)
+        self.relay: SubprotocolRelay | None = None
+        if relay:
+            try:
+                self.relay = SubprotocolRelay(self.config.address, self.config.port, self.server.port,
+                                              on_error=self.get_logger().debug)
+            except OSError:
+                self.server.stop()
+                raise
+        self.port = self.relay.port if self.relay is not None else self.server.port
         self._channels: dict[str, Channel] = {}
         self._subs: dict[str, _Served | None] = {}
         self._latched: dict[int, tuple[Channel, bytes, int]] = {}  # channel id -> latest message
@@ -210,7 +226,7 @@ class FoxgloveBridge(Node):
         self.create_timer(DISCOVERY_PERIOD_S, self._discover)
         self.create_timer(RESEND_PERIOD_S, self._on_tick)
         self.create_timer(max(self.config.test_points_period_s, 0.05), self._publish_points)
-        self.get_logger().info(f"Foxglove WebSocket server on ws://{self.config.address}:{self.server.port} "
+        self.get_logger().info(f"Foxglove WebSocket server on ws://{self.config.address}:{self.port} "
                                f"serving {prefix}* (+ {', '.join(sorted(derived_topics(ns)))})")
         self._discover()
 
@@ -226,6 +242,10 @@ class FoxgloveBridge(Node):
             read_only=True)).value
         values["services"] = self.declare_parameter("services", defaults.services, ParameterDescriptor(
             description="offer the namespace's ROS services to Foxglove clients", read_only=True)).value
+        values["legacy_subprotocol"] = self.declare_parameter(
+            "legacy_subprotocol", defaults.legacy_subprotocol, ParameterDescriptor(
+                description="also admit clients offering only foxglove.websocket.v1 (a relay in front of the SDK's "
+                            "server, which takes foxglove.sdk.v1 only)", read_only=True)).value
         return BridgeConfig(**values)
 
     # -------------------------------------------------------------------------------- discovery
@@ -382,12 +402,14 @@ class FoxgloveBridge(Node):
         self._latched[self._points_channel.id()] = (self._points_channel, data, now)
 
     def stop(self) -> None:
+        if self.relay is not None:
+            self.relay.stop()
         self.server.stop()
 
 
 def main(args: list[str] | None = None) -> int:
     return run_node("foxglove_bridge", FoxgloveBridge, args=args, on_exit=lambda n: n.stop(),
-                    config_errors=(ConfigError,), startup_errors=(RuntimeError,))
+                    config_errors=(ConfigError,), startup_errors=(RuntimeError, OSError))
 
 
 if __name__ == "__main__":

@@ -1,8 +1,8 @@
 """A minimal Foxglove WebSocket client (what the Foxglove app does), for tests and benchmarks.
 
 Speaks subprotocol ``foxglove.sdk.v1`` (the one ``foxglove-sdk`` servers accept; the same messages
-as the older ``foxglove.websocket.v1``): keeps the advertised channels and services, subscribes,
-collects message data with their log times and receive times, calls services, and decodes
+as the older ``foxglove.websocket.v1``, which it can offer instead): keeps the advertised channels
+and services, subscribes, collects message data with their log times and receive times, calls services, and decodes
 payloads with the schema each channel advertised (``rbt_bag.reader.build_typestore``: the schema
 text alone, no generated message classes). A reader thread receives; waiting is on a condition
 notified at every arriving message (no sleeps). Needs the ``websockets`` package.
@@ -53,14 +53,15 @@ class _State:
 class FoxgloveClient:
     """Connect to ``url`` (``ws://host:port``); a context manager that closes the connection."""
 
-    def __init__(self, url: str, *, open_timeout_s: float = 10.0) -> None:
+    def __init__(self, url: str, *, open_timeout_s: float = 10.0, subprotocol: str = SUBPROTOCOL) -> None:
         from websockets.sync.client import connect
         from websockets.typing import Subprotocol
 
         self.url = url
         # legacy=True: the connection object itself (this class is the context manager)
-        self._ws = connect(url, subprotocols=[Subprotocol(SUBPROTOCOL)], max_size=None, open_timeout=open_timeout_s,
+        self._ws = connect(url, subprotocols=[Subprotocol(subprotocol)], max_size=None, open_timeout=open_timeout_s,
                            legacy=True)
+        self.subprotocol = self._ws.subprotocol  # what the server chose
         self._cond = threading.Condition(threading.RLock())  # re-entrant: queries work inside wait_for
         self._state = _State()
         self._subs: dict[int, str] = {}  # subscription id -> topic

@@ -25,7 +25,9 @@ from rbt_tools.core.per_sample import SAMPLE_TOPICS, TEST_POINTS_TOPIC, TEST_POI
 __all__ = [
     "EXCLUDED_SERVICE_TYPE_PREFIXES",
     "EXCLUDED_TOPICS",
+    "LEGACY_SUBPROTOCOL",
     "SCHEMA_SEPARATOR",
+    "SDK_SUBPROTOCOLS",
     "BridgeConfig",
     "derived_topics",
     "field_types",
@@ -34,8 +36,15 @@ __all__ = [
     "served_topic",
     "service_part_schemas",
     "split_srv",
+    "subprotocol_request",
+    "subprotocol_response",
 ]
 
+#: WebSocket subprotocols: what foxglove-sdk servers accept, and the older name of the same protocol
+#: (ws-protocol's ``foxglove.websocket.v1``, still offered alone by older Foxglove Studio,
+#: Lichtblick and PlotJuggler releases and by clients written from that specification)
+SDK_SUBPROTOCOLS = ("foxglove.sdk.v1", "foxglove.sdk.v1.1")
+LEGACY_SUBPROTOCOL = "foxglove.websocket.v1"
 #: separator of definitions in a ``ros2msg`` schema (rosbag2, Foxglove, rosbags agree)
 SCHEMA_SEPARATOR = "=" * 80
 #: graph-wide topics every node has; never served
@@ -63,6 +72,7 @@ class BridgeConfig:
                                integer=True, default=10_000)
     address: str = "127.0.0.1"  # interface the server binds (default: this machine only)
     services: bool = True  # offer the station's ROS services to Foxglove clients
+    legacy_subprotocol: bool = True  # also accept clients that offer only foxglove.websocket.v1
 
     def __post_init__(self) -> None:
         validate(self)
@@ -162,3 +172,33 @@ def service_part_schemas(srv_text: str, srvtype: str,
         text = half if (not half or half.endswith("\n")) else half + "\n"
         out.append(text + "".join(f"{SCHEMA_SEPARATOR}\nMSG: {name}\n{body}" for name, body in sections.items()))
     return out[0], out[1]
+
+
+_PROTOCOL_HEADER = re.compile(rb"^(sec-websocket-protocol[ \t]*:[ \t]*)([^\r\n]*)\r?$", re.IGNORECASE | re.MULTILINE)
+
+
+def subprotocol_request(head: bytes) -> tuple[bytes, bool]:
+    """An HTTP upgrade request with ``foxglove.websocket.v1`` offered in place of the SDK's name.
+
+    Returns (the head to forward, whether it was rewritten). A client that offers an SDK
+    subprotocol, or none of the two, is forwarded unchanged (the SDK answers or refuses it). The
+    two names denote the same protocol; the handshake's accept key does not depend on it.
+    """
+    m = _PROTOCOL_HEADER.search(head)
+    if m is None:
+        return head, False
+    offered = [p.strip() for p in m.group(2).decode("latin-1").split(",")]
+    if any(p in SDK_SUBPROTOCOLS for p in offered) or LEGACY_SUBPROTOCOL not in offered:
+        return head, False
+    value = ", ".join(SDK_SUBPROTOCOLS[0] if p == LEGACY_SUBPROTOCOL else p for p in offered)
+    return head[:m.start(2)] + value.encode("latin-1") + head[m.end(2):], True
+
+
+def subprotocol_response(head: bytes, rewritten: bool) -> bytes:
+    """The server's handshake response, naming the subprotocol the client asked for."""
+    if not rewritten:
+        return head
+    m = _PROTOCOL_HEADER.search(head)
+    if m is None or m.group(2).strip().decode("latin-1") != SDK_SUBPROTOCOLS[0]:
+        return head
+    return head[:m.start(2)] + LEGACY_SUBPROTOCOL.encode("latin-1") + head[m.end(2):]

@@ -16,6 +16,8 @@ from rbt_tools.core.bridge import (
     served_topic,
     service_part_schemas,
     split_srv,
+    subprotocol_request,
+    subprotocol_response,
 )
 
 
@@ -87,3 +89,28 @@ def test_service_schemas_carry_every_nested_definition_once() -> None:
     # an empty request (std_srvs/Trigger) stays empty
     assert service_part_schemas("---\nbool success\nstring message\n", "std_srvs/srv/Trigger",
                                 msg_definition)[0] == ""
+
+
+def _upgrade(protocols: str | None) -> bytes:
+    lines = ["GET / HTTP/1.1", "Host: 127.0.0.1:8765", "Upgrade: websocket", "Connection: Upgrade",
+             "Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==", "Sec-WebSocket-Version: 13"]
+    if protocols is not None:
+        lines.insert(4, f"Sec-WebSocket-Protocol: {protocols}")
+    return ("\r\n".join(lines) + "\r\n\r\n").encode()
+
+
+def test_the_older_subprotocol_name_is_admitted() -> None:
+    head, rewritten = subprotocol_request(_upgrade("foxglove.websocket.v1"))
+    assert rewritten and b"Sec-WebSocket-Protocol: foxglove.sdk.v1\r\n" in head
+    assert head.replace(b"foxglove.sdk.v1", b"foxglove.websocket.v1") == _upgrade("foxglove.websocket.v1")
+    # the server's answer names the protocol the client asked for; the accept key is untouched
+    answer = (b"HTTP/1.1 101 Switching Protocols\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+              b"Sec-WebSocket-Accept: s3pPLMBiTxaQ9kYGzzhZRbK+xOo=\r\nsec-websocket-protocol: foxglove.sdk.v1\r\n\r\n")
+    assert subprotocol_response(answer, True) == answer.replace(b": foxglove.sdk.v1", b": foxglove.websocket.v1")
+    assert subprotocol_response(answer, False) == answer
+
+
+@pytest.mark.parametrize("offered", ["foxglove.sdk.v1", "foxglove.websocket.v1, foxglove.sdk.v1", "other.v1", None])
+def test_other_handshakes_pass_unchanged(offered: str | None) -> None:
+    # an SDK name offered (the SDK picks it), an unknown one or none (the SDK refuses): not touched
+    assert subprotocol_request(_upgrade(offered)) == (_upgrade(offered), False)
