@@ -14,8 +14,9 @@ they come from and the measured accuracy):
 * **imbalance** at equal times (German HU form): ``max_t |F_L(t) - F_R(t)| / max(F_L(t), F_R(t))``
   over the brake application (from the onset until the first wheel reaches the cut-off or the
   brake is released: the sum of the forces falls below ``release_fraction`` of its maximum so
-  far), both forces smoothed by the same centred ``smoothing_s`` mean, evaluated where the larger
-  force is at least ``imbalance_floor_fraction_of_w`` of the larger wheel load;
+  far, traced back to where it began to fall faster than ``release_rate_per_s``), both forces
+  smoothed by the same centred ``smoothing_s`` mean, evaluated where the larger force is at least
+  ``imbalance_floor_fraction_of_w`` of the larger wheel load;
 * **peak ratio** (EU 2014/45 / MOT form, "a wheel below 70 % of the other"): lower / higher of the
   two wheels' brake forces;
 * **efficiency** against the axle weight: ``(F_L + F_R) / (W_L + W_R)`` (W from each cell);
@@ -76,6 +77,10 @@ ROLLING_RESISTANCE_METHODS = ("lower_wheel", "coefficient", "none")
 MIN_COVERAGE = 0.9
 #: a smoothed value needs this fraction of its window valid
 MIN_SMOOTH_COVERAGE = 0.8
+#: samples over which the fall of the force sum is measured when a release is traced back (10 ms
+#: at 1 kHz: the 0.1 s smoothed sum's noise, 20.8 N sqrt(2 / 100) = 3 N, is below a 0.5/s fall of
+#: a 1 kN sum over that span, 5 N)
+RELEASE_SLOPE_SAMPLES = 10
 #: rollers below this speed [rad/s] are not rolling (the drag window needs them turning)
 MIN_ROLLING_SPEED_RAD_S = 0.5
 
@@ -105,6 +110,10 @@ class AxleConfig:
                                      0.0, 60.0, default=0.1)
     release_fraction: float = spec("-", "the application ends when the force sum falls below this fraction of its "
                                    "maximum so far (the brake is released)", 0.0, 1.0, default=0.8)
+    #: an oval disc swings the sum by 2 pi f A: 0.23 of the maximum per second for the shipped
+    #: 15 % + 5 % discs at 0.5 revolutions/s; a pedal let go in 0.3-1 s falls 1-3 per second
+    release_rate_per_s: float = spec("1/s", "the release starts where the force sum falls faster than this fraction "
+                                     "of its maximum per second", 0.0, 100.0, default=0.5)
     rolling_resistance: str = "lower_wheel"
     #: f_r for ``rolling_resistance = coefficient`` (None: not given)
     rolling_resistance_coeff: float | None = None
@@ -340,10 +349,11 @@ def imbalance_trace(fl: FloatArray, fr: FloatArray, floor_n: float) -> FloatArra
     return np.where(np.isfinite(fl) & np.isfinite(fr) & (hi >= floor_n) & (hi > 0.0), v, np.nan)
 
 
-def _release_index(total: FloatArray, a: int, b: int, fraction: float) -> int:
+def _release_index(total: FloatArray, a: int, b: int, fraction: float, rate_per_sample: float) -> int:
     """Where the release of the brake starts in [a, b): the first sample below ``fraction`` of the
-    running maximum of ``total`` since a, walked back over the strictly falling samples before it;
-    b when the total never falls that far."""
+    running maximum of ``total`` since a, walked back over the samples before it at which the total
+    falls faster than ``rate_per_sample`` of that maximum per sample (a pedal let go, not the slow
+    swing of an oval disc); b when the total never falls that far."""
     seg = total[a:b]
     if not len(seg) or fraction <= 0.0:
         return b
@@ -352,7 +362,8 @@ def _release_index(total: FloatArray, a: int, b: int, fraction: float) -> int:
     if not len(hit):
         return b
     k = int(hit[0])
-    while k > 1 and np.isfinite(seg[k - 1]) and seg[k - 1] > seg[k]:
+    span = RELEASE_SLOPE_SAMPLES
+    while k > span and np.isfinite(seg[k - span]) and (seg[k] - seg[k - span]) < -rate_per_sample * span * run[k]:
         k -= 1
     return a + k
 
@@ -555,7 +566,7 @@ def compute_axle(left: StationRun, right: StationRun, wl: TestWindow, wr: TestWi
     ref = [(trl.force_corrected_n, trr.force_corrected_n), (trl.force_n, trr.force_n)]
     fl_ref, fr_ref = next(((a, b) for a, b in ref if np.any(np.isfinite(a[onset:end]))), ref[1])
     end = _release_index(moving_mean(fl_ref, ok_both, m) + moving_mean(fr_ref, ok_both, m), onset, end,
-                         cfg.release_fraction)
+                         cfg.release_fraction, cfg.release_rate_per_s * dt)
     n_sus = max(1, round(SUSTAIN_S / dt))
     has_truth = trl.truth_force_n is not None and trr.truth_force_n is not None
     quantities = [_Quantity("corrected", trl.force_corrected_n, trr.force_corrected_n, True),

@@ -125,11 +125,11 @@ def plot_axle_forces(ident: str, arrays: dict[str, Any], path: Path) -> str:
         if "truth" in arrays:
             ax.plot(tt, arrays["truth"][side][a:b], ":", color="k", lw=1.0,
                     label="truth (sim/truth)" if side == "left" else None)
-        cut = arrays["sides"][side][2]
-        if a <= cut < b:
-            ax.axvline(t[cut] - t[onset], color=c, lw=0.8, alpha=0.6)
+        _start, stop, cut = arrays["sides"][side]
+        if a <= cut < min(b, stop):  # the wheel's slip cut-off (lock-up)
+            ax.axvline(t[cut] - t[onset], color=c, lw=0.8, alpha=0.6, label=f"{side} slip cut-off")
     ax.axvspan(0.0, t[min(int(arrays["end"]), len(t) - 1)] - t[onset], color="0.92", zorder=0,
-               label="imbalance evaluated (to the first cut-off)")
+               label="imbalance evaluated (the brake application)")
     ax.set_xlabel("time from the brake onset [s]")
     ax.set_ylabel("brake force Fx [N]")
     ax.set_title(f"{ident}: both wheels' brake forces (smoothed as compared)")

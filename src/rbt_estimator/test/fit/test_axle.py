@@ -351,3 +351,26 @@ def test_shipped_rule_sets_on_the_imbalanced_axle(cases: dict[str, Case], name: 
     HU's 25 % equal-time limit fails it, HU's parking limit (50 %) and AU/NZ's 30 % pass it (29 %)."""
     r = V.load_rules(RULES_DIR / f"{name}.yaml")
     assert V.judge_axle(cases["imbalance"].axle, r)["severity"] == expected
+
+
+def test_the_application_ends_where_the_pedal_is_let_go(cases: dict[str, Case]) -> None:
+    """axle_ovality_binding: pedal held from 0.5 s to 5.0 s after its start, released over 0.3 s;
+    the oval discs swing the force sum by +-7 % meanwhile. The evaluation must cover the whole hold
+    and stop within the release's first ~50 ms (its 80 % point is 60 ms in, minus the 0.1 s mean's
+    half width), not at an ovality trough."""
+    a = cases["ovality"].axle
+    onset_delay = a["onset_s"] - 6.5  # the detected onset after the pedal (a few ms; series from t = 0)
+    stop = a["imbalance"]["evaluated_s"][1] + onset_delay  # from the pedal's start
+    assert 4.9 < stop < 5.06
+
+
+def test_release_index_on_a_synthetic_sum() -> None:
+    from rbt_estimator.fit.axle import _release_index  # the detector on its own
+
+    dt = 1e-3
+    t = np.arange(0.0, 6.0, dt)
+    ramp = np.clip(t / 0.5, 0.0, 1.0) * np.clip((5.3 - t) / 0.3, 0.0, 1.0)  # up 0.5 s, held, down from 5.0 s
+    total = 4000.0 * ramp * (1.0 + 0.08 * np.sin(3.0 * t))  # an 8 % swing (0.24 of the max per second)
+    k = _release_index(total, 0, len(t), 0.8, 0.5 * dt)
+    assert 4.98 < t[k] <= 5.01  # the fall starts at 5.0 s (within the 10-sample slope span)
+    assert _release_index(4000.0 * np.clip(t / 0.5, 0.0, 1.0), 0, len(t), 0.8, 0.5 * dt) == len(t)  # never let go
