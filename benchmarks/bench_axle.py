@@ -113,7 +113,10 @@ def run() -> list[dict[str, object]]:
         from rbt_sim_plant.core.scenario import find_scenario
 
         ovb = yaml.safe_load(find_scenario("axle_ovality_binding").read_text(encoding="utf-8"))
-        amp_c, amp_u, disc, bind = [], [], [], {"noise 5 N": [], "noise 0.5 N": []}
+        amp_c: list[float] = []
+        amp_u: list[float] = []
+        disc: list[float] = []
+        bind: dict[str, list[float]] = {"noise 5 N": [], "noise 0.5 N": []}
         sig_bind: dict[str, list[float]] = {"noise 5 N": [], "noise 0.5 N": []}
         quiet = {"sensors": {"load_cell": {"noise_sigma_n": 0.5}}}
         for seed in SEEDS:
