@@ -16,6 +16,7 @@ def test_invalid_limit_is_refused_with_its_range(tmp_path: Path, workspace_built
     from rbt_tools.testing import start_node
 
     proc = start_node("rbt_driver", "driver", log_dir=tmp_path, namespace="/rbt_params",
+                      params_file=REPO / "src/rbt_common/config/cells/paper_tester.yaml",
                       parameters={"driver.slip_cutoff": 0.5})
     try:
         rc = proc.wait(60.0)
@@ -56,6 +57,7 @@ def test_limit_outside_the_descriptor_range_is_refused(tmp_path: Path, workspace
     from rbt_tools.testing import start_node
 
     proc = start_node("rbt_driver", "driver", log_dir=tmp_path, namespace="/rbt_params",
+                      params_file=REPO / "src/rbt_common/config/cells/paper_tester.yaml",
                       parameters={"driver.sensor_timeout_s": 100.0})
     try:
         rc = proc.wait(60.0)
@@ -63,3 +65,17 @@ def test_limit_outside_the_descriptor_range_is_refused(tmp_path: Path, workspace
         proc.stop()
     assert rc == 2, proc.log()
     assert "driver: invalid parameters" in proc.log() and "driver.sensor_timeout_s" in proc.log()
+
+
+def test_without_the_cell_configuration_the_driver_refuses_to_start(tmp_path: Path, workspace_built: Path,
+                                                                   shm_guard: None) -> None:
+    """No silent paper default: the roller radius and beta come from the cell configuration only."""
+    from rbt_tools.testing import start_node
+
+    proc = start_node("rbt_driver", "driver", log_dir=tmp_path, namespace="/rbt_params")
+    try:
+        rc = proc.wait(60.0)
+    finally:
+        proc.stop()
+    assert rc == 2, proc.log()
+    assert "cell.roller_radius_m: missing" in proc.log()
