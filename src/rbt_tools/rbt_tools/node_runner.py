@@ -5,7 +5,8 @@
 - 0 on SIGINT/SIGTERM (rclpy raises ``KeyboardInterrupt`` or ``ExternalShutdownException``), and
   when an exception escapes ``spin`` *after* the context was shut down by the signal (a timer or
   subscription callback that was inside ``publish()`` when the signal came: a clean stop, not a
-  failure; while the context is still ok the exception is re-raised);
+  failure) or, with ``own_signals``, after the signal arrived (its ``KeyboardInterrupt`` raised
+  inside an rclpy call comes out as that call's error); otherwise the exception is re-raised;
 - 2 when building the node raised one of ``config_errors`` or rclpy's ``ParameterException``
   (bad parameters: the message is printed, nothing is spun);
 - 1 when building the node raised one of ``startup_errors`` (a resource it needs at start cannot
@@ -49,7 +50,12 @@ N = TypeVar("N", bound=Node)
 __all__ = ["run_node"]
 
 
+#: own_signals: the signals that arrived (what escapes spin afterwards is the stop, not a failure)
+_SIGNALLED: list[int] = []
+
+
 def _interrupt(signum: int, frame: FrameType | None) -> None:
+    _SIGNALLED.append(signum)
     raise KeyboardInterrupt
 
 
@@ -115,9 +121,11 @@ def run_node(name: str, build: Callable[[], N], *, args: Sequence[str] | None = 
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception:
-        if rclpy.ok():
+        if rclpy.ok() and not _SIGNALLED:
             raise
-        # the signal shut the context down while a callback was publishing: a clean stop
+        # the signal shut the context down while a callback was publishing, or (own_signals) the
+        # KeyboardInterrupt landed inside an rclpy call that wrapped it (e.g. a RuntimeError from
+        # take_message): a clean stop
     finally:
         if own_signals:
             signal.signal(signal.SIGINT, signal.SIG_IGN)

@@ -615,17 +615,23 @@ def _on_presence(cfg: DriverConfig, s: DriverState, t: int, present: bool, out: 
 def _on_estimate(cfg: DriverConfig, s: DriverState, ev: EstimateObs, out: list[Action]) -> DriverState:
     if s.cell is not Cell.TESTING or s.test is None:
         return s
-    blind = ev.flags & STATUS_BLIND
-    n_nan = int(np.count_nonzero(~np.isfinite(ev.slip)))
+    # judged on the samples of the test only: a lagging estimator delivers samples stamped before
+    # the test's start (READY, SPINNING_UP) during it; the cut-off below runs on those as well
+    n = len(ev)
+    period_ns = ev.sample_period_s * NS_PER_S
+    in_test = (ev.stamp_ns + np.round(np.arange(n) * period_ns)) >= s.test.start_ns
+    if ev.sample_status.shape[0] == n:
+        blind = int(np.bitwise_or.reduce(ev.sample_status[in_test])) & STATUS_BLIND if in_test.any() else 0
+    else:
+        blind = (ev.status & STATUS_BLIND) if in_test.any() else 0
+    n_nan = int(np.count_nonzero(~np.isfinite(ev.slip[in_test])))
     if blind or n_nan:
         what = "; ".join(x for x in (f"flags {status_names(blind)}" if blind else "",
                                      f"{n_nan} NaN slip sample(s)" if n_nan else "") if x)
         return _end_test(s, ev.t_ns, Cell.FAULT, f"estimate not usable during test {s.test.test_id} ({what}): "
                          "motor off, the slip cut-off would be blind", out)
     run = replace(s.test, last_estimate_ns=ev.t_ns, tracker=s.test.tracker.update(ev))
-    n = len(ev)
     rr = cfg.roller_radius_m
-    period_ns = ev.sample_period_s * NS_PER_S
     omega = ev.roller_omega_rad_s if ev.roller_omega_rad_s.shape[0] == n else np.full(n, s.roller_omega_rad_s)
     slip_l = ev.slip.tolist()
     bf_l = ev.brake_force_n.tolist()

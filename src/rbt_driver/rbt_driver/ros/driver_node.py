@@ -43,6 +43,7 @@ import tempfile
 import time
 from collections import OrderedDict
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import fields
 from pathlib import Path
 from typing import Any
@@ -136,6 +137,8 @@ class DriverNode(Node):
         self._signer = MotorSigner(read_key(key_file) if key_file else None)
         self._sent: OrderedDict[int, bool] = OrderedDict()  # own command sequence -> echo received
         self._refused_seen = 0  # motor messages the executor reported refused (logged)
+        # result records are written (fsync'd) off the control loop's thread
+        self._writer = ThreadPoolExecutor(max_workers=1, thread_name_prefix="results")
         self.driver = Driver(self.config, self._now())
         self._pub_motor = self.create_publisher(MotorCommand, "motor/command", LATCHED_QOS)
         self._pub_heartbeat = self.create_publisher(MotorCommand, "motor/heartbeat", HEARTBEAT_QOS)
@@ -316,11 +319,18 @@ class DriverNode(Node):
             f"{r.peak_brake_force_corrected_n:.0f} N), efficiency {r.peak_efficiency:.3f} (corrected "
             f"{r.peak_efficiency_corrected:.3f}), slip at peak {r.slip_at_peak * 100:.1f} %, {r.cutoff_reason}")
         if self._results_dir:
-            try:
-                path = store_result(Path(self._results_dir), r.test_id, convert.result_dict(r))
-                self.get_logger().info(f"result of {r.test_id} written to {path}")
-            except (OSError, ValueError) as exc:
-                self.get_logger().error(f"cannot store the result of {r.test_id}: {exc}")
+            self._writer.submit(self._store, r.test_id, convert.result_dict(r))
+
+    def _store(self, test_id: str, record: dict[str, Any]) -> None:
+        try:
+            path = store_result(Path(self._results_dir), test_id, record)
+            self.get_logger().info(f"result of {test_id} written to {path}")
+        except (OSError, ValueError) as exc:
+            self.get_logger().error(f"cannot store the result of {test_id}: {exc}")
+
+    def finish_results(self) -> None:
+        """Wait for the result records still being written."""
+        self._writer.shutdown(wait=True)
 
     def _request_fit(self, a: RequestCalibrationFit) -> None:
         if not self._fit_client.service_is_ready():
@@ -422,6 +432,7 @@ def _at_exit(node: DriverNode) -> None:
         node.shutdown_motor()
     except Exception as exc:  # the context may already be gone: report, still exit cleanly
         print(f"[driver] could not latch motor off at shutdown: {exc}", flush=True)
+    node.finish_results()
     print(f"[driver] longest motor-switching step {node.max_step_latency_s * 1e3:.2f} ms", flush=True)
     print(f"[driver] longest receive gaps: {node.gap_report()}", flush=True)
 

@@ -321,6 +321,23 @@ def test_a_blind_estimate_during_a_test_stops_the_motor_in_its_own_step(what: st
     assert "estimate not usable" in res.cutoff_reason
 
 
+def test_flagged_samples_from_before_the_test_delivered_late_are_not_judged_blind() -> None:
+    """A lagging estimator (it was busy fitting Jc) delivers flagged samples stamped before TESTING."""
+    c = ready_cell()
+    _to_testing(c)
+    t_start = c.state.test.start_ns if c.state.test is not None else 0
+    slip = np.full(BLOCK, math.nan)
+    e = estimate(c.t_ns + 1, slip)
+    late = type(e)(**{**e.__dict__, "stamp_ns": t_start - 200 * MS,
+                      "sample_status": np.full(BLOCK, STATUS_GAP, dtype=np.uint32)})
+    c.send(late)
+    assert c.cell is Cell.TESTING
+    straddling = type(e)(**{**e.__dict__, "t_ns": c.t_ns + 2, "stamp_ns": t_start - 5 * MS,
+                            "sample_status": np.full(BLOCK, STATUS_GAP, dtype=np.uint32)})
+    c.send(straddling)  # its last 5 samples are in the test
+    assert c.cell is Cell.FAULT
+
+
 def test_the_estimator_dying_during_a_test_stops_the_motor_at_the_estimate_limit() -> None:
     cfg = DriverConfig(estimate_timeout_s=0.5, stream_startup_timeout_s=10.0)
     c = ready_cell(cfg)
