@@ -188,7 +188,7 @@ PLANT_ARGS=(--params-file "$CELL" -p "plant_file:=$PLANT_MODEL" -p "scenario:=$S
             -p "real_time_factor:=1.0" -p "motor_key_file:=$MOTOR_KEY")
 start_daq() {  # the device node on DEVICE_HOST:DEVICE_PORT
   start daq rbt_driver daq "${ROS[@]}" --params-file "$CELL" --params-file "$DEVICE_PARAMS" \
-    -p "daq.host:=$DEVICE_HOST" -p "daq.port:=$DEVICE_PORT"
+    -p "daq.host:=$DEVICE_HOST" -p "daq.port:=$DEVICE_PORT" -p "motor_key_file:=$MOTOR_KEY"
 }
 case "$PLANT" in
   sim) start plant rbt_sim_plant sim_plant "${ROS[@]}" -r __node:=sim_plant "${PLANT_ARGS[@]}" ;;

@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from rbt_common.motor_auth import Kind, MotorSigner
 
 pytestmark = pytest.mark.graph
 
@@ -43,6 +44,7 @@ class Rig:
     sensors: dict[str, list[Any]] = field(default_factory=dict)
     estop: list[Any] = field(default_factory=list)
     motor_pub: Any = None
+    signer: Any = None
 
     def spin_for(self, seconds: float) -> None:
         """Keep receiving for ``seconds`` (a fault's duration, not a synchronisation)."""
@@ -78,10 +80,12 @@ class Rig:
         return out
 
     def motor(self, on: bool) -> None:
+        """A motor command of this test's controller session (unsigned: the node runs without a key)."""
         from rbt_msgs.msg import MotorCommand
 
+        c = self.signer.next(Kind.COMMAND, on)
         m = MotorCommand()
-        m.enable, m.reason = on, "test"
+        m.enable, m.reason, m.session, m.sequence, m.auth = on, "test", c.session, c.sequence, c.auth
         self.motor_pub.publish(m)
 
     def emu(self) -> dict[str, Any]:
@@ -116,12 +120,15 @@ def rig(tmp_path_factory: pytest.TempPathFactory, workspace_built: Path, shm_gua
 
         log_path = logs / "daq.log"
         argv = [str(ROS2RUN), "rbt_driver", "daq", "--ros-args", "-r", f"__ns:={NS}", "--params-file", str(CELL),
-                "--params-file", str(DEVICE), "-p", f"daq.port:={ports['modbus_port']}"]
+                "--params-file", str(DEVICE), "-p", f"daq.port:={ports['modbus_port']}",
+                # no controller heartbeat in these tests: the PLC's heartbeat is the node's, not ours
+                "-p", "motor_heartbeat_timeout_s:=3600.0"]
         with log_path.open("ab") as log:
             popen = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                                      env=dict(os.environ, PYTHONUNBUFFERED="1"), start_new_session=True)
         daq = NodeProcess("rbt_driver", "daq", [], log_path, popen)
         r = Rig(emulator, daq, probe, bench, ports)
+        r.signer = MotorSigner(None)
         qos = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
         for s in STREAMS:
             r.sensors[s] = probe.collect(f"{NS}/sensors/{s}", ForceSamples if s == "load_cell" else SpeedSamples, qos)

@@ -1,5 +1,9 @@
 """scripts/session.sh end to end: one real-time session on the simulator, its bag checked here.
 
+Twice: on the simulator node (``sim``) and on the device path (``emulator``: ``session.sh --device
+emulator``, the PLC emulator serving Modbus TCP to the device node ``daq``, docs/device.md) -- the
+same checks and the same accuracy targets on both.
+
 The session runs once per test run (module fixture, ~20-40 s); every number is recomputed from the
 recorded bag with rbt_bag (open_bag + deserialize), independently of the runner's own bag check:
 
@@ -95,14 +99,33 @@ def _ns(stamp: Any) -> int:
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
+@dataclass
+class Device:
+    name: str  # "sim" or "emulator"
+    args: tuple[str, ...]  # session.sh options
+    nodes: tuple[str, ...]  # node logs the cell leaves
+
+
+DEVICES = {"sim": Device("sim", (), ("plant", "estimator", "driver", "recorder")),
+           "emulator": Device("emulator", ("--device", "emulator"),
+                              ("emulator", "daq", "bench", "estimator", "driver", "recorder"))}
+
+
+@pytest.fixture(scope="module", params=list(DEVICES))
+def device(request: pytest.FixtureRequest) -> Device:
+    return DEVICES[str(request.param)]
+
+
 @pytest.fixture(scope="module")
-def session(tmp_path_factory: pytest.TempPathFactory, workspace_built: Path, shm_guard: None) -> Iterator[Session]:
+def session(tmp_path_factory: pytest.TempPathFactory, workspace_built: Path, shm_guard: None,
+            device: Device) -> Iterator[Session]:
     from rbt_bag.reader import open_bag
 
     out = tmp_path_factory.mktemp("session")
     env = dict(os.environ)
     try:
-        proc = subprocess.run(["bash", str(REPO / "scripts/session.sh"), "--out", str(out), "--seed", "1"],
+        proc = subprocess.run(["bash", str(REPO / "scripts/session.sh"), "--out", str(out), "--seed", "1",
+                               *device.args],
                               cwd=REPO, env=env, capture_output=True, text=True, timeout=240, check=False)
     finally:
         # session.sh stops the cell on every exit path; a timeout kills only its shell
@@ -135,13 +158,13 @@ def session(tmp_path_factory: pytest.TempPathFactory, workspace_built: Path, shm
     yield s
 
 
-def test_session_script_succeeds(session: Session) -> None:
+def test_session_script_succeeds(session: Session, device: Device) -> None:
     assert session.rc == 0, session.stdout[-4000:] + "\n" + explain(session)
     summary = json.loads((session.out / "session_summary.json").read_text())
     assert summary["success"], summary["error"] + "\n" + explain(session)
     assert [t["test_id"] for t in summary["tests"]] == PLANNED_TESTS
     assert (session.out / "session_summary.txt").is_file()
-    for name in ("plant", "estimator", "driver", "recorder"):
+    for name in device.nodes:
         assert (session.out / "logs" / f"{name}.log").is_file()
 
 
@@ -248,3 +271,22 @@ def test_no_sensor_gaps(session: Session) -> None:
         n = np.array([k for _, k in blocks])
         assert idx[0] >= 0
         assert np.all(idx[1:] == idx[:-1] + n[:-1]), f"{topic}: index gap or repeat"
+
+
+def test_the_device_path_really_talks_modbus(session: Session, device: Device) -> None:
+    """On the device path the sensor data crossed Modbus TCP between two processes: the emulator
+    served the device node's reads and heartbeats for the whole session, and the PLC never tripped."""
+    if device.name != "emulator":
+        pytest.skip("the simulator node has no Modbus link")
+    import re
+
+    emu = (session.out / "logs" / "emulator.log").read_text()
+    m = re.search(r"stopped at sample (\d+): requests \{'fc3': (\d+), 'fc16': (\d+)\}", emu)
+    assert m, emu[-2000:]
+    samples, reads, writes = (int(g) for g in m.groups())
+    # a read and a heartbeat write every 10 ms poll: over half the emulator's 10 ms periods (the node
+    # starts after the emulator; a late cycle is not made up), and a session lasts more than 10 s
+    assert samples > 10_000 and reads >= samples / 10 * 0.5 and writes >= samples / 10 * 0.5, m.group(0)
+    assert "trips []" in emu, emu[-800:]
+    daq = (session.out / "logs" / "daq.log").read_text()
+    assert "connected to the PLC at 127.0.0.1:" in daq and "lost 0," in daq

@@ -78,8 +78,9 @@ __all__ = [
 MAX_READS_PER_CYCLE = 80
 #: most anomalies resolved in one cycle (each costs a status read)
 MAX_ANOMALIES_PER_CYCLE = 64
-#: during a long catch-up, the command block is written again after this many reads
-READS_PER_HEARTBEAT = 8
+#: during a long catch-up (or slow answers), the command block is written again when the last write
+#: is this old: the heartbeat stays well inside the PLC's watchdog whatever the cycle's length
+HEARTBEAT_GAP_NS = 20_000_000
 
 
 class DeviceIOError(Exception):
@@ -260,6 +261,13 @@ class DevicePoller:
         self.lost_samples = 0  # samples never delivered (overrun, corrupt slots, outages)
         self._reported_trip = 0
         self._now_ns = 0  # host time of the latest response (restart estimates)
+        self._last_write_ns = 0  # host time of the last accepted command write
+        self._clock: Callable[[], int] = lambda: self._now_ns
+
+    @property
+    def last_bits(self) -> int:
+        """SampleStatus bits of the newest delivered sample (0 before the first)."""
+        return self._last_bits
 
     # ------------------------------------------------------------------ controls (any thread)
     def set_motor(self, enable: bool) -> None:
@@ -272,6 +280,7 @@ class DevicePoller:
     def cycle(self, now_ns: int, clock_ns: Callable[[], int]) -> Output:
         """One poll cycle at ``now_ns``; ``clock_ns()`` gives the host time of each response."""
         out = Output()
+        self._clock = clock_ns
         self.stats["cycles"] += 1
         self._now_ns = now_ns
         try:
@@ -415,6 +424,7 @@ class DevicePoller:
                 return
             raise
         self.stats["writes"] += 1
+        self._last_write_ns = self._clock()
         if not self.owner:
             self.owner = True
             out.say(Level.INFO, "owner", f"command block claimed (token {self.cmd.token})")
@@ -455,7 +465,7 @@ class DevicePoller:
         cur = self.cursor
         assert cur is not None
         anomalies = 0
-        for n_read in range(1, MAX_READS_PER_CYCLE + 1):
+        for _ in range(MAX_READS_PER_CYCLE):
             address, k = cur.plan()
             regs = self.io.read(address, k * SLOT_REGS)
             recv = clock_ns()
@@ -496,8 +506,8 @@ class DevicePoller:
                     self.lost_samples += 1
                     out.say(Level.WARN, "corrupt", f"ring slot of sample {res.anomaly_seq} is inconsistent "
                             "(sequence tag): sample dropped")
-            if n_read % READS_PER_HEARTBEAT == 0:
-                self._write_command(out)
+            if clock_ns() - self._last_write_ns >= HEARTBEAT_GAP_NS:
+                self._write_command(out)  # a long catch-up or slow answers: keep the heartbeat going
 
     def _deliver(self, samples: list[tuple[int, Slot]], out: Output) -> None:
         if not samples:

@@ -7,9 +7,20 @@ Publishes (relative names; the same messages, stamps, rates and blocks as ``sim_
 ``daq.wheel_switch_publish_period_s``), all reliable + transient local depth 100, and
 ``emergency_stop`` (std_msgs/Bool, reliable + transient local depth 10: true while the PLC's
 e-stop chain is open, its e-stop latch is set, or a PLC trip holds the motor off against the
-motor-on command). Subscribes ``motor/command`` (MotorCommand, reliable + transient local depth 1):
-the motor-enable bit of the command block the node writes to the PLC every poll cycle (with the
-heartbeat); a new command wakes the poll loop at once.
+motor-on command). Subscribes ``motor/command`` (MotorCommand, reliable + transient local depth 1),
+``motor/heartbeat`` (MotorCommand, the controller's liveness) and ``emergency_stop``: the motor
+authority of docs/driver.md (``rbt_common.motor_auth.MotorGate``, as ``sim_plant`` runs it): only the
+controller session signed with ``motor_key_file`` is obeyed, and only while its heartbeat is
+younger than ``motor_heartbeat_timeout_s`` and the e-stop is released. What the gate allows is the
+motor-enable bit of the command block the node writes to the PLC every poll cycle (with the PLC's
+heartbeat); a change wakes the poll loop at once. The PLC's own interlocks decide last. Publishes
+``motor/status`` (MotorStatus, reliable + transient local depth 1, on every change and every
+0.1 s): ``on`` = the contactor's feedback contact (per-sample bit of the newest sample; false
+while the PLC is not connected), ``commanded``/``session`` = the motor authority's holder, and
+``command_sequence`` = its last command *once the PLC reflects it* (the feedback agrees, the PLC
+says why it does not -- a trip, the e-stop latch, the chain open, no connection -- or
+``FEEDBACK_SETTLE_S`` passed): the controller judges a report only when it reflects its last
+command, and the contactor needs a poll cycle or two to follow.
 
 Services (node-private): ``~/reset_latch`` (std_srvs/Trigger): a RESET edge to the PLC (clears
 its e-stop latch and latched trips when the e-stop chain is closed); ``~/status`` (Trigger): the
@@ -17,9 +28,11 @@ device status as JSON in ``message`` (connection, ownership, lost samples, PLC s
 reason, poll timing).
 
 Parameters: ``cell.<key>`` for every key of the cell configuration (read-only, required: the cell
-file with ``--params-file``) and ``daq.<field>`` for every DaqConfig field (read-only; ``host``,
+file with ``--params-file``), ``daq.<field>`` for every DaqConfig field (read-only; ``host``,
 ``port``, ``unit_id``, ``adc_gain_n_per_count`` and ``adc_zero_counts`` required: the device
-file, e.g. ``rbt_driver/config/daq_emulator.yaml``). Bad parameters: exit 2.
+file, e.g. ``rbt_driver/config/daq_emulator.yaml``), ``motor_key_file`` ('' = unauthenticated,
+development only; scripts/launch_cell.sh passes the launch's key) and
+``motor_heartbeat_timeout_s`` (0.5). Bad parameters: exit 2.
 
 The poll loop runs in its own thread at ``daq.poll_period_s`` (monotonic schedule: a late cycle
 does not shift the next ones) and publishes from there. On SIGINT/SIGTERM the node publishes what
@@ -30,6 +43,7 @@ prints the poll timing.
 from __future__ import annotations
 
 import json
+import queue
 import sys
 import threading
 import time
@@ -40,10 +54,12 @@ from typing import Any
 import numpy as np
 from rbt_common.cell import CellConfig, cell_from_tree
 from rbt_common.errors import ConfigError as CommonConfigError
+from rbt_common.motor_auth import Kind, MotorGate, SignedCommand, read_key
+from rbt_common.plc_map import SampleStatus
 from rbt_tools.node_runner import run_node
 from rbt_tools.params import descriptor
 from rbt_tools.stamps import set_stamp
-from rcl_interfaces.msg import ParameterDescriptor
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -54,7 +70,7 @@ from rbt_driver.core.daq_config import REQUIRED, SECTION, DaqConfig, daq_from_tr
 from rbt_driver.core.device import DevicePoller, Level, Output, Stream
 from rbt_driver.core.errors import ConfigError
 from rbt_driver.core.modbus_io import ModbusTcpIO
-from rbt_msgs.msg import ForceSamples, MotorCommand, PresenceSwitch, SpeedSamples
+from rbt_msgs.msg import ForceSamples, MotorCommand, MotorStatus, PresenceSwitch, SpeedSamples
 
 SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -62,10 +78,16 @@ LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=R
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
 ESTOP_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
+HEARTBEAT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                           durability=DurabilityPolicy.VOLATILE)
 #: events logged at most this often per kind (a PLC that is down says so every reconnect attempt)
 LOG_THROTTLE_S = 5.0
-#: longest wait of the executor (signal latency)
+#: longest wait of the executor (signal latency); also the period of motor/status
 SIGNAL_POLL_S = 0.1
+#: a command the contactor's feedback does not follow within this long is reported as it is (the
+#: controller faults on it after its motor_feedback_timeout_s, 0.5 s)
+FEEDBACK_SETTLE_S = 0.3
+_HOLDS_OFF = int(SampleStatus.TRIPPED | SampleStatus.ESTOP_LATCHED)
 #: poll timing samples kept (lateness, duration) for the status and the exit report
 TIMING_KEEP = 100_000
 
@@ -76,6 +98,14 @@ class DaqNode(Node):
         self.cell = self._declare_cell()
         self.config = self._declare_daq()
         c, cfg = self.cell, self.config
+        key_file = str(self.declare_parameter("motor_key_file", "", ParameterDescriptor(
+            description="the cell's motor session key file ('' = unauthenticated, development only)",
+            read_only=True)).value)
+        hb_timeout = float(self.declare_parameter("motor_heartbeat_timeout_s", 0.5, ParameterDescriptor(
+            description="[s] the motor stops when the controller's heartbeat is older than this", read_only=True,
+            floating_point_range=[FloatingPointRange(from_value=0.01, to_value=3600.0)])).value)
+        self._gate = MotorGate(read_key(key_file) if key_file else None, hb_timeout)
+        self._motor_why = "no controller session yet"
         self.io = ModbusTcpIO(cfg.host, cfg.port, cfg.unit_id, cfg.request_timeout_s)
         self.poller = DevicePoller(c, cfg, self.io)
         self._pub = {
@@ -85,7 +115,16 @@ class DaqNode(Node):
         }
         self._pub_switch = self.create_publisher(PresenceSwitch, "sensors/wheel_present", SENSOR_QOS)
         self._pub_estop = self.create_publisher(Bool, "emergency_stop", ESTOP_QOS)
-        self.create_subscription(MotorCommand, "motor/command", self._on_motor, LATCHED_QOS)
+        self._pub_status = self.create_publisher(MotorStatus, "motor/status", LATCHED_QOS)
+        self._status_lock = threading.Lock()
+        self._status_key: tuple[Any, ...] | None = None
+        self._applied_seq = 0  # the holder's command sequence the PLC reflects
+        self._seq_seen, self._seq_since = 0, time.monotonic()
+        self.create_subscription(MotorCommand, "motor/command", lambda m: self._on_motor(m, Kind.COMMAND),
+                                 LATCHED_QOS)
+        self.create_subscription(MotorCommand, "motor/heartbeat", lambda m: self._on_motor(m, Kind.HEARTBEAT),
+                                 HEARTBEAT_QOS)
+        self.create_subscription(Bool, "emergency_stop", self._on_estop, ESTOP_QOS)
         self.create_service(Trigger, "~/reset_latch", self._srv_reset)
         self.create_service(Trigger, "~/status", self._srv_status)
         self._cpr = {Stream.ROLLER: c.roller_encoder_counts_per_rev, Stream.IDLER: c.idler_encoder_counts_per_rev}
@@ -93,14 +132,24 @@ class DaqNode(Node):
         self._logged: dict[str, float] = {}
         self._lateness_s: deque[float] = deque(maxlen=TIMING_KEEP)
         self._duration_s: deque[float] = deque(maxlen=TIMING_KEEP)
+        self._publish_s: deque[float] = deque(maxlen=TIMING_KEEP)
         self._lock = threading.Lock()  # the poller between the poll thread and the service callbacks
         self._wake = threading.Event()
         self._running = True
+        # publishing has its own thread: a publish that blocks in DDS (a starved subscriber) must not
+        # delay the next cycle's heartbeat to the PLC
+        self._outbox: queue.SimpleQueue[Output | None] = queue.SimpleQueue()
+        self._publisher = threading.Thread(target=self._publish_loop, name="daq_publish", daemon=True)
+        self._publisher.start()
         self._thread = threading.Thread(target=self._loop, name="daq_poll", daemon=True)
         self._thread.start()
         # the executor's wait returns at least this often, so that SIGINT/SIGTERM (own handlers,
-        # run between Python bytecodes of the main thread) stop the node promptly
-        self.create_timer(SIGNAL_POLL_S, lambda: None)
+        # run between Python bytecodes of the main thread) stop the node promptly; each tick also
+        # re-checks the controller's liveness (a lost controller heartbeat stops the motor)
+        self.create_timer(SIGNAL_POLL_S, self._on_tick)
+        if not self._gate.authenticated:
+            self.get_logger().warning("motor: no motor_key_file, commands are not authenticated (development "
+                                      "only: a tool that copies the session id can switch the motor)")
         self.get_logger().info(
             f"daq: PLC at {cfg.host}:{cfg.port} unit {cfg.unit_id}, poll every {cfg.poll_period_s * 1e3:g} ms "
             f"({cfg.samples_per_read} samples per read), {c.sample_rate_hz:g} Hz in blocks of {c.block_size}, "
@@ -144,10 +193,74 @@ class DaqNode(Node):
         return daq_from_tree({SECTION: values})
 
     # ------------------------------------------------------------------ callbacks (executor thread)
-    def _on_motor(self, msg: MotorCommand) -> None:
-        self.poller.set_motor(bool(msg.enable))
-        self._wake.set()
-        self.get_logger().info(f"motor {'on' if msg.enable else 'off'} ({msg.reason})")
+    def _on_motor(self, msg: MotorCommand, kind: Kind) -> None:
+        cmd = SignedCommand(kind, str(getattr(msg, "session", "")), int(getattr(msg, "sequence", 0)),
+                            bool(msg.enable), str(getattr(msg, "auth", "")))
+        ok, why = self._gate.offer(cmd, time.monotonic_ns())
+        if not ok:
+            self.get_logger().warning(f"motor/{kind.value}: {why} ({msg.reason})")
+        elif kind is Kind.COMMAND:
+            self.get_logger().info(f"motor command {'on' if msg.enable else 'off'} ({msg.reason})")
+        self._apply_motor()
+
+    def _on_estop(self, msg: Bool) -> None:
+        self._gate.set_estop(bool(msg.data))
+        self._apply_motor()
+
+    def _on_tick(self) -> None:
+        self._apply_motor()
+        self._motor_status(force=True)
+
+    def _motor_status(self, force: bool) -> None:
+        """motor/status from the PLC's feedback (see the module docstring)."""
+        st = self._gate.state
+        p = self.poller
+        bits, connected, req = p.last_bits, p.connected, p.cmd.motor_enable
+        on = connected and bool(bits & SampleStatus.CONTACTOR_CLOSED)
+        now = time.monotonic()
+        with self._status_lock:
+            if st.command_seq != self._seq_seen:
+                self._seq_seen, self._seq_since = st.command_seq, now
+            if not connected:
+                reason = "PLC not connected"
+            elif on:
+                reason = "PLC: contactor closed"
+            elif not bits & SampleStatus.ESTOP_CHAIN_CLOSED:
+                reason = "PLC: e-stop chain open"
+            elif bits & SampleStatus.ESTOP_LATCHED:
+                reason = "PLC: e-stop latch set (reset needed)"
+            elif bits & SampleStatus.TRIPPED:
+                reason = "PLC: a latched trip holds the motor off"
+            elif req:
+                reason = "PLC: contactor open (switching on)"
+            else:
+                reason = self._motor_why
+            if (on == req or not connected or (req and bits & _HOLDS_OFF)
+                    or not bits & SampleStatus.ESTOP_CHAIN_CLOSED or now - self._seq_since >= FEEDBACK_SETTLE_S):
+                self._applied_seq = st.command_seq
+            key = (on, st.enable, st.session, self._applied_seq, reason, st.refused, st.last_refusal)
+            if not force and key == self._status_key:
+                return
+            self._status_key = key
+            m = MotorStatus()
+            set_stamp(m.header.stamp, self._clock_ns())
+            m.on, m.commanded, m.session, m.command_sequence = on, st.enable, st.session, self._applied_seq
+            m.refused, m.reason, m.last_refused = st.refused, reason, st.last_refusal
+        try:
+            self._pub_status.publish(m)
+        except Exception:  # the context went away under a signal: the node is stopping
+            if self.context.ok():
+                raise
+
+    def _apply_motor(self) -> None:
+        """The motor-enable bit the PLC gets: what the motor authority allows now."""
+        on, why = self._gate.motor_on(time.monotonic_ns())
+        if on != self.poller.cmd.motor_enable or why != self._motor_why:
+            if on != self.poller.cmd.motor_enable:
+                self.get_logger().info(f"motor {'on' if on else 'off'}: {why}")
+            self._motor_why = why
+            self.poller.set_motor(on)
+            self._wake.set()
 
     def _srv_reset(self, req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
         del req
@@ -177,9 +290,10 @@ class DaqNode(Node):
         while self._running:
             t0 = time.monotonic()
             self._lateness_s.append(t0 - t_next)
+
             with self._lock:
                 out = self.poller.cycle(time.monotonic_ns(), self._clock_ns)
-            self._publish(out)
+            self._outbox.put(out)
             self._duration_s.append(time.monotonic() - t0)
             t_next += period
             now = time.monotonic()
@@ -189,6 +303,17 @@ class DaqNode(Node):
             if self._wake.is_set():
                 self._wake.clear()
                 t_next = time.monotonic()  # a motor command: write it now, the schedule follows
+
+    def _publish_loop(self) -> None:
+        while True:
+            out = self._outbox.get()
+            if out is None:
+                return
+            t0 = time.monotonic()
+            self._publish(out)
+            self._motor_status(force=False)
+            self._publish_s.append(time.monotonic() - t0)
+
 
     def _publish(self, out: Output) -> None:
         try:
@@ -248,17 +373,21 @@ class DaqNode(Node):
         self._thread.join(timeout=2.0)
         with self._lock:
             out = self.poller.close()
-        self._publish(out)
+        self._outbox.put(out)
+        self._outbox.put(None)
+        self._publisher.join(timeout=2.0)
 
     def timing_stats(self) -> dict[str, float]:
         late = np.asarray(self._lateness_s, dtype=np.float64)
         dur = np.asarray(self._duration_s, dtype=np.float64)
-        if late.size == 0:
+        pub = np.asarray(self._publish_s, dtype=np.float64)
+        if late.size == 0 or dur.size == 0 or pub.size == 0:
             return {"cycles": 0.0}
         return {"cycles": float(late.size), "lateness_p50_s": float(np.percentile(late, 50)),
                 "lateness_p99_s": float(np.percentile(late, 99)), "lateness_max_s": float(late.max()),
                 "duration_p50_s": float(np.percentile(dur, 50)), "duration_p99_s": float(np.percentile(dur, 99)),
-                "duration_max_s": float(dur.max())}
+                "duration_max_s": float(dur.max()), "publish_p99_s": float(np.percentile(pub, 99)),
+                "publish_max_s": float(pub.max())}
 
 
 def _at_exit(node: DaqNode) -> None:
@@ -268,6 +397,8 @@ def _at_exit(node: DaqNode) -> None:
     # stderr, not the logger: after an external shutdown the context (and rosout) is gone
     print(f"[daq] poll timing: {st.get('cycles', 0):.0f} cycles, lateness p50 {st.get('lateness_p50_s', 0) * 1e3:.2f} "
           f"ms, p99 {st.get('lateness_p99_s', 0) * 1e3:.2f} ms, max {st.get('lateness_max_s', 0) * 1e3:.1f} ms; "
+          f"cycle p99 {st.get('duration_p99_s', 0) * 1e3:.2f} ms, max {st.get('duration_max_s', 0) * 1e3:.1f} ms "
+          f"(publishing max {st.get('publish_max_s', 0) * 1e3:.1f} ms); "
           f"samples {s['samples']}, lost {s['lost_samples']}, gaps {s['stream_gaps']}, requests {node.io.requests}",
           file=sys.stderr, flush=True)
 

@@ -58,6 +58,12 @@ from rbt_sim_plant.core.errors import PlantError
 __all__ = ["ContactorFault", "InjectedFault", "PlcCore", "PlcError", "PlcSettings", "Trip"]
 
 INT32_MAX = (1 << 31) - 1
+# per-sample status bits as plain ints (the hot path of every sample)
+_OK_BITS = int(SampleStatus.ROLLER_OK | SampleStatus.IDLER_OK | SampleStatus.LOAD_CELL_OK)
+_WHEEL, _CHAIN = int(SampleStatus.WHEEL_PRESENT), int(SampleStatus.ESTOP_CHAIN_CLOSED)
+_CONTACTOR, _OUTPUT = int(SampleStatus.CONTACTOR_CLOSED), int(SampleStatus.MOTOR_OUTPUT)
+_TRIPPED, _LATCHED = int(SampleStatus.TRIPPED), int(SampleStatus.ESTOP_LATCHED)
+_OVERRANGE = int(SampleStatus.LOAD_CELL_OVERRANGE)
 
 
 class PlcError(PlantError, ValueError):
@@ -124,8 +130,18 @@ class _Owner:
     last_write_s: float = -math.inf
     heartbeat: int | None = None
     heartbeat_s: float = -math.inf
+    heartbeat_prev_s: float = -math.inf  # the renewal before (a cycle dated before the last write uses it)
     enable: bool = False
+    enable_prev: bool = False  # the request before the last change (for cycles dated before it)
+    enable_changed_s: float = -math.inf
     reset_prev: bool = False
+
+    def at(self, t_s: float) -> tuple[bool, float]:
+        """(motor requested, time of the latest heartbeat) as of ``t_s``: a PLC cycle evaluated late
+        (the emulator produces samples in chunks) sees the writes as they were at its own instant."""
+        enable = self.enable if t_s >= self.enable_changed_s else self.enable_prev
+        hb = self.heartbeat_s if t_s >= self.heartbeat_s else self.heartbeat_prev_s
+        return enable, hb
 
 
 @dataclass
@@ -172,6 +188,7 @@ class PlcCore:
         self._contactor = _Contactor()
         self._contactor_fault_latched = False
         self._last_hb_ok = False
+        self._dirty = True  # the status registers need a refresh
         self.chain_closed = True
         self.estop_latched = s.estop_latched_at_start
         self.hb_tripped = False
@@ -212,7 +229,7 @@ class PlcCore:
         o.last_write_s = now_s
         self.counters.accepted_writes += 1
         if heartbeat != o.heartbeat:  # a repeated value is no heartbeat (a stuck client resending)
-            o.heartbeat, o.heartbeat_s = heartbeat, now_s
+            o.heartbeat, o.heartbeat_prev_s, o.heartbeat_s = heartbeat, o.heartbeat_s, now_s
         cmd = CommandBits(bits & 0x7)
         if cmd & CommandBits.RELEASE:
             if self._contactor.coil:
@@ -220,7 +237,9 @@ class PlcCore:
             self._owner = _Owner()
             self._refresh_status()
             return None
-        o.enable = bool(cmd & CommandBits.MOTOR_ENABLE)
+        enable = bool(cmd & CommandBits.MOTOR_ENABLE)
+        if enable != o.enable:
+            o.enable_prev, o.enable, o.enable_changed_s = o.enable, enable, now_s
         if not o.enable:
             self.hb_tripped = False  # the owner saw the trip: it requests the motor off
         reset = bool(cmd & CommandBits.RESET)
@@ -266,36 +285,45 @@ class PlcCore:
     def cycle(self, now_s: float) -> bool:
         """Evaluate the safety logic at ``now_s``; returns whether the motor's main contacts are closed."""
         o = self._owner
-        if o.token and not self._owned(now_s):  # the owner lapsed
+        if o.token and now_s - o.last_write_s >= self.settings.owner_timeout_s:  # the owner lapsed
             if self._contactor.coil:
                 self._trip(now_s, TripReason.RELEASED)
             self._owner = o = _Owner()
-        hb_ok = o.token != 0 and now_s - o.heartbeat_s < self.settings.heartbeat_timeout_s
-        if o.enable and not hb_ok and not self.hb_tripped:
+        enable, hb_s = o.at(now_s)
+        hb_ok = o.token != 0 and now_s - hb_s < self.settings.heartbeat_timeout_s
+        if enable and not hb_ok and not self.hb_tripped:
             self.hb_tripped = True
-            self._trip(now_s, TripReason.HEARTBEAT, now_s - o.heartbeat_s)
-        coil = (o.token != 0 and o.enable and hb_ok and self.chain_closed and not self.estop_latched
+            self._trip(now_s, TripReason.HEARTBEAT, now_s - hb_s)
+        coil = (o.token != 0 and enable and hb_ok and self.chain_closed and not self.estop_latched
                 and not self.hb_tripped and not self._contactor_fault_latched)
-        self._switch_coil(coil, now_s)
-        self._update_contactor(now_s)
-        self._refresh_status(hb_ok)
-        return self._contactor.closed
+        c = self._contactor
+        if coil != c.coil:
+            self._switch_coil(coil, now_s)
+        if c.fault is not ContactorFault.NONE or c.closed != c.coil or c.disagree_since_s is not None:
+            self._update_contactor(now_s)
+        if hb_ok != self._last_hb_ok or self._dirty:
+            self._refresh_status(hb_ok)
+        return c.closed
 
     def _switch_coil(self, coil: bool, now_s: float) -> None:
         c = self._contactor
         if coil != c.coil:
             c.coil, c.coil_changed_s = coil, now_s
+            self._dirty = True
             self._update_contactor(now_s)
 
     def _update_contactor(self, now_s: float) -> None:
         c = self._contactor
         s = self.settings
+        was = c.closed
         if c.fault is ContactorFault.WELDED:
             c.closed = True
         elif c.fault is ContactorFault.STUCK_OPEN:
             c.closed = False
         elif now_s - c.coil_changed_s >= s.contactor_delay_s:
             c.closed = c.coil
+        if c.closed != was:
+            self._dirty = True
         if c.closed != c.coil:
             if c.disagree_since_s is None:
                 c.disagree_since_s = max(now_s, c.coil_changed_s + s.contactor_delay_s)
@@ -308,6 +336,7 @@ class PlcCore:
             c.disagree_since_s = None
 
     def _trip(self, now_s: float, reason: TripReason, hb_age_s: float = math.nan) -> None:
+        self._dirty = True
         self.trip_reason = reason
         self.trips.append(Trip(now_s, reason, hb_age_s))
 
@@ -318,33 +347,39 @@ class PlcCore:
     # ------------------------------------------------------------------ samples
     def sample_status(self) -> int:
         c = self._contactor
-        st = SampleStatus.ROLLER_OK | SampleStatus.IDLER_OK | SampleStatus.LOAD_CELL_OK
+        st = _OK_BITS
         if self.wheel_present:
-            st |= SampleStatus.WHEEL_PRESENT
+            st |= _WHEEL
         if self.chain_closed:
-            st |= SampleStatus.ESTOP_CHAIN_CLOSED
+            st |= _CHAIN
         if c.closed:
-            st |= SampleStatus.CONTACTOR_CLOSED
+            st |= _CONTACTOR
         if c.coil:
-            st |= SampleStatus.MOTOR_OUTPUT
+            st |= _OUTPUT
         if self.hb_tripped or self._contactor_fault_latched:
-            st |= SampleStatus.TRIPPED
+            st |= _TRIPPED
         if self.estop_latched:
-            st |= SampleStatus.ESTOP_LATCHED
-        return int(st)
+            st |= _LATCHED
+        return st
 
     def adc_counts(self, force_n: float) -> int:
         s = self.settings
         raw = round(force_n / s.adc_gain_n_per_count) + s.adc_zero_counts
         return max(-INT32_MAX - 1, min(INT32_MAX, raw))
 
-    def store(self, seq: int, roller_count: int, idler_count: int, force_n: float, wheel_present: bool) -> None:
-        """Write sample ``seq`` into its ring slot (the measured values of the simulator)."""
+    def store(self, seq: int, roller_count: int, idler_count: int, force_n: float, wheel_present: bool, *,
+              status: int | None = None) -> None:
+        """Write sample ``seq`` into its ring slot (the measured values of the simulator).
+
+        ``status``: the PLC's status bits at this sample's cycle (default: the present state); the
+        wheel switch and the over-range bit come from the sample itself.
+        """
         self.wheel_present = bool(wheel_present)
-        status = self.sample_status()
+        wheel = _WHEEL if self.wheel_present else 0
+        status = self.sample_status() if status is None else (status & ~_WHEEL) | wheel
         lo, hi = self.load_cell_range_n
         if force_n <= lo or force_n >= hi:
-            status |= SampleStatus.LOAD_CELL_OVERRANGE
+            status |= _OVERRANGE
         raw = self.adc_counts(force_n)
         regs = None
         for kind in list(self._faults):
@@ -371,7 +406,12 @@ class PlcCore:
         a = self.identity.slot_address(seq)
         self.regs[a:a + SLOT_REGS] = regs
         self.newest_seq = seq
-        self._refresh_status()
+        # the newest-sample register and the live inputs; the rest of the status when it changed
+        u = seq % (1 << 32)
+        self.regs[REG.NEWEST_SEQ] = u >> 16
+        self.regs[REG.NEWEST_SEQ + 1] = u & 0xFFFF
+        if self._dirty or self.wheel_present != bool(self.regs[REG.INPUTS] & _WHEEL):
+            self._refresh_status()
 
     # ------------------------------------------------------------------ status registers
     @property
@@ -409,6 +449,7 @@ class PlcCore:
         return st
 
     def _refresh_status(self, hb_ok: bool | None = None) -> None:
+        self._dirty = False
         if hb_ok is not None:
             self._last_hb_ok = hb_ok
         inputs = SampleStatus(0)

@@ -3,7 +3,7 @@ Modbus TCP register map, with the PLC's own safety logic. ROS-free (no rclpy): i
 would be, a separate process serving TCP.
 
     plc_emulator [--cell FILE] [--plant FILE] [--scenario NAME] [--seed N] [--host 127.0.0.1]
-                 [--port 0] [--bench-port 0] [--unit-id 1] [--ready-file FILE] [--chunk-samples 2]
+                 [--port 0] [--bench-port 0] [--unit-id 1] [--ready-file FILE] [--chunk-samples 10]
                  [--ring-slots 4096] [--heartbeat-timeout-s 0.095] [--owner-timeout-s 1.0]
                  [--contactor-delay-s 0] [--contactor-timeout-s 0.2] [--adc-gain-n-per-count 0.1]
                  [--adc-zero-counts 8000] [--boot-id N] [--estop-latched-at-start]
@@ -14,12 +14,17 @@ would be, a separate process serving TCP.
 * The plant: ``PlantSimulator`` of the cell file and the plant-model file (defaults: the paper's),
   open-ended, the motor off at start and switched only by the PLC's contactor, the wheel and the
   brake only by the bench. The scenario gives the initial state and the default brake profile.
-  Sample ``k`` is produced when the host's monotonic clock passes ``t0 + k T``, in chunks of
-  ``--chunk-samples`` (2: every 2 ms at 1 kHz; a real PLC writes every sample); a late wake-up is
-  caught up (up to 1 s per wake-up), the sequence never has a hole.
-* The PLC cycle runs once per chunk before its samples. The watchdog clock is the monotonic
-  clock minus the time this process itself was not scheduled (a wake-up more than 10 ms late):
-  a stall of the emulator is not a lost heartbeat of the node (a real PLC does not stall).
+  Samples are produced when the host's monotonic clock passes the instant ``t0 + k T`` of the
+  last one of a chunk of ``--chunk-samples`` (10: a block of the paper's cell, every 10 ms at 1 kHz;
+  a real PLC writes every sample, so a block's first sample is here up to 9 ms later in the ring
+  than on a PLC, its last one not); a late wake-up is caught up (100 samples at a time, requests
+  served in between), the sequence never has a hole.
+* The PLC cycle runs once per sample, at the sample's instant on the watchdog clock, before the
+  plant produces it (the contactor state it returns switches the simulated motor from that sample
+  on). The watchdog clock is the monotonic clock minus the time this process itself was not
+  scheduled (a wake-up more than 10 ms late): a stall of the emulator is not a lost heartbeat of
+  the node (a real PLC does not stall). Requests waiting in the socket are served before the
+  cycles of a chunk run.
 * The bench port (``--bench-port``, JSON lines; ``rbt_sim_plant.emulator.bench``).
 * ``--ready-file``: written (JSON: ``modbus_port``, ``bench_port``, ``host``, ``pid``,
   ``t0_wall_ns``) once both ports listen.
@@ -67,8 +72,9 @@ logging.getLogger("pymodbus").setLevel(logging.CRITICAL)
 STALL_S = 0.010
 #: event-loop iterations given to pending requests before each PLC cycle
 DRAIN_ITERATIONS = 4
-#: most samples produced in one wake-up when catching up
-MAX_CATCH_UP = 1000
+#: most samples produced before the event loop serves requests again when catching up (a long
+#: catch-up must not hold back the device node's heartbeat)
+MAX_CATCH_UP = 100
 #: a truth subscriber this far behind (bytes buffered) is dropped
 TRUTH_BUFFER_MAX = 4 * 1024 * 1024
 
@@ -202,9 +208,11 @@ class Emulator:
     # ------------------------------------------------------------------ the plant and the PLC cycle
     async def _run_plant(self) -> None:
         T = self.T
+        plc, sim = self.plc, self.sim
+        last_wd = 0.0
         while not self._stop.is_set():
-            k = self.sim.sample_index
-            target = self.t0_mono + (k + self.chunk - 1) * T
+            k = sim.sample_index
+            target = self.t0_mono + (k + self.chunk - 1) * T  # the instant of the chunk's last sample
             delay = target - time.monotonic()
             if delay > 0:
                 await asyncio.sleep(delay)
@@ -218,19 +226,35 @@ class Emulator:
             if due <= 0:
                 continue
             # requests that arrived while this process was not running are served first (a request
-            # takes a few loop iterations): the cycle must not call a heartbeat lost that is waiting
-            # in the socket
+            # takes a few loop iterations): a heartbeat waiting in the socket is not a lost one
             for _ in range(DRAIN_ITERATIONS):
                 await asyncio.sleep(0)
-            contact = self.plc.cycle(self.watchdog_s())
-            self.sim.set_motor_enabled(contact)
-            block = self.sim.advance(min(due, MAX_CATCH_UP))
-            rc, ic = block.roller_count.tolist(), block.idler_count.tolist()
-            fl, wp = block.load_cell_force_meas_n.tolist(), block.wheel_present_meas.tolist()
-            for j in range(len(block)):
-                self.plc.store(block.first_index + j, rc[j], ic[j], fl[j], wp[j])
-            if self.truth_subs:
-                self._send_truth(block)
+            now = time.monotonic()
+            wd_now = self.watchdog_s()
+            n = min(due, MAX_CATCH_UP)
+            # one PLC cycle per sample, at the sample's instant on the watchdog clock (never before
+            # the previous cycle), then the plant in runs of equal contactor state
+            contacts: list[bool] = []
+            status: list[int] = []
+            for j in range(n):
+                wd = max(last_wd, wd_now - (now - (self.t0_mono + (k + j) * T)))
+                last_wd = wd
+                contacts.append(plc.cycle(wd))
+                status.append(plc.sample_status())
+            j = 0
+            while j < n:
+                run = 1
+                while j + run < n and contacts[j + run] == contacts[j]:
+                    run += 1
+                sim.set_motor_enabled(contacts[j])
+                block = sim.advance(run)
+                rc, ic = block.roller_count.tolist(), block.idler_count.tolist()
+                fl, wp = block.load_cell_force_meas_n.tolist(), block.wheel_present_meas.tolist()
+                for i in range(run):
+                    plc.store(block.first_index + i, rc[i], ic[i], fl[i], wp[i], status=status[j + i])
+                if self.truth_subs:
+                    self._send_truth(block)
+                j += run
             await asyncio.sleep(0)  # let queued requests in before the next chunk
 
     def _send_truth(self, block: SampleBlock) -> None:
@@ -413,7 +437,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--bench-port", type=int, default=0, help="bench port (0: a free one)")
     p.add_argument("--unit-id", type=int, default=1, help="Modbus unit identifier")
     p.add_argument("--ready-file", type=Path, default=None, help="JSON with the ports, written when listening")
-    p.add_argument("--chunk-samples", type=int, default=2, help="samples produced per wake-up (1..50)")
+    p.add_argument("--chunk-samples", type=int, default=10,
+                   help="samples produced per wake-up (1..50; the PLC cycle still runs per sample)")
     d = PlcSettings()
     p.add_argument("--ring-slots", type=int, default=d.ring_slots)
     p.add_argument("--heartbeat-timeout-s", type=float, default=d.heartbeat_timeout_s)

@@ -254,3 +254,17 @@ def test_settings_are_validated() -> None:
         PlcSettings(ring_slots=1000)
     with pytest.raises(ValueError, match=r"plc\.heartbeat_timeout_s"):
         PlcSettings(heartbeat_timeout_s=math.inf)
+
+
+def test_a_cycle_evaluated_late_sees_the_writes_as_of_its_own_instant() -> None:
+    """The emulator runs the cycles of a chunk of samples after the fact: a write processed after a
+    sample's instant must not act on that sample (neither a motor-on nor a renewed heartbeat)."""
+    p = plc(heartbeat_timeout_s=0.08)
+    c = Client(p, 5)
+    c.write(0, 0.0)
+    c.write(ON, 0.050)  # motor-on (with a heartbeat) processed at 50 ms
+    assert p.cycle(0.045) is False  # the sample of 45 ms: the request came after it
+    assert p.cycle(0.050) is True
+    c.write(ON, 0.200)  # the next heartbeat only at 200 ms
+    assert p.cycle(0.140) is False  # at 140 ms the heartbeat of 50 ms was 90 ms old: tripped
+    assert p.trips[-1].reason is TripReason.HEARTBEAT and p.trips[-1].heartbeat_age_s == pytest.approx(0.09)
