@@ -10,8 +10,9 @@ Figures:
 
 * sample -> topic latency: arrival of a block minus the instant of a sample on the emulator's
   clock (host time of sample 0 + k T), for the block's last sample (the one that completes it) and
-  its first; median and p99. It includes the emulator's chunk of 2 samples (up to 1 ms: a PLC makes
-  each sample available within its scan) and this subscriber's own scheduling;
+  its first; median and p99. The emulator writes its samples in chunks of a block (the last one at
+  its instant, as a PLC would; the first 9 ms late, which a PLC would not); the figure includes
+  this subscriber's own scheduling;
 * poll jitter: lateness of the node's poll cycles against their 10 ms schedule (p50, p99, max),
   from ``daq/status``;
 * CPU of the node (and of the emulator) over the measurement [% of one core];
