@@ -100,6 +100,56 @@ def test_a_foreign_motor_command_is_an_alarm_and_the_off_is_re_asserted(where: s
         assert not _alarms(c) and _start(c, "t2").accepted
 
 
+def _in_state(name: str) -> Cell_:
+    """A cell brought to ``name`` the way an operator would."""
+    c = ready_cell()
+    if name == "IDLE":
+        return c
+    if name in ("WAITING_FOR_WHEEL", "CALIBRATING"):
+        c.place_wheel(False)
+        if name == "CALIBRATING":
+            c.t_ns += MS
+            c.send(CalibrateCmd(c.t_ns))
+            c.omega = spin_up(c.t_ns * 1e-9)
+            c.run(0.05)
+        return c
+    if name == "EMERGENCY_STOP":
+        c.send(EStopCmd(c.t_ns + MS, True, "service"))
+        return c
+    if name in ("SPINNING_UP", "TESTING", "STOPPED"):
+        assert _start(c).accepted
+        if name == "SPINNING_UP":
+            return c
+        c.omega = spin_up(c.t_ns * 1e-9, tau_s=0.3)
+        c.run(5.0, until=lambda: c.cell is Cell.TESTING)
+        if name == "STOPPED":
+            c.t_ns += MS
+            c.send(types.StopCmd(c.t_ns))
+        return c
+    assert name == "FAULT"
+    c.dead.add(Stream.LOAD_CELL)
+    c.run(0.5, until=lambda: c.cell is Cell.FAULT)
+    c.dead.clear()
+    return c
+
+
+@pytest.mark.parametrize("name", [c.name for c in Cell if c is not Cell.READY])  # READY lasts one event
+def test_a_foreign_motor_command_in_every_state(name: str) -> None:
+    c = _in_state(name)
+    assert c.cell.name == name
+    was_on = c.state.motor_on
+    n_motor = len(c.motor())
+    c.t_ns += MS
+    c.send(ForeignMotorObs(c.t_ns, True, "session -, not this controller's"))
+    assert any("foreign motor command" in a.text for a in c.state.alarms)
+    new = c.motor()[n_motor:]
+    assert new and all(not a.enable for _, a in new)  # only ever "off" in answer
+    if was_on:  # in motion: a FAULT, the motor off
+        assert c.cell is Cell.FAULT and not c.state.motor_on
+    else:  # the state unchanged, the "off" re-asserted
+        assert c.cell.name == name and new[-1][1].reason.startswith("re-asserted motor off")
+
+
 def test_a_foreign_motor_command_during_a_test_is_a_fault() -> None:
     c = ready_cell()
     _to_testing(c)

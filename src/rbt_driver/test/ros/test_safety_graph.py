@@ -350,6 +350,33 @@ def test_motor_status_on_while_commanded_off_is_a_fault(cell: Cell) -> None:
     _restore(cell)
 
 
+def test_a_foreign_command_during_a_test_is_refused_and_the_test_ends_in_fault(cell: Cell) -> None:
+    """In motion the foreign command (here an "off" that would cut a test short, and an "on") changes
+    nothing at the plant; the driver sees it and stops the test (an alarm in motion is a FAULT)."""
+    from rbt_msgs.msg import CellState, MotorCommand
+
+    cl = cell.client
+    _restore(cell)
+    n = len(cl.states)
+    assert cl.start_test("foreign-in-test", 0).accepted
+    cl.wait_state(CellState.TESTING, timeout_s=20.0, since=n)
+    pub = _publisher(cell, "motor/command")
+    i, n_status = len(cl.states), len(cell.status)
+    m = MotorCommand()
+    m.enable, m.reason = True, "foreign tool"
+    t_pub = cell.now_ns()
+    pub.publish(m)
+    try:
+        state = cl.wait_state(CellState.FAULT, timeout_s=5.0, since=i)
+        assert state.reason.startswith("alarm: foreign motor command") and not state.motor_on
+        cell.probe.wait_for(lambda: any("no controller session" in x.last_refused for x in cell.status[n_status:]),
+                            5.0, "the refusal on motor/status")
+        MEASURED["foreign_enable_TESTING"] = {"published_to_fault_ms": (_ns(state.header.stamp) - t_pub) * 1e-6}
+    finally:
+        cell.probe.node.destroy_publisher(pub)
+    _restore(cell)
+
+
 # ----------------------------------------------------------------------------- liveness before motion
 def test_start_test_after_the_estimator_was_killed_is_refused(cell: Cell) -> None:
     import signal
@@ -518,11 +545,12 @@ def test_a_killed_driver_stops_the_motor_within_the_heartbeat_timeout(cell: Cell
     assert cl.start_test("driver-dies", 0).accepted
     cl.wait_state(CellState.TESTING, timeout_s=20.0, since=n)
     drv = cell.procs["driver"]
+    n_status = len(cell.status)
     t_kill = cell.now_ns()
     drv.send(signal.SIGKILL)  # no "motor off" latched: only the heartbeat tells
     drv.wait(10.0)
     try:
-        _heartbeat_stop_measured(cell, t_kill)
+        _heartbeat_stop_measured(cell, t_kill, n_status)
     finally:
         cell.start("driver")  # a new session takes the motor once the old one is stale
     n_states = len(cl.states)
@@ -530,12 +558,13 @@ def test_a_killed_driver_stops_the_motor_within_the_heartbeat_timeout(cell: Cell
     _restore(cell)
 
 
-def _heartbeat_stop_measured(cell: Cell, t_kill: int) -> None:
-    cell.probe.wait_for(lambda: any(not s.on and "heartbeat lost" in s.reason for s in cell.status), 5.0,
+def _heartbeat_stop_measured(cell: Cell, t_kill: int, n_status: int) -> None:
+    cell.probe.wait_for(lambda: any(not s.on and "heartbeat lost" in s.reason for s in cell.status[n_status:]), 5.0,
                         "the plant stopping the motor")
+    n_truth = len(cell.truth)
 
     def torque_off_ns() -> int | None:
-        for m in cell.truth:
+        for m in cell.truth[max(0, n_truth - 300):]:  # from 3 s of blocks before the report on
             t0 = _ns(m.header.stamp)
             for j, v in enumerate(np.asarray(m.motor_torque).tolist()):
                 t = t0 + round(j * m.sample_period * 1e9)
