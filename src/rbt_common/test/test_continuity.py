@@ -95,7 +95,8 @@ def test_the_switch_point_does_not_depend_on_the_block_split(split: list[int]) -
     n_total = sum(split)
 
     def accepted(sizes: list[int]) -> list[int]:
-        g, out, i = g0, [], 0
+        g, i = g0, 0
+        out: list[int] = []
         for n in sizes:
             g, v, skip, _ = check(g, t0 + i * MS, i, n, T)
             if v is not Verdict.FOREIGN:

@@ -4,26 +4,27 @@ rest after the motor switch-off, as a real drive does, and the motor-on physics 
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
-from rbt_sim_plant.core.params import load_params, shipped_cell_file, shipped_plant_file, with_plant
+from rbt_sim_plant.core.params import PlantParams, load_params, shipped_cell_file, shipped_plant_file, with_plant
 from rbt_sim_plant.core.scenario import scenario_from_dict
-from rbt_sim_plant.core.simulator import COAST_DRAG_LINEAR_RAD_S, simulate
+from rbt_sim_plant.core.simulator import COAST_DRAG_LINEAR_RAD_S, SimResult, simulate
 
 P = load_params(shipped_cell_file(), shipped_plant_file("paper_plant"))
 SPIN_S = 2.0  # motor on from rest for 2 s (14 time constants of 0.143 s: at the no-load speed)
 
 
-def _coast(params: object, duration_s: float = 10.0) -> object:
+def _coast(params: PlantParams, duration_s: float = 10.0) -> SimResult:
     sc = scenario_from_dict(yaml.safe_load(f"""
 scenario:
   duration_s: {duration_s}
   wheel: {{present_at_start: false}}
   motor: {{enabled_at_start: true, events: [{{t_s: {SPIN_S}, enabled: false}}]}}
 """))
-    return simulate(params, sc, 0)  # type: ignore[arg-type]
+    return simulate(params, sc, 0)
 
 
 def test_the_rollers_coast_to_rest_in_the_time_the_drag_gives() -> None:
@@ -55,12 +56,10 @@ def test_the_drag_acts_only_with_the_motor_off_and_zero_is_the_papers_frictionle
     assert np.ptp(w_off) < 1e-9
 
 
-def test_coast_drag_is_an_optional_plant_key_with_a_documented_default(tmp_path: object) -> None:
-    from pathlib import Path
-
+def test_coast_drag_is_an_optional_plant_key_with_a_documented_default(tmp_path: Path) -> None:
     text = shipped_plant_file("paper_plant").read_text()
     lines = [ln for ln in text.splitlines() if "coast_drag_nm" not in ln]
-    f = Path(str(tmp_path)) / "no_drag_key.yaml"
+    f = tmp_path / "no_drag_key.yaml"
     f.write_text("\n".join(lines) + "\n")
     p = load_params(shipped_cell_file(), f)
     assert p.tester.coast_drag_nm == 20.0  # the dataclass default
