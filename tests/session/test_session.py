@@ -38,7 +38,7 @@ NS = "/rbt"
 JC_REL_TOL = 0.003
 MU_RMS_MAX = 0.006
 MU_ABS_MAX = 0.04
-PLANNED_TESTS = ["paper_100", "paper_25", "paper_2p5", "inspection"]
+PLANNED_TESTS = ["commissioning", "paper_100", "paper_25", "paper_2p5", "inspection"]
 
 
 @dataclass
@@ -218,7 +218,9 @@ def test_live_mu_corrected_meets_the_causal_target(session: Session) -> None:
     """Every unflagged braking sample of the session within MU_ABS_MAX of the truth, at most 2 % of
     them flagged TRANSIENT (the live output is either right or flagged), and RMS <= MU_RMS_MAX over
     the unflagged samples inside the tests. Braking = brake torque > 0 with the rollers turning,
-    anywhere in the session (also after a test's cut-off: the motor switch-off is no excuse)."""
+    anywhere in the session (also after a test's cut-off: the motor switch-off is no excuse).
+    The commissioning test runs before the drive inertia is identified: every one of its samples must
+    say so (DRIVE_UNIDENTIFIED), and none after it; those samples are counted apart."""
     from rbt_msgs.msg import BrakeEstimate, CellState
 
     testing = []
@@ -231,7 +233,10 @@ def test_live_mu_corrected_meets_the_causal_target(session: Session) -> None:
         for k, (v, f) in enumerate(zip(np.asarray(m.mu_corrected).tolist(), np.asarray(m.sample_status).tolist(),
                                        strict=True)):
             est[int(m.first_index) + k] = (v, int(f))
-    errors, flagged, in_test = [], [], []
+    quality = (BrakeEstimate.STATUS_NOT_CALIBRATED | BrakeEstimate.STATUS_GAP | BrakeEstimate.STATUS_SATURATED
+               | BrakeEstimate.STATUS_INVALID_INPUT | BrakeEstimate.STATUS_SENSOR_TIMEOUT
+               | BrakeEstimate.STATUS_WARMUP | BrakeEstimate.STATUS_STREAM_MISSING | BrakeEstimate.STATUS_TRANSIENT)
+    errors, flagged, in_test, unidentified, transient = [], [], [], [], []
     missing = 0
     for m in session.truth:
         t0 = _ns(m.header.stamp)
@@ -246,9 +251,19 @@ def test_live_mu_corrected_meets_the_causal_target(session: Session) -> None:
             v, f = est[i]
             t = t0 + round(k * m.sample_period * 1e9)
             errors.append(v - m.friction_force[k] / w)
-            flagged.append(bool(f & BrakeEstimate.STATUS_TRANSIENT))
-            in_test.append(any(a <= t < b for a, b in testing))
-    e, fl, it = np.asarray(errors), np.asarray(flagged), np.asarray(in_test)
+            flagged.append(bool(f & quality))
+            transient.append(bool(f & BrakeEstimate.STATUS_TRANSIENT))
+            unidentified.append(bool(f & BrakeEstimate.STATUS_DRIVE_UNIDENTIFIED))
+            in_test.append([a <= t < b for a, b in testing])
+    e, fl, tr, un = np.asarray(errors), np.asarray(flagged), np.asarray(transient), np.asarray(unidentified)
+    per_test = np.asarray(in_test)  # braking sample x test
+    commissioning = per_test[:, PLANNED_TESTS.index("commissioning")]
+    assert np.all(un[commissioning]), "the commissioning test must say that the drive is not identified"
+    later = per_test[:, PLANNED_TESTS.index("commissioning") + 1:].any(axis=1)
+    assert not np.any(un[later]), "the drive inertia identified on the commissioning test is not in use"
+    it = later
+    keep = ~un  # the rest of the session is judged
+    e, fl, tr, it = e[keep], fl[keep], tr[keep], it[keep]
     assert missing == 0, f"{missing} braking samples without an estimate"
     # four tests of ~0.4-1.6 s of braking at 1 kHz
     assert int(np.count_nonzero(it)) > 3000
@@ -256,9 +271,11 @@ def test_live_mu_corrected_meets_the_causal_target(session: Session) -> None:
     assert np.all(np.isfinite(e[ok])), "NaN mu_corrected during braking (no calibration in use?)"
     worst = float(np.max(np.abs(e[ok])))
     rms = float(np.sqrt(np.mean(e[ok & it] ** 2)))
-    frac = float(np.mean(fl))
-    print(f"\nsession mu_corrected vs truth over {e.shape[0]} braking samples: unflagged max {worst:.5f}, "
-          f"RMS in the tests {rms:.5f}, TRANSIENT {100 * frac:.2f} % (all samples max {np.nanmax(np.abs(e)):.4f})")
+    frac = float(np.mean(tr))
+    print(f"\nsession mu_corrected vs truth over {e.shape[0]} braking samples after commissioning "
+          f"({int(np.count_nonzero(un))} commissioning samples apart): unflagged max {worst:.5f}, RMS in the tests "
+          f"{rms:.5f}, TRANSIENT {100 * frac:.2f} %, any flag {100 * float(np.mean(fl)):.2f} % "
+          f"(all samples max {np.nanmax(np.abs(e)):.4f})")
     assert worst <= MU_ABS_MAX
     assert rms <= MU_RMS_MAX
     assert frac <= 0.02

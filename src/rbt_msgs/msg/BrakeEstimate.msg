@@ -15,6 +15,7 @@ uint32 STATUS_WARMUP = 512             # acceleration filter not yet converged
 uint32 STATUS_STREAM_MISSING = 1024    # a sample with no partner in another stream (held or NaN)
 uint32 STATUS_TRANSIENT = 2048         # the filter's model was wrong for a moment (large load-cell innovation or a motor event): do not use
 uint32 STATUS_STREAM_CONFLICT = 4096   # a sensor block inconsistent with its stream (a second publisher, an index or time jump) was dropped
+uint32 STATUS_DRIVE_UNIDENTIFIED = 8192 # the drive inertia is not identified yet (kinematic filter until a braking test): reduced accuracy
 
 std_msgs/Header header                 # stamp: time of the first sample
 uint64 first_index                     # index of the first sample on the estimator's grid

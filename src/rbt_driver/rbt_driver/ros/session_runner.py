@@ -43,6 +43,12 @@ NODE_NAMES = {"plant": "sim_plant", "estimator": "estimator", "driver": "driver"
               "daq": "daq", "bench": "plc_bench"}
 
 
+
+#: BrakeEstimate status bits of samples the live check does not judge (the estimator flags them:
+#: not calibrated, gap, saturated, invalid input, sensor timeout, warm-up, stream missing, transient,
+#: stream conflict, drive not yet identified); the values of rbt_msgs/msg/BrakeEstimate (a test compares)
+_FLAGGED = 1 | 2 | 16 | 64 | 128 | 512 | 1024 | 2048 | 4096 | 8192
+
 def default_plan_file() -> Path:
     try:
         from ament_index_python.packages import get_package_share_directory
@@ -275,7 +281,7 @@ def check_bag(bag_path: Path, ns: str) -> dict[str, Any]:
                                   "sensors/idler_speed", "sensors/load_cell", "test/result")}
     states: list[tuple[int, str, str]] = []
     cals: list[Any] = []
-    est: dict[str, list[Any]] = {"i": [], "mc": [], "mu": []}
+    est: dict[str, list[Any]] = {"i": [], "mc": [], "mu": [], "flagged": []}
     tru: dict[str, list[Any]] = {"i": [], "t": [], "ff": [], "tb": [], "wr": []}
     blocks: dict[str, tuple[list[int], list[int]]] = {k: ([], []) for k in t if k.startswith("sensors/")}
     wheel_load = jc_true = math.nan
@@ -294,9 +300,13 @@ def check_bag(bag_path: Path, ns: str) -> dict[str, Any]:
                 results += 1
             elif topic == "estimate":
                 n = len(m.mu_corrected)
-                est["i"].append(np.arange(m.first_index, m.first_index + n))
-                est["mc"].append(np.asarray(m.mu_corrected))
-                est["mu"].append(np.asarray(m.mu))
+                # judged: the samples the estimator vouches for (flagged ones say "do not use" or
+                # "reduced accuracy": counted apart)
+                ok = (np.asarray(m.sample_status, dtype=np.uint32) & np.uint32(_FLAGGED)) == 0
+                est["flagged"].append(int(np.count_nonzero(~ok)))
+                est["i"].append(np.arange(m.first_index, m.first_index + n)[ok])
+                est["mc"].append(np.asarray(m.mu_corrected)[ok])
+                est["mu"].append(np.asarray(m.mu)[ok])
             elif topic == "sim/truth":
                 n = len(m.friction_force)
                 t0 = stamp_ns(m.header.stamp)
@@ -327,7 +337,7 @@ def check_bag(bag_path: Path, ns: str) -> dict[str, Any]:
                       truth_index=cat["i"], mu_true=cat["ff"] / wheel_load, braking=mask)
         out.update({"mu_corrected_rms": e.rms_corrected, "mu_corrected_max": e.max_corrected,
                     "mu_uncorrected_rms": e.rms_uncorrected, "mu_uncorrected_max": e.max_uncorrected,
-                    "braking_samples": e.samples})
+                    "braking_samples": e.samples, "flagged_samples": int(sum(est["flagged"]))})
     out["sensor_gaps"] = {k: index_gaps(*v) for k, v in blocks.items()}
     return out
 

@@ -37,6 +37,7 @@ from rbt_estimator.core.outputs import compute_outputs
 from rbt_estimator.core.selection import blocks_in_interval, inertia_samples, split_blocks
 from rbt_estimator.core.smoothing import reestimate, smooth
 from rbt_estimator.core.types import (
+    STATUS_DRIVE_UNIDENTIFIED,
     STATUS_INVALID_INPUT,
     STATUS_SATURATED,
     STATUS_SENSOR_TIMEOUT,
@@ -230,6 +231,8 @@ def _emit(state: EstimatorState, final: bool) -> tuple[EstimatorState, list[Esti
     iw = float(np.nan_to_num(state.idler.omega[0])) if len(state.idler.omega) else 0.0
     ifl, xi, _, _ = filtering.run_filter(ifl, (np.where(idler_ok, iv, np.nan),), (0.0, iw, 0.0), restart)
     flags[since < rf.filt.warmup_samples] |= STATUS_WARMUP
+    if not cfg.use_drive_model:  # the kinematic filter: the drive is not identified (yet)
+        flags |= np.uint32(STATUS_DRIVE_UNIDENTIFIED)
     # transients: the load-cell innovation against the filter's own prediction of U (a random walk:
     # the previous estimate), restarts excepted
     u_post = xr @ rf.filt.model.C[2]

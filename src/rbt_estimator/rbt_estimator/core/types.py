@@ -26,7 +26,9 @@ from rbt_common.blocks import (
 
 __all__ = [
     "IDLER",
+    "JC_PLAUSIBLE_KG_M2",
     "ROLLER",
+    "STATUS_DRIVE_UNIDENTIFIED",
     "STATUS_DUPLICATE",
     "STATUS_GAP",
     "STATUS_INVALID_INPUT",
@@ -69,6 +71,8 @@ STATUS_NEGATIVE_SPEED = 256
 STATUS_WARMUP = 512
 STATUS_STREAM_MISSING = 1024
 STATUS_TRANSIENT = 2048  # the model is wrong for a moment (large innovation, motor event): core/tare.py
+#: the drive inertia is not identified yet: the kinematic filter runs (core/calibration.py)
+STATUS_DRIVE_UNIDENTIFIED = 8192
 STATUS_STREAM_CONFLICT = 4096  # a block inconsistent with its stream was dropped: core/align.py
 
 #: flags of a sample whose inputs were not measured as such (identification skips it)
@@ -120,6 +124,12 @@ class EstimateBlock:
         return len(self.slip)
 
 
+#: plausible range [kg m^2] of the roller-set inertia Jc of a brake tester (docs/estimator.md):
+#: the paper's tester has 3.825 (Muthoriq et al. 2023, Eq. 43), the lane B tester 2.55; a roller
+#: set 1000x lighter or heavier than that is a unit mistake or a corrupted record, not a tester
+JC_PLAUSIBLE_KG_M2 = (1.0e-3, 1.0e3)
+
+
 @dataclass(frozen=True)
 class CalibrationRecord:
     """A Jc identification result with provenance."""
@@ -157,6 +167,21 @@ class CalibrationRecord:
     def drive_stall_torque_nm(self) -> float:
         """T0 = (J_d + Jc)*a0 [N m] at the roller (NaN until J_d is identified)."""
         return (self.drive_inertia_kg_m2 + self.inertia_jc_kg_m2) * self.drive_free_accel_rad_s2
+
+    def problem(self) -> str | None:
+        """Why a record marked valid cannot be used (None: it can; an invalid record has none):
+        Jc not a finite number in :data:`JC_PLAUSIBLE_KG_M2`, or a negative spread."""
+        if not self.valid:
+            return None
+        lo, hi = JC_PLAUSIBLE_KG_M2
+        jc = self.inertia_jc_kg_m2
+        if isinstance(jc, bool) or not isinstance(jc, int | float) or not (math.isfinite(jc) and lo <= jc <= hi):
+            return (f"inertia_jc_kg_m2 = {jc!r}: implausible Jc, a valid record needs a finite number in "
+                    f"[{lo:g}, {hi:g}] kg m^2")
+        sd = self.inertia_jc_stddev_kg_m2
+        if isinstance(sd, bool) or not isinstance(sd, int | float) or sd < 0.0:
+            return f"inertia_jc_stddev_kg_m2 = {sd!r}: must be a number >= 0 (NaN: unknown)"
+        return None
 
     @staticmethod
     def invalid(reason: str, stamp_ns: int, data_source: str, tester_configuration: str,

@@ -65,6 +65,8 @@ RUN_WAIT_S = 2.0
 LOG_THROTTLE_S = 5.0
 
 TESTING = 5  # rbt_msgs/msg/CellState.TESTING
+#: a newly identified drive inertia within this fraction (or 2 sigma) of the one in use keeps the filter
+REDESIGN_RELATIVE = 0.02
 #: input blocks of one test kept for the drive identification (at 1 kHz, 10-sample blocks)
 TEST_INPUT_LIMIT_S = 60.0
 
@@ -111,6 +113,8 @@ class EstimatorNode(Node):
                 floating_point_range=[FloatingPointRange(from_value=1.0, to_value=600.0)])).value)
         self.base_config = self.config  # the cell + tuning; self.config adds what calibrations identified
         self._record: CalibrationRecord | None = None  # the valid record in use
+        self._pending_config: EstimatorConfig | None = None  # a redesign waiting for the next motor switch-on
+        self._motor_on = False  # the last motor command
         self.estimator = Estimator(self.config)
         self._test_inputs: list[Any] | None = None  # input blocks of the open TESTING interval
         self._test_inputs_s = 0.0
@@ -223,7 +227,15 @@ class EstimatorNode(Node):
             self.get_logger().warn(f"motor/command of session {session[:8] or '-'} ignored: the motor is held by "
                                    f"session {self._motor_session[:8]}", throttle_duration_sec=LOG_THROTTLE_S)
             return
-        self._feed(convert.motor_event(msg))
+        event = convert.motor_event(msg)
+        if event.enabled and self._pending_config is not None:
+            # a redesigned filter takes over at a motor switch-on (the rollers at rest): never mid-test
+            self.config, self._pending_config = self._pending_config, None
+            self.estimator = Estimator(self.config, self._jc_in_use)
+            self.get_logger().info(f"filter redesigned for the identified drive (J_d = "
+                                   f"{self.config.drive_inertia_kg_m2:.4g} kg m^2)")
+        self._motor_on = bool(event.enabled)
+        self._feed(event)
 
     def _on_motor_status(self, msg: Any) -> None:
         self._motor_session = str(getattr(msg, "session", "")) or None
@@ -330,11 +342,19 @@ class EstimatorNode(Node):
         self._record = rec
         self._jc_in_use = rec.inertia_jc_kg_m2
         config = with_calibration(self.base_config, rec)
-        if config != self.config:  # the filter's model changed: restart it (between tests)
-            self.config = config
-            self.estimator = Estimator(config, rec.inertia_jc_kg_m2)
+        self.estimator.set_inertia(rec.inertia_jc_kg_m2)
+        cur = self.config
+        if config == cur or (cur.use_drive_model and config.use_drive_model and abs(
+                config.drive_inertia_kg_m2 - cur.drive_inertia_kg_m2) <= max(
+                2.0 * rec.drive_inertia_stddev_kg_m2, REDESIGN_RELATIVE * cur.drive_inertia_kg_m2)
+                and config.load_cell_sigma_n == cur.load_cell_sigma_n):
+            self._pending_config = None  # the same model within its uncertainty: keep the running filter
+            return
+        if self._motor_on:
+            self._pending_config = config  # redesigned at the next switch-on (the filter restarts there)
         else:
-            self.estimator.set_inertia(rec.inertia_jc_kg_m2)
+            self.config, self._pending_config = config, None
+            self.estimator = Estimator(config, rec.inertia_jc_kg_m2)
 
     def _identify_drive(self, inputs: list[Any]) -> None:
         """After a test: the drive inertia from its braking data (kept when not identifiable)."""
