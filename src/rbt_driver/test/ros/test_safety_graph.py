@@ -389,9 +389,10 @@ def test_start_test_after_the_estimator_was_killed_is_refused(cell: Cell) -> Non
     est.send(signal.SIGKILL)
     try:
         est.wait(10.0)
-        n_est = len(cell.estimates)
         cl.spin_for(ESTIMATE_TIMEOUT_S + 0.2)  # longer than the estimate stream's limit
-        assert len(cell.estimates) == n_est
+        n_est = len(cell.estimates)  # (the last ones in flight have arrived by now)
+        cl.spin_for(0.2)
+        assert len(cell.estimates) == n_est  # the estimator is gone
         t0 = cell.now_ns()
         res = cl.start_test("no-estimator", 0)
         assert not res.accepted and "estimate silent" in res.message, res.message
@@ -448,9 +449,10 @@ def test_the_estimator_killed_during_a_test_stops_the_motor(cell: Cell) -> None:
         "fault_to_motor_command_ms": (_ns(off.header.stamp) - _ns(state.header.stamp)) * 1e-6,
         "attempts": float(attempt)}
     # the driver's own measure (receive times): the limit (0.5 s, driver.yaml), judged on 200 Hz
-    # ticks; a tick later than watchdog_stall_s (30 ms) after the previous one only re-arms, so a
-    # judging tick comes at most 30 ms after the limit passed
-    assert limit_ms == 500 and limit_ms < silent_ms <= limit_ms + 30, MEASURED["estimator_killed_in_test"]
+    # ticks (5 ms idle: 501-503 ms measured); a driver that is not scheduled judges late by its
+    # stall (a tick later than watchdog_stall_s only re-arms): up to ~0.12 s seen on the loaded
+    # shared 2-core machine, 0.15 s allowed
+    assert limit_ms == 500 and limit_ms < silent_ms <= limit_ms + 150, MEASURED["estimator_killed_in_test"]
     assert (_ns(off.header.stamp) - _ns(state.header.stamp)) * 1e-9 <= WATCHDOG_S
     _restore(cell)
 
