@@ -23,3 +23,8 @@ class TirFormatError(ConfigError):
 
 class BlockError(ValueError):
     """A sample block is malformed (lengths that disagree, an impossible sample period, ...)."""
+
+
+class OutputError(Exception):
+    """An output path may not or cannot be written (exists without --force, is not a previous output
+    of the tool, is an input, or the OS refuses); the message names the path and the way out."""

@@ -30,12 +30,14 @@ __all__ = [
     "FieldSpec",
     "check",
     "get_dotted",
+    "read_text_file",
     "read_yaml_tree",
     "section_values",
     "spec",
     "spec_of",
     "unwrap",
     "validate",
+    "yaml_error_text",
 ]
 
 
@@ -120,16 +122,35 @@ def get_dotted(tree: Mapping[str, Any], dotted: str) -> Any:
     return node
 
 
+def yaml_error_text(exc: yaml.YAMLError) -> str:
+    """One line for a YAML error: ``line L, column C: <problem> (<context>)`` (PyYAML's own text
+    spreads over several lines with the snippet of the offending line)."""
+    if isinstance(exc, yaml.MarkedYAMLError):
+        mark = exc.problem_mark or exc.context_mark
+        where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark is not None else ""
+        context = f" ({exc.context})" if exc.context else ""
+        return f"{where}{exc.problem or 'syntax error'}{context}"
+    return " ".join(str(exc).split())
+
+
+def read_text_file(path: str | Path, what: str) -> str:
+    """The UTF-8 text of a configuration file (ConfigError naming ``what`` and the file when it
+    cannot be read or is not text, e.g. random bytes)."""
+    try:
+        return Path(path).read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"cannot read {what} {path}: {exc.strerror or exc}") from exc
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{what} {path} is not UTF-8 text (byte {exc.start}): not a YAML file") from exc
+
+
 def read_yaml_tree(path: str | Path) -> Mapping[str, Any]:
     """Read a YAML parameter file that must hold a mapping (ConfigError naming the file otherwise)."""
-    try:
-        text = Path(path).read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(f"cannot read parameter file {path}: {exc}") from exc
+    text = read_text_file(path, "parameter file")
     try:
         data = yaml.load(text, Loader=YAML_LOADER)
     except yaml.YAMLError as exc:
-        raise ConfigError(f"parameter file {path} is not valid YAML: {exc}") from exc
+        raise ConfigError(f"parameter file {path} is not valid YAML: {yaml_error_text(exc)}") from exc
     if not isinstance(data, Mapping):
         raise ConfigError(f"parameter file {path} does not hold a mapping")
     return data

@@ -30,7 +30,7 @@ from scipy import signal
 
 from rbt_estimator.core.config import EstimatorConfig
 from rbt_estimator.core.errors import IdentificationError
-from rbt_estimator.core.types import CalibrationRecord
+from rbt_estimator.core.types import JC_PLAUSIBLE_KG_M2, CalibrationRecord
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -203,6 +203,10 @@ def identify_jc(samples: InertiaSamples, config: EstimatorConfig) -> tuple[float
     sigma = math.sqrt(float(cov[0, 0]))
     if not (math.isfinite(jc) and jc > 0.0 and math.isfinite(sigma)):
         raise IdentificationError("not_identifiable", f"the fit gives Jc = {jc:g} kg m^2, not a physical value")
+    lo, hi = JC_PLAUSIBLE_KG_M2
+    if not lo <= jc <= hi:
+        raise IdentificationError("not_identifiable", f"the fit gives Jc = {jc:g} kg m^2, outside the plausible "
+                                  f"[{lo:g}, {hi:g}] kg m^2 of a roller set")
     resid_rms_nm = float(np.sqrt(np.mean((resid / arr[:, 2]) ** 2)))  # per-window mean torque
     offset_n = float(coef[1]) / config.lever_arm_m if config.calib_fit_offset else 0.0
     viscous = float(coef[-1]) if config.calib_fit_viscous else 0.0

@@ -31,24 +31,57 @@ def save_calibration(record: CalibrationRecord, path: str | Path) -> None:
     os.replace(tmp, p)
 
 
+def _typed(p: Path, name: str, kind: object, v: object) -> Any:
+    """``v`` of the record field ``name`` with its exact JSON type (a bool is not a number, a
+    string is not a number; null stands for NaN in a float field)."""
+    if kind in ("float", float):
+        if v is None:
+            return math.nan
+        if isinstance(v, bool) or not isinstance(v, int | float):
+            raise CalibrationFileError(f"{p}: {name} = {v!r}: must be a number (null: not identified)")
+        return float(v)
+    if kind in ("int", int):
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise CalibrationFileError(f"{p}: {name} = {v!r}: must be an integer")
+        return v
+    if kind in ("bool", bool):
+        if not isinstance(v, bool):
+            raise CalibrationFileError(f"{p}: {name} = {v!r}: must be true or false")
+        return v
+    if not isinstance(v, str):
+        raise CalibrationFileError(f"{p}: {name} = {v!r}: must be a string")
+    return v
+
+
 def load_calibration(path: str | Path) -> CalibrationRecord:
-    """Read a record written by `save_calibration`; CalibrationFileError says what is wrong."""
+    """Read a record written by `save_calibration`; CalibrationFileError says what is wrong.
+
+    Strict: every field of the record is required with its exact type, an unknown key (a typo) is
+    refused, and a record marked valid must have a plausible Jc (CalibrationRecord.problem)."""
     p = Path(path)
     try:
         data = json.loads(p.read_text(encoding="utf-8"))
-    except (OSError, json.JSONDecodeError) as exc:
-        raise CalibrationFileError(f"cannot read calibration file {p}: {exc}") from exc
+    except OSError as exc:
+        raise CalibrationFileError(f"cannot read calibration file {p}: {exc.strerror or exc}") from exc
+    except UnicodeDecodeError as exc:
+        msg = f"calibration file {p} is not UTF-8 text (byte {exc.start}): not a record"
+        raise CalibrationFileError(msg) from exc
+    except json.JSONDecodeError as exc:
+        raise CalibrationFileError(f"calibration file {p} is not valid JSON: line {exc.lineno}, column "
+                                   f"{exc.colno}: {exc.msg}") from exc
     if not isinstance(data, dict) or data.get("format_version") != FORMAT_VERSION:
         raise CalibrationFileError(f"{p}: not a calibration record of format version {FORMAT_VERSION}")
+    known = {f.name: f for f in fields(CalibrationRecord)}
+    for k in data:
+        if k != "format_version" and k not in known:
+            raise CalibrationFileError(f"{p}: {k}: unknown key (known: format_version, {', '.join(sorted(known))})")
     kwargs: dict[str, Any] = {}
-    for f in fields(CalibrationRecord):
-        if f.name not in data:
-            raise CalibrationFileError(f"{p}: field {f.name!r} missing")
-        v = data[f.name]
-        if f.type in ("float", float):
-            v = math.nan if v is None else float(v)
-        kwargs[f.name] = v
+    for name, f in known.items():
+        if name not in data:
+            raise CalibrationFileError(f"{p}: field {name!r} missing")
+        kwargs[name] = _typed(p, name, f.type, data[name])
     rec = CalibrationRecord(**kwargs)
-    if rec.valid and not (math.isfinite(rec.inertia_jc_kg_m2) and rec.inertia_jc_kg_m2 > 0.0):
-        raise CalibrationFileError(f"{p}: valid record with impossible Jc = {rec.inertia_jc_kg_m2}")
+    problem = rec.problem()
+    if problem is not None:
+        raise CalibrationFileError(f"{p}: valid record refused: {problem}")
     return rec

@@ -7,7 +7,7 @@ One bag may hold several wheel stations (namespaces such as ``/rbt`` or ``/rbt/l
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -66,6 +66,8 @@ class StationData:
     estimate: dict[str, FloatArray] = field(default_factory=dict)
     calibrations: list[CalibrationRecord] = field(default_factory=list)
     test_results: list[dict[str, Any]] = field(default_factory=list)
+    #: calibration-topic records marked valid but refused (implausible Jc), with the reason
+    refused_calibrations: list[str] = field(default_factory=list)
 
     @property
     def side(self) -> str:
@@ -90,6 +92,28 @@ def _grid_times(first: list[tuple[int, int, float]]) -> FloatArray:
     """Sample times [ns as float] of consecutive blocks (stamp, n, period)."""
     parts = [st + np.arange(n) * (dt * 1e9) for st, n, dt in first]
     return np.concatenate(parts) if parts else np.zeros(0)
+
+
+def _calibration_of(msg: Any) -> CalibrationRecord:
+    try:  # the whole record (load-cell noise, drive characteristic) when the bag's type has it
+        return convert.calibration_from_msg(msg)
+    except AttributeError:  # an older InertiaCalibration: the fields it has
+        pass
+    return CalibrationRecord(
+        float(msg.inertia_jc), float(msg.inertia_jc_stddev), int(msg.sample_count),
+        float(msg.residual_rms), str(msg.method), bool(msg.valid), str(msg.message),
+        int(msg.stamp.sec) * 1_000_000_000 + int(msg.stamp.nanosec),
+        str(getattr(msg, "data_source", "bag")), str(getattr(msg, "tester_configuration", "")))
+
+
+def _checked(rec: CalibrationRecord, st: StationData) -> CalibrationRecord:
+    """A topic record marked valid with an implausible Jc (CalibrationRecord.problem) is kept as
+    invalid, never used; the refusal is noted on the station."""
+    problem = rec.problem()
+    if problem is None:
+        return rec
+    st.refused_calibrations.append(f"{st.namespace}/{CALIBRATION} record refused: {problem}")
+    return replace(rec, valid=False, message=f"refused by the fit: {problem} (record said: {rec.message})")
 
 
 def read_bag(path: str | Path) -> BagData:
@@ -152,16 +176,7 @@ def read_bag(path: str | Path) -> BagData:
                 d.setdefault("inertia_jc", []).append(np.full(len(msg.slip), float(msg.inertia_jc)))
                 est_grid[ns].append((_stamp_ns(msg.header), len(msg.slip), float(msg.sample_period)))
             elif rel == CALIBRATION:
-                try:  # the whole record (load-cell noise, drive characteristic) when the bag's type has it
-                    st.calibrations.append(convert.calibration_from_msg(msg))
-                    continue
-                except AttributeError:  # an older InertiaCalibration: the fields it has
-                    pass
-                st.calibrations.append(CalibrationRecord(
-                    float(msg.inertia_jc), float(msg.inertia_jc_stddev), int(msg.sample_count),
-                    float(msg.residual_rms), str(msg.method), bool(msg.valid), str(msg.message),
-                    int(msg.stamp.sec) * 1_000_000_000 + int(msg.stamp.nanosec),
-                    str(getattr(msg, "data_source", "bag")), str(getattr(msg, "tester_configuration", ""))))
+                st.calibrations.append(_checked(_calibration_of(msg), st))
             elif rel == CELL_STATE:
                 st.states.append(CellStateEvent(_stamp_ns(msg.header), int(msg.state), str(msg.test_id),
                                                 str(msg.reason)))

@@ -368,6 +368,8 @@ def process_station(bagd: BagData, st: StationData, cfg: EstimatorConfig, o: Fit
         series = _series_from_blocks(blocks, filt)
         if own is not None and own.valid:
             spin = _spinup(blocks, filt, own, series)
+    if st.refused_calibrations:
+        source = f"{source or 'no calibration'}; {st.refused_calibrations[-1]}"
     truth = _truth_on(series, st)
     tt = true if true is not None else TrueTire(None, "no true tire curve: not looked up")
     run = StationRun(bag_name, st.namespace, st.side, series, calib, source, kind, cal_bag, spin, truth,

@@ -45,6 +45,8 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+from rbt_common.errors import ConfigError
+from rbt_common.fields import read_text_file, yaml_error_text
 
 from rbt_estimator.fit.errors import RuleSetError
 
@@ -54,6 +56,11 @@ AXLE_BRAKES = ("service", "parking")
 NEAR_LIMIT_SIGMAS = 2.0
 
 
+def _number(v: object) -> bool:
+    """A finite int or float (a bool is not a number)."""
+    return not isinstance(v, bool) and isinstance(v, int | float) and math.isfinite(v)
+
+
 @dataclass(frozen=True)
 class ImbalanceRule:
     min_ratio: float
@@ -61,8 +68,10 @@ class ImbalanceRule:
     steered_axle_only: bool = False
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.min_ratio, int | float) and 0.0 < self.min_ratio <= 1.0):
+        if not (_number(self.min_ratio) and 0.0 < self.min_ratio <= 1.0):
             raise RuleSetError(f"imbalance.min_ratio = {self.min_ratio!r}: allowed (0, 1]")
+        if not isinstance(self.steered_axle_only, bool):
+            raise RuleSetError(f"imbalance.steered_axle_only = {self.steered_axle_only!r}: must be true or false")
         if self.severity not in SEVERITIES[1:]:
             raise RuleSetError(f"imbalance.severity = {self.severity!r}: allowed {list(SEVERITIES[1:])}")
 
@@ -75,7 +84,7 @@ class LimitRule:
     severity: str
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.limit, int | float) and math.isfinite(self.limit) and 0.0 <= self.limit <= 10.0):
+        if not (_number(self.limit) and 0.0 <= self.limit <= 10.0):
             raise RuleSetError(f"axle limit = {self.limit!r}: allowed [0, 10] (a fraction)")
         if self.severity not in SEVERITIES[1:]:
             raise RuleSetError(f"axle severity = {self.severity!r}: allowed {list(SEVERITIES[1:])}")
@@ -99,7 +108,7 @@ class AxleRules:
         if self.quantity not in ("corrected", "uncorrected"):
             raise RuleSetError(f"axle.quantity = {self.quantity!r}: allowed corrected | uncorrected")
         e = self.min_efficiency
-        if e is not None and not (isinstance(e, int | float) and math.isfinite(e) and 0.0 <= e <= 3.0):
+        if e is not None and not (_number(e) and 0.0 <= e <= 3.0):
             raise RuleSetError(f"axle.min_efficiency = {e!r}: allowed [0, 3] ((F_L + F_R)/(W_L + W_R)) or null")
         if self.efficiency_severity not in SEVERITIES[1:]:
             raise RuleSetError(f"axle.efficiency_severity = {self.efficiency_severity!r}: allowed "
@@ -144,9 +153,12 @@ class RuleSet:
     def __post_init__(self) -> None:
         if self.efficiency_quantity not in ("corrected", "uncorrected"):
             raise RuleSetError(f"efficiency_quantity = {self.efficiency_quantity!r}: allowed corrected | uncorrected")
-        if not (isinstance(self.min_efficiency, int | float) and math.isfinite(self.min_efficiency)
-                and 0.0 <= self.min_efficiency <= 3.0):
+        if not (_number(self.min_efficiency) and 0.0 <= self.min_efficiency <= 3.0):
             raise RuleSetError(f"min_efficiency = {self.min_efficiency!r}: allowed [0, 3] (Fx/W)")
+        if not isinstance(self.steered_axle, bool):
+            raise RuleSetError(f"steered_axle = {self.steered_axle!r}: must be true or false")
+        if not isinstance(self.name, str):
+            raise RuleSetError(f"name = {self.name!r}: must be a string")
         if self.efficiency_severity not in SEVERITIES[1:]:
             raise RuleSetError(f"efficiency_severity = {self.efficiency_severity!r}: allowed {list(SEVERITIES[1:])}")
 
@@ -179,9 +191,11 @@ def rules_from_dict(d: dict[str, Any]) -> RuleSet:
 
 def load_rules(path: str | Path) -> RuleSet:
     try:
-        doc = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
-    except (OSError, yaml.YAMLError) as exc:
-        raise RuleSetError(f"cannot read rule set {path}: {exc}") from exc
+        doc = yaml.safe_load(read_text_file(path, "rule set"))
+    except ConfigError as exc:
+        raise RuleSetError(str(exc)) from exc
+    except yaml.YAMLError as exc:
+        raise RuleSetError(f"rule set {path} is not valid YAML: {yaml_error_text(exc)}") from exc
     if not isinstance(doc, dict):
         raise RuleSetError(f"rule set {path}: not a mapping")
     return rules_from_dict(doc)

@@ -18,7 +18,11 @@ the recorder); without either the tool refuses: it never assumes the paper's tes
 the plant (inertias, motor, noise) is read: the calibration run identifies Jc, the load-cell zero
 and noise and the drive's free-acceleration line, and the braking data of IN_BAG (or of
 `--drive-bag`) the drive inertia (docs/estimator.md). The output bag keeps IN_BAG's custom metadata.
-Exit codes: 0 done, 1 bad input (unreadable bag, missing sensor topics, no cell configuration), 2 usage.
+OUT_BAG (and ``--save-calibration FILE``) are written next to themselves and moved into place when
+complete; an existing one is refused unless ``--force``, which replaces it as a whole (a bag
+directory only, never an input).
+Exit codes: 0 done, 1 bad input (unreadable bag, missing sensor topics, no cell configuration,
+an output that exists without ``--force`` or cannot be written), 2 usage.
 
 A bag with several stations (namespaces with ``sensors/roller_speed``, e.g. an axle's ``/rbt/left``
 and ``/rbt/right``) is estimated station by station: each with its own cell configuration (its
@@ -46,7 +50,8 @@ from typing import Any
 
 import numpy as np
 import yaml
-from rbt_common.errors import BlockError, ConfigError
+from rbt_common.errors import BlockError, ConfigError, OutputError
+from rbt_common.outputs import check_output, staged_output
 from rbt_common.stations import station_key, station_metadata
 
 from rbt_estimator.core.calibration import calibrate_run, identify_drive, with_calibration
@@ -497,7 +502,10 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="estimate", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("in_bag", metavar="IN_BAG", help="input bag directory (sensor topics)")
-    p.add_argument("--out", required=True, metavar="OUT_BAG", help="new bag directory to write (must not exist)")
+    p.add_argument("--out", required=True, metavar="OUT_BAG",
+                   help="new bag directory to write (an existing one is refused unless --force)")
+    p.add_argument("--force", action="store_true",
+                   help="replace an existing OUT_BAG / --save-calibration FILE as a whole")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--calibration-bag", metavar="BAG", help="identify Jc on the no-wheel spin-up in this bag")
     g.add_argument("--calibration", metavar="FILE", help="use this calibration record (JSON)")
@@ -566,11 +574,12 @@ def _main_stations(args: argparse.Namespace, stations: list[str]) -> int:
     if args.save_calibration:
         raise InputError("--save-calibration writes one record: not for a bag with several stations")
     results = [_estimate_station(args, ns) for ns in stations]
-    with tempfile.TemporaryDirectory(prefix="estimate_") as tmp:
+    with tempfile.TemporaryDirectory(prefix="estimate_") as tmp, \
+            staged_output(args.out, force=args.force, kind="bag", inputs=_inputs(args)) as out:
         src = args.in_bag
         n = 0
         for i, r in enumerate(results):
-            dst = args.out if i == len(results) - 1 else str(Path(tmp) / f"step{i}")
+            dst = str(out) if i == len(results) - 1 else str(Path(tmp) / f"step{i}")
             n += write_output(src, dst, r.blocks, r.record, r.block_size, namespace=r.namespace)
             if src != args.in_bag:
                 shutil.rmtree(src, ignore_errors=True)
@@ -586,8 +595,23 @@ def _main_stations(args: argparse.Namespace, stations: list[str]) -> int:
     return 0
 
 
+def _inputs(args: argparse.Namespace) -> list[str]:
+    """The input paths an output must not replace."""
+    return [p for p in (args.in_bag, args.calibration_bag, args.calibration, args.drive_bag, args.cell) if p]
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    try:
+        check_output(args.out, force=args.force, kind="bag", inputs=_inputs(args))
+        if args.save_calibration:
+            check_output(args.save_calibration, force=args.force, kind="file", option="--save-calibration",
+                         inputs=_inputs(args))
+            if Path(args.save_calibration).resolve() == Path(args.out).resolve():
+                raise OutputError("--save-calibration and --out name the same path")
+    except OutputError as exc:
+        print(f"estimate: error: {exc}", file=sys.stderr)
+        return 1
     try:
         stations = stations_of(_read_bag(args.in_bag).bag)
         if len(stations) > 1:
@@ -619,10 +643,14 @@ def main(argv: list[str] | None = None) -> int:
         if filt is not config:
             blocks, _, _ = run_bag(args.in_bag, filt)
         out_blocks = reestimate(filt, blocks, jc, zero_phase=not args.causal)
-        n = write_output(args.in_bag, args.out, out_blocks, record, block_size)  # cut like the node's blocks
-        if args.save_calibration:
-            save_calibration(record, args.save_calibration)
-    except (EstimatorError, ConfigError, OSError) as exc:
+        with contextlib.ExitStack() as stack:  # both outputs complete, or neither replaced
+            out = stack.enter_context(staged_output(args.out, force=args.force, kind="bag", inputs=_inputs(args)))
+            if args.save_calibration:
+                cal_out = stack.enter_context(staged_output(args.save_calibration, force=args.force, kind="file",
+                                                            option="--save-calibration", inputs=_inputs(args)))
+                save_calibration(record, cal_out)
+            n = write_output(args.in_bag, str(out), out_blocks, record, block_size)  # cut like the node's blocks
+    except (EstimatorError, ConfigError, OSError, OutputError) as exc:
         print(f"estimate: error: {exc}", file=sys.stderr)
         return 1
     except Exception as exc:

@@ -1,6 +1,6 @@
 """``fit BAG... --out DIR``: brake tests of recorded bags -> mu-slip points, tire fits, verdicts, report.
 
-    fit BAG [BAG ...] --out DIR [--cell FILE] [--use-bag-estimate] [--causal]
+    fit BAG [BAG ...] --out DIR [--force] [--cell FILE] [--use-bag-estimate] [--causal]
         [--calibration FILE] [--jc KG_M2] [--rules FILE] [--retainer] [--tire-radius M]
         [--tire-vertical-stiffness N_M] [--workers N] [--models M ...] [--no-plots]
         [--wheel-radius M] [--rolling-resistance lower-wheel|coefficient|none] [--rolling-resistance-coeff F]
@@ -26,9 +26,14 @@ binding (``--rolling-resistance``), ovality per wheel revolution (needs the whee
 ``--wheel-radius``, else ``--tire-radius``), judged by the rule set's ``axle:`` section; report.json
 key ``axles`` and the page DIR/axle.html.
 
-Exit codes: 0 every bag processed and something judged, 3 some bags skipped, 1 no bag processed,
-4 bags processed but no test judged (no test, incomplete tests, no calibration ...: the verdict
-is "no verdict" with its reason), 2 usage / bad option files.
+DIR is written next to itself and moved into place when complete; an existing DIR is refused
+unless ``--force``, which replaces it as a whole (only a previous report directory: one holding
+report.json) so that no file of the previous run (a ``.tir`` of a fit no longer identified) stays.
+
+Exit codes: 0 every bag processed and something judged, 3 some bags skipped, 1 no bag processed
+or DIR exists without ``--force`` or cannot be written, 4 bags processed but no test judged (no
+test, incomplete tests, no calibration ...: the verdict is "no verdict" with its reason), 2 usage
+/ bad option files.
 """
 
 from __future__ import annotations
@@ -71,13 +76,17 @@ def build_parser() -> argparse.ArgumentParser:
 
     ap = argparse.ArgumentParser(prog="fit", description=(__doc__ or "").split("\n\n")[0])
     ap.add_argument("bags", nargs="+", help="bag directories or bare .mcap files")
-    ap.add_argument("--out", type=Path, required=True, help="report directory (created)")
+    ap.add_argument("--out", type=Path, required=True,
+                    help="report directory (created; an existing one is refused unless --force)")
+    ap.add_argument("--force", action="store_true",
+                    help="replace an existing report directory --out as a whole (no file of the previous run stays)")
     ap.add_argument("--cell", "--params", dest="cell", type=Path, default=None,
                     help="cell configuration (parameter YAML with a cell: section; default: the one each bag records)")
     ap.add_argument("--use-bag-estimate", action="store_true", help="use the bag's estimate topic")
     ap.add_argument("--causal", action="store_true", help="causal estimator outputs (default: zero-phase)")
     ap.add_argument("--calibration", type=Path, default=None, help="calibration record JSON (Jc) for every bag")
-    ap.add_argument("--jc", type=float, default=None, help="Jc in kg m^2 for bags without a calibration")
+    ap.add_argument("--jc", type=float, default=None,
+                    help="Jc in kg m^2 for bags without a calibration (plausible: 1e-3 .. 1e3)")
     ap.add_argument("--rules", type=Path, default=None, help="verdict rule set YAML (default: EU 2014/45 M1)")
     ap.add_argument("--retainer", action="store_true",
                     help="a retainer held the non-tested wheel: judge tires with mu_p >= sin(beta) (Eq. 23-24)")
@@ -104,7 +113,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    from rbt_common.errors import OutputError
+    from rbt_common.outputs import check_output, staged_output
+
     from rbt_estimator.core.errors import EstimatorError
+    from rbt_estimator.core.store import load_calibration
+    from rbt_estimator.core.types import JC_PLAUSIBLE_KG_M2
     from rbt_estimator.fit.axle import AxleConfig
     from rbt_estimator.fit.pipeline import FitOptions
     from rbt_estimator.fit.report import build_report, run_batch_bags
@@ -114,15 +128,25 @@ def main(argv: list[str] | None = None) -> int:
     try:
         cell = cell_source_from_file(args.cell) if args.cell is not None else None
         rules = load_rules(args.rules) if args.rules else DEFAULT_RULES
-        if args.calibration is not None and not args.calibration.is_file():
-            raise EstimatorError(f"calibration file {args.calibration} not found")
+        if args.calibration is not None:
+            if not args.calibration.is_file():
+                raise EstimatorError(f"calibration file {args.calibration} not found")
+            load_calibration(args.calibration)  # refused here, once, rather than bag by bag
         for name, v in (("--tire-radius", args.tire_radius),
                         ("--tire-vertical-stiffness", args.tire_vertical_stiffness), ("--jc", args.jc)):
             if v is not None and not (math.isfinite(v) and v > 0.0):
                 raise EstimatorError(f"{name} = {v!r}: must be a finite number > 0")
+        lo, hi = JC_PLAUSIBLE_KG_M2
+        if args.jc is not None and not lo <= args.jc <= hi:
+            raise EstimatorError(f"--jc = {args.jc!r}: implausible Jc, allowed [{lo:g}, {hi:g}] kg m^2")
     except EstimatorError as exc:
         print(f"fit: {exc}", file=sys.stderr)
         return 2
+    try:
+        check_output(args.out, force=args.force, kind="report", inputs=args.bags)
+    except OutputError as exc:
+        print(f"fit: {exc}", file=sys.stderr)
+        return 1
     try:
         axle_kw: dict[str, Any] = {"rolling_resistance": args.rolling_resistance.replace("-", "_"),
                                    "rolling_resistance_coeff": args.rolling_resistance_coeff,
@@ -140,17 +164,22 @@ def main(argv: list[str] | None = None) -> int:
                       retainer_fitted=args.retainer, tire_unloaded_radius_m=args.tire_radius,
                       tire_vertical_stiffness_n_m=args.tire_vertical_stiffness, axle=axle)
     progress = None if args.no_progress else _PassBars()
-    try:
-        outcomes = run_batch_bags(args.bags, opts, args.out, workers=max(1, args.workers),
-                                  progress=progress.update if progress else None, make_plots=not args.no_plots,
-                                  on_pass=progress.start if progress else None)
-    finally:
-        if progress:
-            progress.close()
-    for o in outcomes:
-        if not o.ok:
-            print(f"fit: skipped {o.bag}: {o.error}", file=sys.stderr)
-    report = build_report(outcomes, opts, args.out, rules, make_plots=not args.no_plots)
+    try:  # written next to --out and moved into place when complete (rbt_common.outputs)
+        with staged_output(args.out, force=args.force, kind="report", inputs=args.bags) as out_dir:
+            try:
+                outcomes = run_batch_bags(args.bags, opts, out_dir, workers=max(1, args.workers),
+                                          progress=progress.update if progress else None,
+                                          make_plots=not args.no_plots, on_pass=progress.start if progress else None)
+            finally:
+                if progress:
+                    progress.close()
+            for o in outcomes:
+                if not o.ok:
+                    print(f"fit: skipped {o.bag}: {o.error}", file=sys.stderr)
+            report = build_report(outcomes, opts, out_dir, rules, make_plots=not args.no_plots)
+    except OutputError as exc:
+        print(f"fit: {exc}", file=sys.stderr)
+        return 1
     ok = sum(o.ok for o in outcomes)
     v = report["verdicts"]
     print(f"fit: {ok}/{len(outcomes)} bags, {len(report['tests'])} tests ({v['judged_tests']} judged), "

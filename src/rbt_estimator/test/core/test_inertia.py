@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -99,3 +100,15 @@ def test_load_rejects_garbage(tmp_path) -> None:
     with pytest.raises(CalibrationFileError):
         load_calibration(tmp_path / "missing.json")
     assert isinstance(CalibrationRecord.invalid("r", 0, "s", "t"), CalibrationRecord)
+
+
+def test_refuses_an_implausible_jc(spinups: list[dict]) -> None:
+    # the same spin-up with the torque 1000x (a load cell scaled in the wrong unit): the fit is
+    # linear in the torque, so Jc = 1000 * 3.825 kg m^2, outside the plausible 1e-3 .. 1e3
+    s = _samples(spinups[0], rest=50)
+    big = dataclasses.replace(s, torque_nm=1000.0 * s.torque_nm)
+    with pytest.raises(IdentificationError, match=r"outside the plausible \[0.001, 1000\] kg m\^2") as exc:
+        identify_jc(big, CFG)
+    assert exc.value.reason == "not_identifiable"
+    rec = calibrate(big, CFG, 3, "scaled")
+    assert not rec.valid and "plausible" in rec.message

@@ -111,12 +111,32 @@ def test_rules_from_yaml(tmp_path: Path) -> None:
                                              ("rule_set: {imbalance: [{min_ratio: 1.5, severity: major}]}",
                                               "min_ratio"),
                                              ("rule_set: {imbalance: [{min_ratio: 0.7, severity: bad}]}",
-                                              "severity")])
+                                              "severity"),
+                                             # a bool is not a number (true was read as 1.0 = 100 %)
+                                             ("rule_set: {min_efficiency: true}", "min_efficiency = True"),
+                                             ("rule_set: {imbalance: [{min_ratio: true, severity: major}]}",
+                                              "min_ratio = True"),
+                                             ("rule_set: {steered_axle: 1}", "steered_axle = 1"),
+                                             ("rule_set: {axle: {max_ovality: [{limit: true, severity: major}]}}",
+                                              "limit = True")])
 def test_bad_rules_name_the_field(tmp_path: Path, text: str, field: str) -> None:
     path = tmp_path / "r.yaml"
     path.write_text(text)
     with pytest.raises(RuleSetError, match=field):
         V.load_rules(path)
+
+
+def test_a_rule_file_that_is_not_yaml_text_is_one_line(tmp_path: Path) -> None:
+    import random
+
+    path = tmp_path / "r.yaml"
+    path.write_bytes(random.Random(6).randbytes(800))
+    with pytest.raises(RuleSetError, match="is not UTF-8 text") as exc:  # was UnicodeDecodeError
+        V.load_rules(path)
+    path.write_text("rule_set: {min_efficiency: [0.5}\n", encoding="utf-8")
+    with pytest.raises(RuleSetError, match="is not valid YAML: line 1") as exc:
+        V.load_rules(path)
+    assert "\n" not in str(exc.value)
 
 
 def _test(key: str, eff: float | None, **kw: object) -> dict:

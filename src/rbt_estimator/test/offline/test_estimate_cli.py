@@ -258,3 +258,50 @@ def test_unflagged_samples_after_an_unannounced_switch_off_are_right(unannounced
     ok[:300] = False  # the run-up from rest (motor on at t = 0, the filter's warm-up)
     err = np.abs(mu - r.friction_force_n / r.wheel_load_n)[ok]
     assert err.max() <= 0.04, err.max()
+
+
+@pytest.fixture(scope="module")
+def spin_bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    p = tmp_path_factory.mktemp("spin") / "spin"
+    write_sensor_bag(sim_util.run_sim("paper_spinup_no_wheel", 1), p, custom_metadata=sim_util.records())
+    return p
+
+
+def test_outputs_are_refused_unless_force(spin_bag: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out, cal = tmp_path / "o", tmp_path / "cal.json"
+    assert main([str(spin_bag), "--out", str(out), "--save-calibration", str(cal)]) == 0
+    first = cal.read_text(encoding="utf-8")
+    capsys.readouterr()
+    # --save-calibration onto an existing record overwrote it before; now refused before any work,
+    # and the new --out is not written either
+    assert main([str(spin_bag), "--out", str(tmp_path / "o2"), "--save-calibration", str(cal)]) == 1
+    err = capsys.readouterr().err
+    assert "--save-calibration" in err and "already exists" in err and err.count("\n") == 1
+    assert not (tmp_path / "o2").exists() and cal.read_text(encoding="utf-8") == first
+    assert main([str(spin_bag), "--out", str(out)]) == 1
+    assert "--out" in capsys.readouterr().err
+    (out / "stale.mcap").write_bytes(b"")  # a leftover of an earlier run inside the old bag
+    cal.write_text(first.replace('"valid": true', '"valid": true, "stale": 1'), encoding="utf-8")
+    assert main([str(spin_bag), "--out", str(out), "--save-calibration", str(cal), "--force"]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["metadata.yaml", "o_0.mcap"]
+    assert load_calibration(cal).valid  # the fresh record (the stale key would be refused)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cal.json", "o"]  # no staging left
+    # never onto the input, even with --force
+    assert main([str(spin_bag), "--out", str(spin_bag), "--force"]) == 1
+    assert "would overwrite the input" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(("value", "message"), [
+    (1e9, "implausible Jc"), (-1.0, "implausible Jc"), (True, "must be a number"), ("3.8", "must be a number")])
+def test_a_bad_calibration_record_is_refused(spin_bag: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str],
+                                            value: object, message: str) -> None:
+    import json
+
+    p = tmp_path / "cal.json"
+    save_calibration(sim_util.calibration(), p)
+    data = json.loads(p.read_text(encoding="utf-8"))
+    data["inertia_jc_kg_m2"] = value  # 1e9 used to reach the filter (an error about the drive damping)
+    p.write_text(json.dumps(data), encoding="utf-8")
+    assert main([str(spin_bag), "--out", str(tmp_path / "o"), "--calibration", str(p)]) == 1
+    err = capsys.readouterr().err
+    assert message in err and "inertia_jc_kg_m2" in err and not (tmp_path / "o").exists()

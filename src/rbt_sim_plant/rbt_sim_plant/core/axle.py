@@ -51,11 +51,11 @@ from rbt_common.cell import CellConfig
 from rbt_sim_plant.core.errors import ConfigError, ScenarioError, SimulationError
 from rbt_sim_plant.core.params import PlantParams, with_plant
 from rbt_sim_plant.core.scenario import (
-    _YAML_LOADER,
     BrakeDisc,
     Scenario,
     brake_disc_from_dict,
     find_scenario,
+    read_scenario_document,
     scenario_from_dict,
 )
 from rbt_sim_plant.core.simulator import BATCH_CHUNK_SAMPLES, PlantSimulator, SampleBlock, SimResult, concat_blocks
@@ -173,13 +173,7 @@ def axle_from_dict(doc: dict[str, Any], default_name: str = "axle") -> AxleScena
 def load_axle_scenario(name_or_path: str) -> AxleScenario | None:
     """The axle scenario of a scenario file (found as by scenario.find_scenario); None without ``axle:``."""
     p = find_scenario(name_or_path)
-    try:
-        doc = yaml.load(p.read_text(encoding="utf-8"), Loader=_YAML_LOADER)
-    except (OSError, yaml.YAMLError) as exc:
-        raise ScenarioError(f"scenario {p}: cannot be read: {exc}") from exc
-    if not isinstance(doc, dict) or not isinstance(doc.get("scenario"), dict):
-        raise ScenarioError(f"scenario {p}: a scenario file must have a top-level 'scenario:' mapping")
-    return axle_from_dict(doc, default_name=p.stem)
+    return axle_from_dict(read_scenario_document(p), default_name=p.stem)
 
 
 def side_scenario(axle: AxleScenario, side: str) -> Scenario:

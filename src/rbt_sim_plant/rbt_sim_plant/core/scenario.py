@@ -5,7 +5,7 @@ File format (all times in seconds from the scenario start)::
     scenario:
       name: paper_100
       description: free text
-      duration_s: 4.0                     # 0: open-ended (live node runs until stopped)
+      duration_s: 4.0                     # 0: open-ended (live node runs until stopped); <= 3600
       time_offset_ns: 0                   # stamp of t = 0 (integer ns); see offline/simulate_cli
       initial: {roller_omega_rad_s: 0.0, wheel_omega_rad_s: 0.0}
       motor:
@@ -40,6 +40,13 @@ is a drag the brake exerts with the pedal released, added to the applied torque 
 friction like the brake itself). A two-wheel axle scenario (an ``axle:`` section) is read by
 :mod:`rbt_sim_plant.core.axle`; this module ignores that section.
 
+Every key is checked: an unknown key (a typo) is refused naming it and the known ones, a value
+of the wrong type (a bool or a string where a number belongs) is refused, ``duration_s`` is bounded
+by :data:`MAX_DURATION_S` (an hour: longer than any session on a tester; an offline bag of that
+length is ~0.3 GB). Keys not written take the defaults shown above (0, true, absent); only
+``duration_s``, the profile's ``type`` and the values each profile names without a default
+(``ramp.duration_s``, ``ramp.to_nm``, ``step.torque_nm``, ``slip_hold.target_slip``) are required.
+
 Scenarios are resolved by name from (in order) ``$RBT_SIM_SCENARIO_PATH`` (colon-separated),
 the package share directory ``share/rbt_sim_plant/scenarios`` (ament index) and the source tree;
 anything containing a ``/`` or ending in ``.yaml`` is taken as a path.
@@ -55,13 +62,19 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+from rbt_common.errors import ConfigError
+from rbt_common.fields import read_text_file, yaml_error_text
 
 from rbt_sim_plant.core.errors import ScenarioError
+
+#: longest scenario [s] (0 = open-ended is allowed too): bounds an offline bag's size and run time
+MAX_DURATION_S = 3600.0
 
 #: libyaml's safe loader when PyYAML was built with it (same safe constructors, ~10x faster)
 _YAML_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 
 __all__ = [
+    "MAX_DURATION_S",
     "BrakeDisc",
     "BrakeProfile",
     "MotorEvent",
@@ -71,6 +84,7 @@ __all__ = [
     "brake_disc_from_dict",
     "find_scenario",
     "load_scenario",
+    "read_scenario_document",
     "scenario_from_dict",
 ]
 
@@ -201,9 +215,56 @@ class Scenario:
 
 def _f(d: dict[str, Any], key: str, default: float | None, where: str) -> float:
     v = d.get(key, default)
-    if v is None or isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(float(v)):
-        raise ScenarioError(f"{where}.{key} = {v!r}: must be a finite number")
+    if v is None and key not in d:
+        raise ScenarioError(f"{where}.{key}: missing (a finite number)")
+    return _num(v, f"{where}.{key}")
+
+
+def _num(v: object, where: str) -> float:
+    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(float(v)):
+        raise ScenarioError(f"{where} = {v!r}: must be a finite number")
     return float(v)
+
+
+def _mapping(v: object, where: str, known: tuple[str, ...]) -> dict[str, Any]:
+    """``v`` as a mapping whose keys are all in ``known`` (None/absent: empty)."""
+    if v is None:
+        return {}
+    if not isinstance(v, dict):
+        raise ScenarioError(f"{where} = {v!r}: must be a mapping of {', '.join(known)}")
+    for k in v:
+        if k not in known:
+            raise ScenarioError(f"{where}.{k}: unknown key (known: {', '.join(known)})")
+    return v
+
+
+def _events(raw: object, where: str, known: tuple[str, ...]) -> list[dict[str, Any]]:
+    if raw is None:
+        return []
+    if not isinstance(raw, list):
+        raise ScenarioError(f"{where} = {raw!r}: must be a list of mappings of {', '.join(known)}")
+    return [_mapping(e, f"{where}[{i}]", known) for i, e in enumerate(raw)]
+
+
+def _str(d: dict[str, Any], key: str, default: str, where: str) -> str:
+    v = d.get(key, default)
+    if not isinstance(v, str):
+        raise ScenarioError(f"{where}.{key} = {v!r}: must be a string")
+    return v
+
+
+#: the keys of each brake profile type (``type`` included)
+_PROFILE_KEYS: dict[str, tuple[str, ...]] = {
+    "none": ("type",),
+    "ramp": ("type", "from_nm", "to_nm", "duration_s"),
+    "step": ("type", "torque_nm"),
+    "points": ("type", "points"),
+    "segments": ("type", "from_nm", "segments"),
+    "slip_hold": ("type", "target_slip", "approach_rate_nm_s", "kp_nm", "ki_nm_s", "max_torque_nm"),
+}
+#: the keys of each segment of a ``segments`` profile
+_SEGMENT_KEYS: dict[str, tuple[str, ...]] = {"ramp": ("to_nm", "duration_s"), "hold": ("duration_s",),
+                                             "step": ("to_nm",)}
 
 
 def _b(d: dict[str, Any], key: str, default: bool, where: str) -> bool:
@@ -214,12 +275,15 @@ def _b(d: dict[str, Any], key: str, default: bool, where: str) -> bool:
 
 
 def _profile(d: dict[str, Any] | None) -> BrakeProfile:
-    if not d:
+    w = "brake.profile"
+    if d is None:
         return BrakeProfile()
     if not isinstance(d, dict):
-        raise ScenarioError(f"brake.profile = {d!r}: must be a mapping")
+        raise ScenarioError(f"{w} = {d!r}: must be a mapping with a type ({', '.join(_PROFILE_KEYS)})")
     kind = d.get("type", "none")
-    w = "brake.profile"
+    if not isinstance(kind, str) or kind not in _PROFILE_KEYS:
+        raise ScenarioError(f"{w}.type = {kind!r}: one of {', '.join(_PROFILE_KEYS)}")
+    _mapping(d, w, _PROFILE_KEYS[kind])
     if kind == "none":
         return BrakeProfile()
     if kind == "ramp":
@@ -237,7 +301,7 @@ def _profile(d: dict[str, Any] | None) -> BrakeProfile:
         for i, p in enumerate(raw):
             if not (isinstance(p, list | tuple) and len(p) == 2):
                 raise ScenarioError(f"{w}.points[{i}] = {p!r}: must be [t_s, torque_nm]")
-            t, y = float(p[0]), float(p[1])
+            t, y = _num(p[0], f"{w}.points[{i}][0]"), _num(p[1], f"{w}.points[{i}][1]")
             if pts and t < pts[-1][0]:
                 raise ScenarioError(f"{w}.points[{i}] = {p!r}: times must not decrease")
             pts.append((t, y))
@@ -253,7 +317,9 @@ def _profile(d: dict[str, Any] | None) -> BrakeProfile:
             if not isinstance(seg, dict) or len(seg) != 1:
                 raise ScenarioError(f"{where} = {seg!r}: must be one of {{ramp: ...}}, {{hold: ...}}, {{step: ...}}")
             (what, args), = seg.items()
-            args = args or {}
+            if what not in _SEGMENT_KEYS:
+                raise ScenarioError(f"{where}: unknown segment {what!r} (ramp, hold, step)")
+            args = _mapping(args, f"{where}.{what}", _SEGMENT_KEYS[what])
             if what == "ramp":
                 t += _f(args, "duration_s", None, where)
                 y = _f(args, "to_nm", None, where)
@@ -274,36 +340,43 @@ def _profile(d: dict[str, Any] | None) -> BrakeProfile:
             max_torque_nm=_f(d, "max_torque_nm", 5000.0, w),
         )
         return BrakeProfile("slip_hold", (), sh)
-    raise ScenarioError(f"{w}.type = {kind!r}: one of none, ramp, step, points, segments, slip_hold")
+    raise AssertionError(kind)  # every type of _PROFILE_KEYS is handled above
+
+
+#: the keys of the ``scenario:`` mapping (``axle`` is read by rbt_sim_plant.core.axle)
+_SCENARIO_KEYS = ("name", "description", "duration_s", "time_offset_ns", "initial", "motor", "wheel", "brake",
+                  "axle")
 
 
 def scenario_from_dict(doc: dict[str, Any], default_name: str = "scenario") -> Scenario:
     """Build a :class:`Scenario` from the mapping under the top-level ``scenario`` key."""
     if not isinstance(doc, dict) or not isinstance(doc.get("scenario"), dict):
         raise ScenarioError("a scenario file must have a top-level 'scenario:' mapping")
-    s = doc["scenario"]
+    s = _mapping(doc["scenario"], "scenario", _SCENARIO_KEYS)
     w = "scenario"
     duration = _f(s, "duration_s", None, w)
-    if duration < 0.0:
-        raise ScenarioError(f"scenario.duration_s = {duration}: must be >= 0")
-    initial = s.get("initial") or {}
-    motor = s.get("motor") or {}
-    wheel = s.get("wheel") or {}
-    brake = s.get("brake") or {}
+    if not 0.0 <= duration <= MAX_DURATION_S:
+        raise ScenarioError(f"scenario.duration_s = {duration:g}: allowed [0, {MAX_DURATION_S:g}] s "
+                            "(0 = open-ended, live node only)")
+    initial = _mapping(s.get("initial"), "initial", ("roller_omega_rad_s", "wheel_omega_rad_s"))
+    motor = _mapping(s.get("motor"), "motor", ("enabled_at_start", "events"))
+    wheel = _mapping(s.get("wheel"), "wheel", ("present_at_start", "events"))
+    brake = _mapping(s.get("brake"), "brake", ("start_s", "profile", "ovality", "binding_torque_nm"))
     offset = s.get("time_offset_ns", 0)
     if isinstance(offset, bool) or not isinstance(offset, int) or offset < 0:
         raise ScenarioError(f"scenario.time_offset_ns = {offset!r}: must be an integer >= 0")
     m_events = tuple(sorted(
         (MotorEvent(_f(e, "t_s", None, "motor.events[]"), _b(e, "enabled", True, "motor.events[]"))
-         for e in motor.get("events") or []), key=lambda e: e.t_s))
+         for e in _events(motor.get("events"), "motor.events", ("t_s", "enabled"))), key=lambda e: e.t_s))
     w_events = tuple(sorted(
         (WheelEvent(_f(e, "t_s", None, "wheel.events[]"), _b(e, "present", True, "wheel.events[]"),
                     _f(e, "omega_rad_s", 0.0, "wheel.events[]"))
-         for e in wheel.get("events") or []), key=lambda e: e.t_s))
+         for e in _events(wheel.get("events"), "wheel.events", ("t_s", "present", "omega_rad_s"))),
+        key=lambda e: e.t_s))
     start = brake.get("start_s")
     return Scenario(
-        name=str(s.get("name", default_name)),
-        description=str(s.get("description", "")),
+        name=_str(s, "name", default_name, w),
+        description=_str(s, "description", "", w),
         duration_s=duration,
         time_offset_ns=offset,
         initial_roller_omega_rad_s=_f(initial, "roller_omega_rad_s", 0.0, "initial"),
@@ -346,10 +419,23 @@ def find_scenario(name_or_path: str) -> Path:
     raise ScenarioError(f"scenario {name_or_path!r} not found; looked in: {', '.join(tried)}")
 
 
+def read_scenario_document(p: Path) -> dict[str, Any]:
+    """The YAML document of a scenario file: a mapping with a ``scenario:`` mapping (ScenarioError
+    in one line otherwise: unreadable, not UTF-8 text, a YAML syntax error, another shape)."""
+    try:
+        doc = yaml.load(read_text_file(p, "scenario file"), Loader=_YAML_LOADER)
+    except ConfigError as exc:
+        raise ScenarioError(str(exc)) from exc
+    except yaml.YAMLError as exc:
+        raise ScenarioError(f"scenario {p} is not valid YAML: {yaml_error_text(exc)}") from exc
+    if not isinstance(doc, dict) or not isinstance(doc.get("scenario"), dict):
+        raise ScenarioError(f"scenario {p}: a scenario file must have a top-level 'scenario:' mapping")
+    for k in doc:
+        if k != "scenario":
+            raise ScenarioError(f"scenario {p}: {k}: unknown top-level key (only scenario:)")
+    return doc
+
+
 def load_scenario(name_or_path: str) -> Scenario:
     p = find_scenario(name_or_path)
-    try:
-        doc = yaml.load(p.read_text(encoding="utf-8"), Loader=_YAML_LOADER)
-    except (OSError, yaml.YAMLError) as exc:
-        raise ScenarioError(f"scenario {p}: cannot be read: {exc}") from exc
-    return scenario_from_dict(doc, default_name=p.stem)
+    return scenario_from_dict(read_scenario_document(p), default_name=p.stem)

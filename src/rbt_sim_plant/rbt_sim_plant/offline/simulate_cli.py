@@ -1,6 +1,6 @@
 """``simulate``: run a scenario offline and write the plant's topics into a rosbag2 MCAP bag.
 
-    simulate [--cell FILE] [--plant FILE] --scenario NAME|FILE --out BAG [--seed N]
+    simulate [--cell FILE] [--plant FILE] --scenario NAME|FILE --out BAG [--force] [--seed N]
              [--namespace /rbt] [--time-offset-ns NS] [--no-truth]
 
 ``--cell``: the cell configuration (default: rbt_common's ``config/cells/paper_tester.yaml``);
@@ -14,8 +14,11 @@ parameter files, ``rbt.cell_yaml`` (section ``cell:``) and ``rbt.plant_yaml`` (s
 the scenario start is ``--time-offset-ns``, else the scenario's ``time_offset_ns`` when it sets one,
 else the wall clock when the command starts, so Foxglove, PlotJuggler and ``ros2 bag info`` show
 real dates (``--time-offset-ns 0`` gives the old 1970 stamps). Deterministic: the same
-parameters, scenario, seed and time offset give the same messages. Exit codes: 0 done, 2 bad
-parameters/scenario/arguments, 1 any other failure.
+parameters, scenario, seed and time offset give the same messages. The bag is written next to
+``--out`` and moved into place when complete; an existing ``--out`` is refused unless ``--force``
+(which replaces a previous bag as a whole, never another directory). Exit codes: 0 done, 2 bad
+parameters/scenario/arguments, 1 any other failure (``--out`` exists without ``--force``, cannot
+be written, ...).
 
 An axle scenario (a scenario file with an ``axle:`` section, rbt_sim_plant/core/axle.py) writes
 one bag holding both stations, ``<namespace>/left/...`` and ``<namespace>/right/...``, each with its
@@ -38,6 +41,8 @@ from pathlib import Path
 from typing import Any
 
 from rbt_common.cell import cell_to_yaml
+from rbt_common.errors import OutputError
+from rbt_common.outputs import check_output, staged_output
 from rbt_common.stamps import s_to_ns
 from rbt_common.stations import station_key
 from rbt_tools.stamps import time_msg
@@ -296,7 +301,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="plant model, section plant: (default: rbt_sim_plant config/plant/paper_plant.yaml)")
     ap.add_argument("--params", help=argparse.SUPPRESS)  # the old combined file: refused with a hint
     ap.add_argument("--scenario", required=True, help="scenario name (share dir) or path to a YAML file")
-    ap.add_argument("--out", type=Path, required=True, help="bag directory to create (must not exist)")
+    ap.add_argument("--out", type=Path, required=True,
+                    help="bag directory to create (an existing one is refused unless --force)")
+    ap.add_argument("--force", action="store_true", help="replace an existing bag --out as a whole")
     ap.add_argument("--seed", type=int, default=0, help="seed of the sensor noise (default 0)")
     ap.add_argument("--namespace", default="/rbt", help="topic prefix (default /rbt)")
     ap.add_argument("--time-offset-ns", type=int, default=None,
@@ -315,6 +322,11 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     t0 = time.perf_counter()
     try:
+        check_output(args.out, force=args.force, kind="bag")
+    except OutputError as exc:
+        print(f"simulate: {exc}", file=sys.stderr)
+        return 1
+    try:
         cell_file, plant_file = args.cell or shipped_cell_file(), args.plant or shipped_plant_file()
         axle = load_axle_scenario(args.scenario)
         scenario = axle.scenario if axle is not None else load_scenario(args.scenario)
@@ -329,17 +341,23 @@ def main(argv: list[str] | None = None) -> int:
         if offset is None:  # a real time base: the wall clock at start (unless the scenario fixes one)
             offset = scenario.time_offset_ns or time.time_ns()
         if axle is None:
-            counts = write_bag(load_params(cell_file, plant_file), scenario, args.out, args.seed,
-                               namespace=args.namespace, time_offset_ns=offset, with_truth=not args.no_truth)
+            plant = load_params(cell_file, plant_file)
+            with staged_output(args.out, force=args.force, kind="bag") as out:
+                counts = write_bag(plant, scenario, out, args.seed, namespace=args.namespace, time_offset_ns=offset,
+                                   with_truth=not args.no_truth)
         else:  # both stations in one bag (core/axle.py); the scenario's per-side overrides on top
             params = {s: side_params(load_params(getattr(args, f"{s}_cell") or cell_file,
                                                  getattr(args, f"{s}_plant") or plant_file), axle.side(s))
                       for s in SIDES}
-            counts = write_axle_bag(params, axle, args.out, args.seed, namespace=args.namespace,
-                                    time_offset_ns=offset, with_truth=not args.no_truth)
+            with staged_output(args.out, force=args.force, kind="bag") as out:
+                counts = write_axle_bag(params, axle, out, args.seed, namespace=args.namespace,
+                                        time_offset_ns=offset, with_truth=not args.no_truth)
     except (PlantError, ConfigError) as exc:
         print(f"simulate: {exc}", file=sys.stderr)
         return 2
+    except OutputError as exc:
+        print(f"simulate: {exc}", file=sys.stderr)
+        return 1
     except Exception as exc:
         print(f"simulate: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 1

@@ -112,3 +112,67 @@ def test_bag_equals_the_live_node_mapping_block_by_block(tmp_path: Path) -> None
             else:
                 assert np.array_equal(np.asarray(getattr(gm, name)), np.asarray(value)), (gt, name)
     assert sum(1 for t, _, _ in got if t == "sensors/wheel_present") > 12  # events + 100 ms period
+
+
+def _cell_with(tmp_path: Path, old: str, new: str) -> Path:
+    text = shipped_cell_file().read_text(encoding="utf-8")
+    assert old in text
+    p = tmp_path / "cell.yaml"
+    p.write_text(text.replace(old, new), encoding="utf-8")
+    return p
+
+
+@pytest.mark.parametrize(("old", "new", "message"), [
+    # each a way a bad cell file used to be read as something else (the paper's value, 1 N, ignored)
+    ("      wheel_load_n: 4675.0", "", "missing cell.wheel_load_n"),
+    ("wheel_load_n: 4675.0", "wheel_load_n: true", "cell.wheel_load_n = True: must be a finite number"),
+    ("wheel_load_n: 4675.0", "wheel_load_n: '4675'", "cell.wheel_load_n = '4675'"),
+    ("      wheel_load_n: 4675.0", "      wheel_load_n: 4675.0\n      wheel_lod_n: 1.0",
+     "cell.wheel_lod_n: unknown key"),
+    ("      wheel_load_n: 4675.0", "      wheel_load_n: [4675.0", "is not valid YAML: line"),
+])
+def test_bad_cell_files_are_refused_in_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str], old: str,
+                                               new: str, message: str) -> None:
+    cell = _cell_with(tmp_path, old, new)
+    assert main(["--cell", str(cell), "--scenario", "paper_100", "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert message in err and err.count("\n") == 1 and "Traceback" not in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_scenario_errors_are_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    import random
+
+    junk = tmp_path / "junk.yaml"
+    junk.write_bytes(random.Random(2).randbytes(2000))  # was UnicodeDecodeError, exit 1
+    assert main(["--scenario", str(junk), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "is not UTF-8 text" in err and err.count("\n") == 1
+    long = tmp_path / "long.yaml"
+    long.write_text("scenario: {duration_s: 1000000000}\n", encoding="utf-8")  # ran until the disk was full
+    assert main(["--scenario", str(long), "--out", str(tmp_path / "o")]) == 2
+    assert "allowed [0, 3600] s" in capsys.readouterr().err and not (tmp_path / "o").exists()
+
+
+def test_existing_out_is_refused_unless_force(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "bag"
+    fixed = ["--time-offset-ns", "0"]
+    assert main(["--scenario", "paper_spinup_no_wheel", "--out", str(out), *fixed]) == 0
+    capsys.readouterr()
+    before = (out / "bag_0.mcap").read_bytes()
+    assert main(["--scenario", "paper_100", "--out", str(out), *fixed]) == 1
+    err = capsys.readouterr().err
+    assert "already exists" in err and "--force" in err and err.count("\n") == 1
+    assert (out / "bag_0.mcap").read_bytes() == before  # untouched
+    (out / "bag_1.mcap").write_bytes(b"a split of a previous, longer run")
+    assert main(["--scenario", "paper_100", "--out", str(out), "--force", *fixed]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["bag_0.mcap", "metadata.yaml"]  # nothing stale
+    assert set(_decoded(out)) >= {"/rbt/sensors/load_cell"}
+    assert len(_decoded(out)["/rbt/sensors/load_cell"]) == 400  # paper_100: 4 s, no longer the 3 s spin-up
+    assert [p.name for p in tmp_path.iterdir()] == ["bag"]  # no staging directory left
+    other = tmp_path / "notes"
+    other.mkdir()
+    (other / "important.txt").write_text("keep", encoding="utf-8")
+    assert main(["--scenario", "paper_100", "--out", str(other), "--force", *fixed]) == 1
+    assert "is not a bag directory" in capsys.readouterr().err
+    assert (other / "important.txt").read_text(encoding="utf-8") == "keep"
