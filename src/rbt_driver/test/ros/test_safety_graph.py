@@ -332,6 +332,13 @@ def test_motor_status_on_while_commanded_off_is_a_fault(cell: Cell) -> None:
     cl = cell.client
     _restore(cell)
     pub = _publisher(cell, "motor/status")
+
+    def reflects_the_last_command() -> bool:  # the report the driver judges: its last command taken
+        st = cell.status[-1] if cell.status else None
+        own = [x.msg.sequence for x in cl.motor if st is not None and x.msg.session == st.session]
+        return st is not None and bool(own) and st.command_sequence == max(own)
+
+    cl.wait(reflects_the_last_command, 10.0, "a motor/status that reflects the driver's last command")
     n_states, n_motor = len(cl.states), len(cl.motor)
     real = cell.status[-1]
     m = MotorStatus()  # the real report (it reflects the driver's last command), but the motor on
