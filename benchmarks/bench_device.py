@@ -74,7 +74,8 @@ def measure(duration_s: float = DURATION_S) -> dict[str, Any]:
     with tempfile.TemporaryDirectory() as tmp:
         logs = Path(tmp)
         ready = logs / "emulator.json"
-        emu = _start("rbt_sim_plant", "plc_emulator", ["--ready-file", str(ready)], logs, "emulator")
+        cpu = str((os.cpu_count() or 1) - 1)  # the emulator and the node's I/O worker on one CPU, as launch_cell.sh
+        emu = _start("rbt_sim_plant", "plc_emulator", ["--ready-file", str(ready), "--cpu", cpu], logs, "emulator")
         probe = GraphProbe(name=f"bench_device_{os.getpid()}")
         daq = None
         try:
@@ -85,6 +86,7 @@ def measure(duration_s: float = DURATION_S) -> dict[str, Any]:
             t0_ns, period_ns = int(hello["t0_wall_ns"]), float(hello["sample_period_s"]) * 1e9
             daq = _start("rbt_driver", "daq", ["--ros-args", "-r", f"__ns:={NS}", "--params-file", str(CELL),
                                                "--params-file", str(DEVICE), "-p", f"daq.port:={ports['modbus_port']}",
+                                               "-p", f"daq.io_cpu:={cpu}",
                                                # the benchmark is no controller: no controller heartbeat
                                                "-p", "motor_heartbeat_timeout_s:=3600.0"], logs, "daq")
             arrivals: list[tuple[int, int, int]] = []  # (arrival ns, first index, samples)

@@ -186,10 +186,14 @@ fi
 PLANT_ARGS=(--params-file "$CELL" -p "plant_file:=$PLANT_MODEL" -p "scenario:=$SCENARIO" -p "seed:=$SEED"
             -p "duration_s:=0.0" -p "motor_enabled_at_start:=false" -p "use_scenario_brake:=false"
             -p "real_time_factor:=1.0" -p "motor_key_file:=$MOTOR_KEY")
-start_daq() {  # the device node on DEVICE_HOST:DEVICE_PORT
+start_daq() {  # the device node on DEVICE_HOST:DEVICE_PORT (extra args: more parameters)
   start daq rbt_driver daq "${ROS[@]}" --params-file "$CELL" --params-file "$DEVICE_PARAMS" \
-    -p "daq.host:=$DEVICE_HOST" -p "daq.port:=$DEVICE_PORT" -p "motor_key_file:=$MOTOR_KEY"
+    -p "daq.host:=$DEVICE_HOST" -p "daq.port:=$DEVICE_PORT" -p "motor_key_file:=$MOTOR_KEY" "$@"
 }
+# The emulator and the device node's I/O worker share one CPU: the emulator's watchdog forgives its
+# own stalls only, and on a virtual machine a CPU is taken away for ~100 ms at a time (measured:
+# docs/device.md), which on another CPU than the emulator's looks like a lost heartbeat to it.
+DEVICE_CPU=$(( $(nproc) - 1 ))
 case "$PLANT" in
   sim) start plant rbt_sim_plant sim_plant "${ROS[@]}" -r __node:=sim_plant "${PLANT_ARGS[@]}" ;;
   none) ;;
@@ -198,7 +202,7 @@ case "$PLANT" in
     emu_ready="$LOGS/emulator_ports.json"
     rm -f "$emu_ready"
     start emulator rbt_sim_plant plc_emulator --cell "$CELL" --plant "$PLANT_MODEL" --scenario "$SCENARIO" \
-      --seed "$SEED" --host 127.0.0.1 --port 0 --bench-port 0 --ready-file "$emu_ready"
+      --seed "$SEED" --host 127.0.0.1 --port 0 --bench-port 0 --ready-file "$emu_ready" --cpu "$DEVICE_CPU"
     emu_pid=${pids[-1]} waited=0
     while [ ! -s "$emu_ready" ]; do
       if ! kill -0 "$emu_pid" 2>/dev/null || [ "$waited" -ge $((READY_TIMEOUT * 10)) ]; then
@@ -214,7 +218,7 @@ case "$PLANT" in
     bench_port=$(grep -o '"bench_port": [0-9]*' "$emu_ready" | grep -o '[0-9]*$')
     echo "[launch_cell] PLC emulator: Modbus TCP on $DEVICE_HOST:$DEVICE_PORT, bench port $bench_port"
     start bench rbt_sim_plant plc_bench "${ROS[@]}" -p "bench_port:=$bench_port"
-    start_daq ;;
+    start_daq -p "daq.io_cpu:=$DEVICE_CPU" ;;
   device) start_daq ;;
 esac
 

@@ -104,8 +104,9 @@ def rig(tmp_path_factory: pytest.TempPathFactory, workspace_built: Path, shm_gua
 
     logs = tmp_path_factory.mktemp("daq-graph")
     ready = logs / "emulator.json"
+    cpu = str((os.cpu_count() or 1) - 1)  # the emulator and the node's I/O worker on one CPU, as launch_cell.sh
     emulator = start_node("rbt_sim_plant", "plc_emulator", ["--ring-slots", str(RING), "--ready-file", str(ready),
-                                                           "--seed", "5"], log_dir=logs, name="emulator")
+                                                           "--seed", "5", "--cpu", cpu], log_dir=logs, name="emulator")
     probe = GraphProbe(name=f"daq_probe_{os.getpid()}")
     daq = None
     bench = None
@@ -120,7 +121,7 @@ def rig(tmp_path_factory: pytest.TempPathFactory, workspace_built: Path, shm_gua
 
         log_path = logs / "daq.log"
         argv = [str(ROS2RUN), "rbt_driver", "daq", "--ros-args", "-r", f"__ns:={NS}", "--params-file", str(CELL),
-                "--params-file", str(DEVICE), "-p", f"daq.port:={ports['modbus_port']}",
+                "--params-file", str(DEVICE), "-p", f"daq.port:={ports['modbus_port']}", "-p", f"daq.io_cpu:={cpu}",
                 # no controller heartbeat in these tests: the PLC's heartbeat is the node's, not ours
                 "-p", "motor_heartbeat_timeout_s:=3600.0"]
         with log_path.open("ab") as log:

@@ -23,3 +23,4 @@
       status_period_s: 0.2
       max_encoder_speed_rad_s: 1000.0
       wheel_switch_publish_period_s: 0.1
+      io_cpu: -1                       # any CPU (launch_cell.sh --device emulator pins it with the emulator)

@@ -12,7 +12,10 @@ what only the device path needs (docs/device.md):
   ``samples_per_read`` (15 = 120 registers, the most whole slots under the 125-register limit),
   ``request_timeout_s``, ``reconnect_period_s``, ``status_period_s``;
 * plausibility: ``max_encoder_speed_rad_s`` (a larger count step between samples is garbage);
-* ``wheel_switch_publish_period_s``: the switch is published on every change and this often.
+* ``wheel_switch_publish_period_s``: the switch is published on every change and this often;
+* ``io_cpu``: the CPU the I/O worker (the poll loop with the PLC's heartbeat) is pinned to (-1:
+  any; an isolated core on a real-time host; scripts/launch_cell.sh pins the worker and the PLC
+  emulator to the same CPU, docs/device.md).
 """
 
 from __future__ import annotations
@@ -59,6 +62,7 @@ class DaqConfig:
                                           1.0, 1.0e5, default=1000.0)
     wheel_switch_publish_period_s: float = spec("s", "the wheel switch is published on change and this often",
                                                 0.001, 10.0, default=0.1)
+    io_cpu: int = spec("-", "CPU the I/O worker is pinned to (-1: any)", -1, 4095, integer=True, default=-1)
 
     def __post_init__(self) -> None:
         if not isinstance(self.host, str) or not self.host.strip():

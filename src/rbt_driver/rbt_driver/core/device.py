@@ -264,6 +264,16 @@ class DevicePoller:
         self._last_write_ns = 0  # host time of the last accepted command write
         self._clock: Callable[[], int] = lambda: self._now_ns
 
+    def next_block_due_ns(self) -> int | None:
+        """Host time [ns] at which the last sample of the next block is taken (its stamp), or None
+        before the clock is anchored: polling just after it publishes each block as it completes."""
+        cur = self.cursor
+        if not self.connected or cur is None or cur.next_seq is None or not self.clock.anchored:
+            return None
+        bs = self.cell.block_size
+        i = cur.next_seq + self.index_offset
+        return self.clock.stamp_ns((i // bs) * bs + bs - 1)
+
     @property
     def last_bits(self) -> int:
         """SampleStatus bits of the newest delivered sample (0 before the first)."""

@@ -34,24 +34,25 @@ file, e.g. ``rbt_driver/config/daq_emulator.yaml``), ``motor_key_file`` ('' = un
 development only; scripts/launch_cell.sh passes the launch's key) and
 ``motor_heartbeat_timeout_s`` (0.5). Bad parameters: exit 2.
 
-The poll loop runs in its own thread at ``daq.poll_period_s`` (monotonic schedule: a late cycle
-does not shift the next ones) and publishes from there. On SIGINT/SIGTERM the node publishes what
-it holds, writes RELEASE to the PLC (motor off, command block given up) and exits 0; at exit it
-prints the poll timing.
+The poll loop (``rbt_driver.core.device_worker``) runs in a spawned process of its own, with
+real-time scheduling when allowed: it holds the PLC's heartbeat and must not share the interpreter
+lock with rclpy's threads. It polls every ``daq.poll_period_s``, phase-locked just after the
+expected end of each block, writes a motor change at once, and sends what it read over a pipe;
+this node publishes it from a thread of its own. On SIGINT/SIGTERM the node has the worker
+release the PLC's command block (motor off), publishes what it still holds and exits 0; at exit
+it prints the poll timing. The worker also stops (and releases) when the node dies.
 """
 
 from __future__ import annotations
 
 import json
-import queue
+import multiprocessing
 import sys
 import threading
 import time
-from collections import deque
-from dataclasses import fields
+from dataclasses import asdict, fields
 from typing import Any
 
-import numpy as np
 from rbt_common.cell import CellConfig, cell_from_tree
 from rbt_common.errors import ConfigError as CommonConfigError
 from rbt_common.motor_auth import Kind, MotorGate, SignedCommand, read_key
@@ -67,9 +68,9 @@ from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
 from rbt_driver.core.daq_config import REQUIRED, SECTION, DaqConfig, daq_from_tree
-from rbt_driver.core.device import DevicePoller, Level, Output, Stream
+from rbt_driver.core.device import Level, Output, Stream
+from rbt_driver.core.device_worker import run_worker
 from rbt_driver.core.errors import ConfigError
-from rbt_driver.core.modbus_io import ModbusTcpIO
 from rbt_msgs.msg import ForceSamples, MotorCommand, MotorStatus, PresenceSwitch, SpeedSamples
 
 SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
@@ -82,14 +83,17 @@ HEARTBEAT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability
                            durability=DurabilityPolicy.VOLATILE)
 #: events logged at most this often per kind (a PLC that is down says so every reconnect attempt)
 LOG_THROTTLE_S = 5.0
+#: real-time priority of the I/O worker (SCHED_RR, when allowed; 0 = normal scheduling)
+WORKER_RT_PRIORITY = 10
 #: longest wait of the executor (signal latency); also the period of motor/status
 SIGNAL_POLL_S = 0.1
 #: a command the contactor's feedback does not follow within this long is reported as it is (the
 #: controller faults on it after its motor_feedback_timeout_s, 0.5 s)
 FEEDBACK_SETTLE_S = 0.3
+#: the worker's start (a spawned interpreter importing numpy and pymodbus) and stop
+WORKER_START_S = 30.0
+WORKER_STOP_S = 5.0
 _HOLDS_OFF = int(SampleStatus.TRIPPED | SampleStatus.ESTOP_LATCHED)
-#: poll timing samples kept (lateness, duration) for the status and the exit report
-TIMING_KEEP = 100_000
 
 
 class DaqNode(Node):
@@ -106,8 +110,7 @@ class DaqNode(Node):
             floating_point_range=[FloatingPointRange(from_value=0.01, to_value=3600.0)])).value)
         self._gate = MotorGate(read_key(key_file) if key_file else None, hb_timeout)
         self._motor_why = "no controller session yet"
-        self.io = ModbusTcpIO(cfg.host, cfg.port, cfg.unit_id, cfg.request_timeout_s)
-        self.poller = DevicePoller(c, cfg, self.io)
+        self._motor_on = False  # what the node asks the PLC for (the worker writes it)
         self._pub = {
             Stream.ROLLER: self.create_publisher(SpeedSamples, "sensors/roller_speed", SENSOR_QOS),
             Stream.IDLER: self.create_publisher(SpeedSamples, "sensors/idler_speed", SENSOR_QOS),
@@ -120,6 +123,22 @@ class DaqNode(Node):
         self._status_key: tuple[Any, ...] | None = None
         self._applied_seq = 0  # the holder's command sequence the PLC reflects
         self._seq_seen, self._seq_since = 0, time.monotonic()
+        self._device: tuple[int, bool, bool] = (0, False, False)  # newest bits, connected, enable written
+        self.device_status: dict[str, Any] = {"connected": False}
+        self._cpr = {Stream.ROLLER: c.roller_encoder_counts_per_rev, Stream.IDLER: c.idler_encoder_counts_per_rev}
+        self._frame = {Stream.ROLLER: "roller", Stream.IDLER: "idler", Stream.LOAD_CELL: "load_cell"}
+        self._logged: dict[str, float] = {}
+        # the I/O worker: a spawned process (never fork a process with DDS threads)
+        ctx = multiprocessing.get_context("spawn")
+        self._conn, child = ctx.Pipe()
+        self._send_lock = threading.Lock()
+        self._worker = ctx.Process(target=run_worker, name="daq_io", daemon=True,
+                                   args=(child, asdict(c), asdict(cfg), WORKER_RT_PRIORITY))
+        self._worker.start()
+        child.close()
+        self._finished = threading.Event()
+        self._reader = threading.Thread(target=self._read_loop, name="daq_publish", daemon=True)
+        self._reader.start()
         self.create_subscription(MotorCommand, "motor/command", lambda m: self._on_motor(m, Kind.COMMAND),
                                  LATCHED_QOS)
         self.create_subscription(MotorCommand, "motor/heartbeat", lambda m: self._on_motor(m, Kind.HEARTBEAT),
@@ -127,22 +146,6 @@ class DaqNode(Node):
         self.create_subscription(Bool, "emergency_stop", self._on_estop, ESTOP_QOS)
         self.create_service(Trigger, "~/reset_latch", self._srv_reset)
         self.create_service(Trigger, "~/status", self._srv_status)
-        self._cpr = {Stream.ROLLER: c.roller_encoder_counts_per_rev, Stream.IDLER: c.idler_encoder_counts_per_rev}
-        self._frame = {Stream.ROLLER: "roller", Stream.IDLER: "idler", Stream.LOAD_CELL: "load_cell"}
-        self._logged: dict[str, float] = {}
-        self._lateness_s: deque[float] = deque(maxlen=TIMING_KEEP)
-        self._duration_s: deque[float] = deque(maxlen=TIMING_KEEP)
-        self._publish_s: deque[float] = deque(maxlen=TIMING_KEEP)
-        self._lock = threading.Lock()  # the poller between the poll thread and the service callbacks
-        self._wake = threading.Event()
-        self._running = True
-        # publishing has its own thread: a publish that blocks in DDS (a starved subscriber) must not
-        # delay the next cycle's heartbeat to the PLC
-        self._outbox: queue.SimpleQueue[Output | None] = queue.SimpleQueue()
-        self._publisher = threading.Thread(target=self._publish_loop, name="daq_publish", daemon=True)
-        self._publisher.start()
-        self._thread = threading.Thread(target=self._loop, name="daq_poll", daemon=True)
-        self._thread.start()
         # the executor's wait returns at least this often, so that SIGINT/SIGTERM (own handlers,
         # run between Python bytecodes of the main thread) stop the node promptly; each tick also
         # re-checks the controller's liveness (a lost controller heartbeat stops the motor)
@@ -153,7 +156,8 @@ class DaqNode(Node):
         self.get_logger().info(
             f"daq: PLC at {cfg.host}:{cfg.port} unit {cfg.unit_id}, poll every {cfg.poll_period_s * 1e3:g} ms "
             f"({cfg.samples_per_read} samples per read), {c.sample_rate_hz:g} Hz in blocks of {c.block_size}, "
-            f"load cell ({cfg.adc_gain_n_per_count:g} N/count, zero {cfg.adc_zero_counts:g} counts)")
+            f"load cell ({cfg.adc_gain_n_per_count:g} N/count, zero {cfg.adc_zero_counts:g} counts); "
+            f"I/O worker pid {self._worker.pid}")
 
     # ------------------------------------------------------------------ parameters
     def _declare_cell(self) -> CellConfig:
@@ -192,6 +196,38 @@ class DaqNode(Node):
                 values[f.name] = p.value
         return daq_from_tree({SECTION: values})
 
+    # ------------------------------------------------------------------ the worker
+    def _send(self, *msg: Any) -> None:
+        try:
+            with self._send_lock:
+                self._conn.send(msg)
+        except (BrokenPipeError, EOFError, OSError):
+            if not self._finished.is_set():
+                self.get_logger().error("the I/O worker is gone", throttle_duration_sec=LOG_THROTTLE_S)
+
+    def _read_loop(self) -> None:
+        """Receive the worker's output and publish it (own thread: a publish that blocks in DDS
+        never delays the worker)."""
+        try:
+            while True:
+                msg = self._conn.recv()
+                if msg[0] == "out":
+                    self._device = msg[2]
+                    self._publish(msg[1])
+                    self._motor_status(force=False)
+                elif msg[0] == "status":
+                    self.device_status = msg[1]
+                elif msg[0] == "final":
+                    self._device = (0, False, False)
+                    self.device_status = msg[2]
+                    self._publish(msg[1])
+                    return
+        except (EOFError, OSError):
+            if self.context.ok() and not self._finished.is_set():
+                self.get_logger().error("the I/O worker ended unexpectedly")
+        finally:
+            self._finished.set()
+
     # ------------------------------------------------------------------ callbacks (executor thread)
     def _on_motor(self, msg: MotorCommand, kind: Kind) -> None:
         cmd = SignedCommand(kind, str(getattr(msg, "session", "")), int(getattr(msg, "sequence", 0)),
@@ -211,11 +247,20 @@ class DaqNode(Node):
         self._apply_motor()
         self._motor_status(force=True)
 
+    def _apply_motor(self) -> None:
+        """The motor-enable bit the PLC gets: what the motor authority allows now."""
+        on, why = self._gate.motor_on(time.monotonic_ns())
+        if on != self._motor_on or why != self._motor_why:
+            if on != self._motor_on:
+                self.get_logger().info(f"motor {'on' if on else 'off'}: {why}")
+                self._send("motor", on)
+            self._motor_on, self._motor_why = on, why
+
     def _motor_status(self, force: bool) -> None:
         """motor/status from the PLC's feedback (see the module docstring)."""
         st = self._gate.state
-        p = self.poller
-        bits, connected, req = p.last_bits, p.connected, p.cmd.motor_enable
+        allowed, _ = self._gate.motor_on(time.monotonic_ns())  # what the PLC should do for that state
+        bits, connected, req = self._device  # what the worker wrote last, and the PLC's newest sample
         on = connected and bool(bits & SampleStatus.CONTACTOR_CLOSED)
         now = time.monotonic()
         with self._status_lock:
@@ -235,7 +280,9 @@ class DaqNode(Node):
                 reason = "PLC: contactor open (switching on)"
             else:
                 reason = self._motor_why
-            if (on == req or not connected or (req and bits & _HOLDS_OFF)
+            # the PLC reflects the last command once the worker has written what the authority allows
+            # and the feedback agrees, or the PLC says why it does not
+            if ((req == allowed and on == allowed) or not connected or (req and allowed and bits & _HOLDS_OFF)
                     or not bits & SampleStatus.ESTOP_CHAIN_CLOSED or now - self._seq_since >= FEEDBACK_SETTLE_S):
                 self._applied_seq = st.command_seq
             key = (on, st.enable, st.session, self._applied_seq, reason, st.refused, st.last_refusal)
@@ -243,7 +290,7 @@ class DaqNode(Node):
                 return
             self._status_key = key
             m = MotorStatus()
-            set_stamp(m.header.stamp, self._clock_ns())
+            set_stamp(m.header.stamp, int(self.get_clock().now().nanoseconds))
             m.on, m.commanded, m.session, m.command_sequence = on, st.enable, st.session, self._applied_seq
             m.refused, m.reason, m.last_refused = st.refused, reason, st.last_refusal
         try:
@@ -252,69 +299,21 @@ class DaqNode(Node):
             if self.context.ok():
                 raise
 
-    def _apply_motor(self) -> None:
-        """The motor-enable bit the PLC gets: what the motor authority allows now."""
-        on, why = self._gate.motor_on(time.monotonic_ns())
-        if on != self.poller.cmd.motor_enable or why != self._motor_why:
-            if on != self.poller.cmd.motor_enable:
-                self.get_logger().info(f"motor {'on' if on else 'off'}: {why}")
-            self._motor_why = why
-            self.poller.set_motor(on)
-            self._wake.set()
-
     def _srv_reset(self, req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
         del req
-        self.poller.request_reset()
-        self._wake.set()
+        self._send("reset")
         res.success = True
         res.message = "RESET edge sent with the next command write (the PLC resets only with the e-stop chain closed)"
         return res
 
     def _srv_status(self, req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
         del req
-        with self._lock:
-            st = self.poller.status_dict()
-        st["poll"] = self.timing_stats()
-        st["requests"] = self.io.requests
-        res.success = bool(st["connected"])
+        st = dict(self.device_status)
+        res.success = bool(st.get("connected"))
         res.message = json.dumps(st, default=str)
         return res
 
-    # ------------------------------------------------------------------ the poll loop (own thread)
-    def _clock_ns(self) -> int:
-        return int(self.get_clock().now().nanoseconds)
-
-    def _loop(self) -> None:
-        period = self.config.poll_period_s
-        t_next = time.monotonic()
-        while self._running:
-            t0 = time.monotonic()
-            self._lateness_s.append(t0 - t_next)
-
-            with self._lock:
-                out = self.poller.cycle(time.monotonic_ns(), self._clock_ns)
-            self._outbox.put(out)
-            self._duration_s.append(time.monotonic() - t0)
-            t_next += period
-            now = time.monotonic()
-            if t_next < now - period:  # more than a period behind: start again from now (no burst)
-                t_next = now
-            self._wake.wait(max(0.0, t_next - now))
-            if self._wake.is_set():
-                self._wake.clear()
-                t_next = time.monotonic()  # a motor command: write it now, the schedule follows
-
-    def _publish_loop(self) -> None:
-        while True:
-            out = self._outbox.get()
-            if out is None:
-                return
-            t0 = time.monotonic()
-            self._publish(out)
-            self._motor_status(force=False)
-            self._publish_s.append(time.monotonic() - t0)
-
-
+    # ------------------------------------------------------------------ publishing (reader thread)
     def _publish(self, out: Output) -> None:
         try:
             for b in out.speed:
@@ -365,42 +364,28 @@ class DaqNode(Node):
             else:
                 log.info(e.text)
 
-    # ------------------------------------------------------------------ stop, diagnostics
+    # ------------------------------------------------------------------ stop
     def stop(self) -> None:
-        """Stop the poll loop, publish what is held, release the PLC's command block."""
-        self._running = False
-        self._wake.set()
-        self._thread.join(timeout=2.0)
-        with self._lock:
-            out = self.poller.close()
-        self._outbox.put(out)
-        self._outbox.put(None)
-        self._publisher.join(timeout=2.0)
-
-    def timing_stats(self) -> dict[str, float]:
-        late = np.asarray(self._lateness_s, dtype=np.float64)
-        dur = np.asarray(self._duration_s, dtype=np.float64)
-        pub = np.asarray(self._publish_s, dtype=np.float64)
-        if late.size == 0 or dur.size == 0 or pub.size == 0:
-            return {"cycles": 0.0}
-        return {"cycles": float(late.size), "lateness_p50_s": float(np.percentile(late, 50)),
-                "lateness_p99_s": float(np.percentile(late, 99)), "lateness_max_s": float(late.max()),
-                "duration_p50_s": float(np.percentile(dur, 50)), "duration_p99_s": float(np.percentile(dur, 99)),
-                "duration_max_s": float(dur.max()), "publish_p99_s": float(np.percentile(pub, 99)),
-                "publish_max_s": float(pub.max())}
+        """Have the worker release the PLC's command block and stop; publish what it still held."""
+        self._send("stop")
+        self._finished.wait(WORKER_STOP_S)
+        self._worker.join(WORKER_STOP_S)
+        if self._worker.is_alive():
+            self._worker.kill()
+        self._finished.set()
 
 
 def _at_exit(node: DaqNode) -> None:
     node.stop()
-    st = node.timing_stats()
-    s = node.poller.status_dict()
+    s = node.device_status
+    st = s.get("poll", {})
     # stderr, not the logger: after an external shutdown the context (and rosout) is gone
-    print(f"[daq] poll timing: {st.get('cycles', 0):.0f} cycles, lateness p50 {st.get('lateness_p50_s', 0) * 1e3:.2f} "
-          f"ms, p99 {st.get('lateness_p99_s', 0) * 1e3:.2f} ms, max {st.get('lateness_max_s', 0) * 1e3:.1f} ms; "
-          f"cycle p99 {st.get('duration_p99_s', 0) * 1e3:.2f} ms, max {st.get('duration_max_s', 0) * 1e3:.1f} ms "
-          f"(publishing max {st.get('publish_max_s', 0) * 1e3:.1f} ms); "
-          f"samples {s['samples']}, lost {s['lost_samples']}, gaps {s['stream_gaps']}, requests {node.io.requests}",
-          file=sys.stderr, flush=True)
+    print(f"[daq] poll timing ({'real-time' if s.get('realtime') else 'normal'} scheduling): "
+          f"{st.get('cycles', 0):.0f} cycles, lateness p50 {st.get('lateness_p50_s', 0) * 1e3:.2f} ms, p99 "
+          f"{st.get('lateness_p99_s', 0) * 1e3:.2f} ms, max {st.get('lateness_max_s', 0) * 1e3:.1f} ms; cycle p99 "
+          f"{st.get('duration_p99_s', 0) * 1e3:.2f} ms, max {st.get('duration_max_s', 0) * 1e3:.1f} ms; samples "
+          f"{s.get('samples')}, lost {s.get('lost_samples')}, gaps {s.get('stream_gaps')}, requests "
+          f"{s.get('requests')}", file=sys.stderr, flush=True)
 
 
 def main(args: list[str] | None = None) -> int:

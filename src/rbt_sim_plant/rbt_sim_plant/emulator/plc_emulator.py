@@ -6,7 +6,8 @@ would be, a separate process serving TCP.
                  [--port 0] [--bench-port 0] [--unit-id 1] [--ready-file FILE] [--chunk-samples 10]
                  [--ring-slots 4096] [--heartbeat-timeout-s 0.095] [--owner-timeout-s 1.0]
                  [--contactor-delay-s 0] [--contactor-timeout-s 0.2] [--adc-gain-n-per-count 0.1]
-                 [--adc-zero-counts 8000] [--boot-id N] [--estop-latched-at-start]
+                 [--adc-zero-counts 8000] [--boot-id N] [--estop-latched-at-start] [--realtime-priority 10]
+                 [--cpu N]
 
 * Modbus TCP (pymodbus 3.16 server) on ``--host:--port`` (0: a free port), unit ``--unit-id``:
   the register map of docs/device.md, served by :class:`rbt_sim_plant.core.plc.PlcCore`.
@@ -26,6 +27,11 @@ would be, a separate process serving TCP.
   the node (a real PLC does not stall). Requests waiting in the socket are served before the
   cycles of a chunk run.
 * The bench port (``--bench-port``, JSON lines; ``rbt_sim_plant.emulator.bench``).
+* Scheduling: round-robin real time (``--realtime-priority``) when allowed, and ``--cpu N`` pins
+  it to a CPU. The watchdog can only tell the emulator's own stalls from the node's when both are
+  stalled together: on a virtual machine whose CPUs are taken away for ~100 ms at a time, pin the
+  emulator and the device node's I/O worker (``daq.io_cpu``) to the same CPU
+  (scripts/launch_cell.sh does).
 * ``--ready-file``: written (JSON: ``modbus_port``, ``bench_port``, ``host``, ``pid``,
   ``t0_wall_ns``) once both ports listen.
 
@@ -144,6 +150,7 @@ class Emulator:
                                                               datatype=DataType.REGISTERS)],
                                  action=self._action)
         self._stop = asyncio.Event()
+        self.realtime = False
         self._last_wake = 0.0
         self._tasks: set[asyncio.Task[Any]] = set()
         self.t0_mono = time.monotonic()
@@ -403,7 +410,8 @@ class Emulator:
         c = self.params.cell
         print(f"[plc_emulator] Modbus TCP on {self.host}:{self.port} (unit {self.unit_id}), bench port "
               f"{self.bench_port}; {c.sample_rate_hz:g} Hz, ring {self.settings.ring_slots} slots, heartbeat timeout "
-              f"{self.settings.heartbeat_timeout_s * 1e3:g} ms, boot id {self.settings.boot_id}", flush=True)
+              f"{self.settings.heartbeat_timeout_s * 1e3:g} ms, boot id {self.settings.boot_id}; "
+              f"{'real-time' if self.realtime else 'normal'} scheduling", flush=True)
         plant = asyncio.ensure_future(self._run_plant())
         try:
             await self._stop.wait()
@@ -449,6 +457,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--adc-zero-counts", type=int, default=d.adc_zero_counts)
     p.add_argument("--boot-id", type=int, default=None, help="boot id register (default: random)")
     p.add_argument("--estop-latched-at-start", action="store_true", help="start with the e-stop latch set")
+    p.add_argument("--realtime-priority", type=int, default=10,
+                   help="SCHED_RR priority when allowed (0: normal scheduling)")
+    p.add_argument("--cpu", type=int, default=-1,
+                   help="pin the process to this CPU (-1: any); see docs/device.md, the emulator")
     return p
 
 
@@ -466,9 +478,26 @@ def _die_with_the_launcher() -> None:
         os.kill(os.getpid(), signal.SIGTERM)
 
 
+def _try_realtime(priority: int) -> bool:
+    """Round-robin real-time scheduling for this (single-threaded) process, when allowed (root or
+    CAP_SYS_NICE): a PLC is not descheduled by the PC's other work. It sleeps between chunks (~1 ms
+    of work each 10 ms); the kernel's RT throttling keeps 5 % for everyone else anyway."""
+    if priority <= 0 or not hasattr(os, "sched_setscheduler"):
+        return False
+    try:
+        os.sched_setscheduler(0, os.SCHED_RR, os.sched_param(priority))
+    except (OSError, PermissionError):
+        return False
+    return True
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     _die_with_the_launcher()
+    if args.cpu >= 0 and hasattr(os, "sched_setaffinity"):
+        with contextlib.suppress(OSError):
+            os.sched_setaffinity(0, {args.cpu})
+    realtime = _try_realtime(args.realtime_priority)
     try:
         if not 1 <= args.chunk_samples <= 50:
             raise ConfigError(f"--chunk-samples = {args.chunk_samples}: must be in [1, 50]")
@@ -487,6 +516,7 @@ def main(argv: list[str] | None = None) -> int:
     async def go() -> None:
         emu = Emulator(params, args.scenario, args.seed, settings, host=args.host, port=args.port,
                        bench_port=args.bench_port, unit_id=args.unit_id, chunk_samples=args.chunk_samples)
+        emu.realtime = realtime
         await emu.run(args.ready_file)
 
     try:
