@@ -46,7 +46,7 @@ import re
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-from rbt_common.blocks import ForceBlock, PresenceSample, SpeedBlock
+from rbt_common.blocks import FloatArray, ForceBlock, PresenceSample, SpeedBlock
 from rbt_common.continuity import GuardLimits, StreamGuard, Verdict, check
 from rbt_common.stamps import NS_PER_S
 
@@ -56,6 +56,7 @@ from rbt_driver.core.types import (
     MOTOR_ON_STATES,
     SENSOR_STREAMS,
     STATUS_BLIND,
+    STATUS_DO_NOT_USE,
     STATUS_NOT_PLAUSIBLE,
     Action,
     CalibrateCmd,
@@ -612,6 +613,30 @@ def _on_presence(cfg: DriverConfig, s: DriverState, t: int, present: bool, out: 
     return s
 
 
+def _for_peaks(ev: EstimateObs, k0: int) -> EstimateObs:
+    """What a test's peaks and sample count are computed from: the estimate's samples of the test
+    (from index k0; a lagging estimator also delivers older ones during it), the corrected values of
+    samples the estimator flags "do not use" (TRANSIENT, WARMUP) NaN (so outside every average)."""
+    n = len(ev)
+    sl = slice(k0, n)
+    if ev.sample_status.shape[0] == n:
+        bad = (ev.sample_status[sl] & STATUS_DO_NOT_USE) != 0
+    else:
+        bad = np.full(n - k0, bool(ev.status & STATUS_DO_NOT_USE))
+
+    def masked(a: FloatArray) -> FloatArray:
+        out = np.asarray(a, dtype=np.float64)[sl].copy()
+        out[bad] = np.nan
+        return out
+
+    return replace(ev, stamp_ns=ev.stamp_ns + round(k0 * ev.sample_period_s * NS_PER_S), slip=ev.slip[sl],
+                   brake_force_n=ev.brake_force_n[sl], mu=ev.mu[sl], brake_force_corrected_n=masked(
+                       ev.brake_force_corrected_n), mu_corrected=masked(ev.mu_corrected), mu_tire=masked(ev.mu_tire),
+                   roller_omega_rad_s=ev.roller_omega_rad_s[sl] if ev.roller_omega_rad_s.shape[0] == n
+                   else ev.roller_omega_rad_s,
+                   sample_status=ev.sample_status[sl] if ev.sample_status.shape[0] == n else ev.sample_status)
+
+
 def _on_estimate(cfg: DriverConfig, s: DriverState, ev: EstimateObs, out: list[Action]) -> DriverState:
     if s.cell is not Cell.TESTING or s.test is None:
         return s
@@ -630,7 +655,8 @@ def _on_estimate(cfg: DriverConfig, s: DriverState, ev: EstimateObs, out: list[A
                                      f"{n_nan} NaN slip sample(s)" if n_nan else "") if x)
         return _end_test(s, ev.t_ns, Cell.FAULT, f"estimate not usable during test {s.test.test_id} ({what}): "
                          "motor off, the slip cut-off would be blind", out)
-    run = replace(s.test, last_estimate_ns=ev.t_ns, tracker=s.test.tracker.update(ev))
+    k0 = int(np.argmax(in_test)) if in_test.any() else n
+    run = replace(s.test, last_estimate_ns=ev.t_ns, tracker=s.test.tracker.update(_for_peaks(ev, k0)))
     rr = cfg.roller_radius_m
     omega = ev.roller_omega_rad_s if ev.roller_omega_rad_s.shape[0] == n else np.full(n, s.roller_omega_rad_s)
     slip_l = ev.slip.tolist()

@@ -73,7 +73,7 @@ def test_status_flags_match_the_message_definition() -> None:
     text = (ROOT / "src/rbt_msgs/msg/BrakeEstimate.msg").read_text()
     defined = {name: int(v) for name, v in re.findall(r"uint32 (STATUS_\w+) = (\d+)", text)}
     mine = {name: getattr(types, name) for name in dir(types) if re.fullmatch(r"STATUS_[A-Z_]+", name)
-            and name not in ("STATUS_NAMES", "STATUS_NOT_PLAUSIBLE", "STATUS_BLIND")}
+            and name not in ("STATUS_NAMES", "STATUS_NOT_PLAUSIBLE", "STATUS_BLIND", "STATUS_DO_NOT_USE")}
     assert mine and all(defined[name] == value for name, value in mine.items())
 
 
@@ -386,6 +386,31 @@ def test_flagged_samples_from_before_the_test_delivered_late_are_not_judged_blin
                             "sample_status": np.full(BLOCK, STATUS_GAP, dtype=np.uint32)})
     c.send(straddling)  # its last 5 samples are in the test
     assert c.cell is Cell.FAULT
+
+
+def test_the_peaks_and_sample_count_come_from_the_tests_usable_samples() -> None:
+    """Samples stamped before the test (a lagging estimator) and TRANSIENT / WARMUP samples (the
+    estimator says "do not use") are left out of the result's peaks and sample count."""
+    c = ready_cell()
+    _to_testing(c)
+    t_start = c.state.test.start_ns if c.state.test is not None else 0
+    c.run(0.05)  # the blocks below are stamped inside the test
+    e = estimate(c.t_ns + 1, np.full(BLOCK, 0.05), 1000.0)
+    before = type(e)(**{**e.__dict__, "stamp_ns": t_start - 300 * MS, "brake_force_corrected_n": np.full(BLOCK, 9e4),
+                        "mu_tire": np.full(BLOCK, 5.0)})  # a switch-on transient of the spin-up
+    c.send(before)
+    flagged = type(e)(**{**e.__dict__, "t_ns": c.t_ns + 2, "brake_force_corrected_n": np.full(BLOCK, 8e4),
+                         "mu_tire": np.full(BLOCK, 4.0),
+                         "sample_status": np.full(BLOCK, types.STATUS_TRANSIENT, dtype=np.uint32)})
+    c.send(flagged)
+    good = type(e)(**{**e.__dict__, "t_ns": c.t_ns + 3, "brake_force_corrected_n": np.full(BLOCK, 2000.0)})
+    c.send(good)
+    c.t_ns += 4 * MS
+    c.send(types.StopCmd(c.t_ns))
+    (res,) = c.results()
+    assert res.peak_brake_force_corrected_n == 2000.0 and not res.retainer_warning
+    assert res.samples == 2 * BLOCK  # the flagged block counts (its slip was judged), the late one does not
+    assert res.peak_brake_force_n == 1000.0  # the uncorrected force is not the filter's: kept
 
 
 def test_the_estimator_dying_during_a_test_stops_the_motor_at_the_estimate_limit() -> None:
