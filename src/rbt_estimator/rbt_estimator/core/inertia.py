@@ -57,8 +57,7 @@ class InertiaSamples:
     usable: BoolArray  # no wheel, not saturated, finite, measured (not gap-filled)
     wheel_present: BoolArray
     saturated: BoolArray
-    # motor on/off event samples: no window straddles one (a torque step between two samples breaks
-    # the discrete balance; seen: Jc errors of 5 sigma on a run with a motor switch-off in a window)
+    # samples a window may not straddle (None: found from the data, see _torque_steps)
     event: BoolArray | None = None
 
 
@@ -111,7 +110,12 @@ def identify_jc(samples: InertiaSamples, config: EstimatorConfig) -> tuple[float
     # for the fit and its residual sigma (MIN_DOF beyond the unknowns, plus one for the alignment),
     # never below MIN_WINDOW_S
     cols_needed = 1 + int(config.calib_fit_offset) + int(config.calib_fit_viscous) + MIN_DOF + 1
-    longest = max((b - a for a, b in _runs(usable, samples.event)), default=0)
+    # windows are cut only where the caller says (samples.event): not at the motor events, whose
+    # stamps may arrive late (a late switch-on inside the spin-up cut it short and refused it), nor at
+    # load-cell jumps (a fast induction-motor run-up jumps at every sample); the switch-on is the
+    # onset the windows are aligned to, and the residual-variance floor keeps the sigma honest
+    steps = samples.event
+    longest = max((b - a for a, b in _runs(usable, steps)), default=0)
     w_cap = max(round(MIN_WINDOW_S / dt), longest // cols_needed)
     w = max(2, min(round(config.calib_window_s / dt), w_cap))
     if n_usable < config.calib_min_samples:
@@ -139,7 +143,7 @@ def identify_jc(samples: InertiaSamples, config: EstimatorConfig) -> tuple[float
     rows: list[tuple[float, float, float, float]] = []
     used = 0
     a_lp = config.load_cell_lowpass_pole
-    for start, stop in _runs(usable, samples.event):
+    for start, stop in _runs(usable, steps):
         theta = samples.angle_rad[start:stop]
         if a_lp > 0.0 and len(theta):
             # the load cell reads through the amplifier's low-pass H: L*F = H[Jc*alpha + ...]; H is

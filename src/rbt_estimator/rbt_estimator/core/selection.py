@@ -25,11 +25,9 @@ def inertia_samples(blocks: Sequence[EstimateBlock], config: EstimatorConfig) ->
     sat = (status & STATUS_SATURATED) != 0
     bad = (status & STATUS_NOT_MEASURED) != 0
     dt = blocks[0].sample_period_s if blocks else 1e-3
-    event = np.concatenate([b.transient_index == 0 if len(b.transient_index) == len(b) else
-                            np.zeros(len(b), dtype=bool) for b in blocks]) if blocks else np.zeros(0, bool)
     return InertiaSamples(dt, np.concatenate([b.roller_angle_rad for b in blocks]) if blocks else _EMPTY_F,
                           np.concatenate([b.load_torque_nm for b in blocks]) if blocks else _EMPTY_F,
-                          ~wheel & ~sat & ~bad, wheel, sat, event)
+                          ~wheel & ~sat & ~bad, wheel, sat)
 
 
 def blocks_in_interval(blocks: Sequence[EstimateBlock], start_ns: int, end_ns: int) -> list[EstimateBlock]:
