@@ -17,3 +17,5 @@ bool motor_on
 string test_id
 string reason                   # why the last transition happened (e.g. "slip cut-off 27.4 %")
 string[] alarms                 # active alarms (stream integrity, motor authority); motion is refused while any is active
+string vehicle_id               # of the test in test_id, as its start_test request named it ('' = unknown)
+string tire_id                  # of the test in test_id, as its start_test request named it ('' = unknown)

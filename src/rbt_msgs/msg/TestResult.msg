@@ -17,3 +17,5 @@ float64 max_slip                    # [-] highest slip seen during the test
 float64 min_roller_surface_speed    # [m/s] lowest roller surface speed while under load (NaN: never loaded)
 bool retainer_warning               # mu_p reached sin(beta): a retainer on the non-tested wheel was needed
 uint32 sample_count                 # estimate samples the result is computed from
+string vehicle_id                   # the start_test request's vehicle_id ('' = unknown)
+string tire_id                      # the start_test request's tire_id ('' = unknown)

@@ -90,6 +90,8 @@ PERIOD_HISTORY = 5
 #: test ids: a safe file-name character set, starting with a letter or digit
 TEST_ID_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]*")
 MAX_TEST_ID_LEN = 64
+#: longest vehicle_id / tire_id of a start_test request (free printable text: a VIN, a DOT code)
+MAX_TAG_LEN = 128
 #: the driver's topics, relative to the namespace, and how many publishers each may have
 WATCHED_PUBLISHERS = {"sensors/roller_speed": 1, "sensors/idler_speed": 1, "sensors/load_cell": 1,
                       "sensors/wheel_present": 1, "estimate": 1, "motor/command": 1, "motor/heartbeat": 1}
@@ -181,6 +183,8 @@ class TestRun:
     mode: Mode
     start_ns: int
     tracker: PeakTracker
+    vehicle_id: str = ""  # the start_test request's ('' = unknown)
+    tire_id: str = ""
     slip_over: int = 0  # consecutive samples at or above the cut-off
     slip_crossing: float = math.nan  # slip of the first of them
     lockup_since_ns: int | None = None
@@ -205,6 +209,7 @@ class DriverState:
     pending: StartTestCmd | None = None  # test to start once the rollers are steady
     test: TestRun | None = None
     last_test_id: str = ""
+    last_test_vehicle_tire: tuple[str, str] = ("", "")  # vehicle_id, tire_id of last_test_id
     tests_started: int = 0
     calibration: CalibrationObs | None = None
     awaiting_fit: bool = False
@@ -236,8 +241,14 @@ def startup_actions(s: DriverState) -> list[Action]:
 
 # ----------------------------------------------------------------------------- helpers
 def _publish(s: DriverState) -> StateAction:
-    tid = s.test.test_id if s.test is not None else (s.pending.test_id if s.pending is not None else s.last_test_id)
-    return StateAction(s.cell, s.reason, bool(s.wheel_present), s.motor_on, tid, tuple(a.text for a in s.alarms))
+    if s.test is not None:
+        tid, (vid, tire) = s.test.test_id, (s.test.vehicle_id, s.test.tire_id)
+    elif s.pending is not None:
+        tid, (vid, tire) = s.pending.test_id, (s.pending.vehicle_id, s.pending.tire_id)
+    else:
+        tid, (vid, tire) = s.last_test_id, s.last_test_vehicle_tire
+    return StateAction(s.cell, s.reason, bool(s.wheel_present), s.motor_on, tid, tuple(a.text for a in s.alarms),
+                       vid, tire)
 
 
 def _go(s: DriverState, cell: Cell, reason: str, t_ns: int, out: list[Action]) -> DriverState:
@@ -321,8 +332,9 @@ def _end_test(s: DriverState, t_ns: int, cell: Cell, reason: str, out: list[Acti
             peak_efficiency=tr.peak_mu, peak_efficiency_corrected=tr.peak_mu_corrected,
             slip_at_peak=tr.reported_slip_at_peak, peak_mu_tire=tr.peak_mu_tire, max_slip=tr.max_slip,
             min_roller_surface_speed_m_s=run.min_surface_speed_m_s, cutoff_reason=reason,
-            retainer_warning=run.retainer_warned, samples=tr.samples)
-        s = replace(s, test=None, last_test_id=run.test_id, last_test_end_ns=t_ns)
+            retainer_warning=run.retainer_warned, samples=tr.samples, vehicle_id=run.vehicle_id, tire_id=run.tire_id)
+        s = replace(s, test=None, last_test_id=run.test_id, last_test_vehicle_tire=(run.vehicle_id, run.tire_id),
+                    last_test_end_ns=t_ns)
         s = _go(s, cell, reason, t_ns, out)
         out.append(ResultAction(out_res))
         return s
@@ -542,7 +554,8 @@ def _check_durations(cfg: DriverConfig, s: DriverState, t_ns: int, out: list[Act
 
 def _start_test_now(s: DriverState, cmd: StartTestCmd, t_ns: int, cfg: DriverConfig,
                     out: list[Action]) -> DriverState:
-    run = TestRun(test_id=cmd.test_id, mode=cmd.mode, start_ns=t_ns, tracker=PeakTracker(cfg.peak_window_samples))
+    run = TestRun(test_id=cmd.test_id, mode=cmd.mode, start_ns=t_ns, tracker=PeakTracker(cfg.peak_window_samples),
+                  vehicle_id=cmd.vehicle_id, tire_id=cmd.tire_id)
     s = replace(s, test=run, pending=None)
     mode = "tire-modelling" if cmd.mode is Mode.TIRE_MODELLING else "inspection"
     return _go(s, Cell.TESTING, f"test {cmd.test_id} started ({mode} mode)", t_ns, out)
@@ -775,6 +788,10 @@ def _on_start(cfg: DriverConfig, s: DriverState, ev: StartTestCmd, out: list[Act
     bad = _not_alive(cfg, s, t)
     if bad:
         return _refuse(s, "test refused: not ready for motion: " + "; ".join(bad), out)
+    for what, value in (("vehicle_id", ev.vehicle_id), ("tire_id", ev.tire_id)):
+        if len(value) > MAX_TAG_LEN or not value.isprintable():
+            return _refuse(s, f"test refused: {what} {value[:80]!r} is not allowed (printable text, at most "
+                           f"{MAX_TAG_LEN} characters; '' = unknown)", out)
     taken = s.used_test_ids | ev.taken_ids
     if ev.test_id:
         tid = ev.test_id

@@ -157,6 +157,8 @@ class StartTestCmd:
     test_id: str
     mode: Mode
     taken_ids: frozenset[str] = frozenset()  # ids that already have a result (the node's results_dir)
+    vehicle_id: str = ""  # what is tested ('' = unknown): passed through to cell/state and the result
+    tire_id: str = ""
 
 
 @dataclass(frozen=True)
@@ -231,6 +233,8 @@ class StateAction:
     motor_on: bool
     test_id: str
     alarms: tuple[str, ...] = ()
+    vehicle_id: str = ""  # of the test in test_id (its start_test request; '' = unknown)
+    tire_id: str = ""
 
 
 @dataclass(frozen=True)
@@ -254,6 +258,8 @@ class TestResult:
     cutoff_reason: str
     retainer_warning: bool
     samples: int
+    vehicle_id: str = ""  # the start_test request's ('' = unknown)
+    tire_id: str = ""
 
     @property
     def duration_s(self) -> float:

@@ -88,6 +88,8 @@ def fill_state(msg: Any, a: StateAction, t_ns: int) -> Any:
     msg.reason = a.reason
     if hasattr(msg, "alarms"):  # added to CellState after contract v1 (docs/interfaces.md)
         msg.alarms = list(a.alarms)
+    if hasattr(msg, "vehicle_id"):  # added with StartTest's vehicle_id / tire_id
+        msg.vehicle_id, msg.tire_id = a.vehicle_id, a.tire_id
     return msg
 
 
@@ -103,7 +105,8 @@ def fill_result(msg: Any, r: TestResult) -> Any:
     msg.duration = r.duration_s
     extra = {"mode": int(r.mode), "peak_mu_tire": r.peak_mu_tire, "max_slip": r.max_slip,
              "min_roller_surface_speed": r.min_roller_surface_speed_m_s,
-             "retainer_warning": r.retainer_warning, "sample_count": r.samples}
+             "retainer_warning": r.retainer_warning, "sample_count": r.samples, "vehicle_id": r.vehicle_id,
+             "tire_id": r.tire_id}
     for name, value in extra.items():
         if hasattr(msg, name):  # fields added to TestResult after contract v1 (docs/interfaces.md)
             setattr(msg, name, value)
@@ -124,4 +127,5 @@ def result_dict(r: TestResult) -> dict[str, Any]:
         "slip_at_peak": clean(r.slip_at_peak), "peak_mu_tire": clean(r.peak_mu_tire), "max_slip": clean(r.max_slip),
         "min_roller_surface_speed_m_s": clean(r.min_roller_surface_speed_m_s), "cutoff_reason": r.cutoff_reason,
         "retainer_warning": r.retainer_warning, "sample_count": r.samples,
+        "vehicle_id": r.vehicle_id, "tire_id": r.tire_id,
     }

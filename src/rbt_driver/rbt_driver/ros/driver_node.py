@@ -370,7 +370,9 @@ class DriverNode(Node):
         taken: frozenset[str] = frozenset()
         if self._results_dir and Path(self._results_dir).is_dir():
             taken = frozenset(p.stem for p in Path(self._results_dir).glob("*.json"))
-        return self._reply(self._feed(StartTestCmd(self._now(), str(req.test_id), mode, taken)), res, "accepted")
+        tags = {k: str(getattr(req, k, "")).strip() for k in ("vehicle_id", "tire_id")}  # '' = unknown
+        return self._reply(self._feed(StartTestCmd(self._now(), str(req.test_id), mode, taken, **tags)), res,
+                           "accepted")
 
     def _srv_stop(self, req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
         del req

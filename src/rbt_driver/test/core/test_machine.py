@@ -186,6 +186,34 @@ def test_sequence_spin_up_ready_testing() -> None:
     assert "steady roller speed" in c.states()[-2].reason
 
 
+def test_vehicle_and_tire_ids_are_passed_through() -> None:
+    """The start_test request's vehicle_id and tire_id reach cell/state (from the spin-up on, and
+    after the test for its test_id) and the result; a later test without them has none."""
+    c = ready_cell()
+    c.t_ns += MS
+    assert c.send(StartTestCmd(c.t_ns, "t1", Mode.INSPECTION, vehicle_id="WVW ZZZ 1K", tire_id="DOT 4521"))[-1].accepted
+    c.omega = spin_up(c.t_ns * 1e-9, tau_s=0.3)
+    c.run(5.0, until=lambda: c.cell is Cell.TESTING)
+    tagged = [(a.state, a.test_id, a.vehicle_id, a.tire_id) for a in c.states() if a.test_id == "t1"]
+    assert (Cell.SPINNING_UP, "t1", "WVW ZZZ 1K", "DOT 4521") in tagged
+    assert (Cell.TESTING, "t1", "WVW ZZZ 1K", "DOT 4521") in tagged
+    c.send(StopCmd(c.t_ns + MS, "stop requested"))
+    (r,) = c.results()
+    assert (r.test_id, r.vehicle_id, r.tire_id) == ("t1", "WVW ZZZ 1K", "DOT 4521")
+    assert (last_state(c).state, last_state(c).vehicle_id, last_state(c).tire_id) == (Cell.STOPPED, "WVW ZZZ 1K",
+                                                                                       "DOT 4521")
+    start_test(c, test_id="t2")
+    assert (last_state(c).test_id, last_state(c).vehicle_id, last_state(c).tire_id) == ("t2", "", "")
+
+
+@pytest.mark.parametrize(("field", "value"), [("vehicle_id", "car\n2"), ("tire_id", "x" * 129)])
+def test_unprintable_or_long_tags_are_refused(field: str, value: str) -> None:
+    c = ready_cell()
+    acts = c.send(StartTestCmd(c.t_ns + MS, "t", Mode.INSPECTION, **{field: value}))
+    assert not acts[-1].accepted and f"{field} " in acts[-1].message  # type: ignore[union-attr]
+    assert not c.motor()
+
+
 def test_spin_up_below_the_minimum_speed_times_out() -> None:
     cfg = DriverConfig(spin_up_timeout_s=1.5)
     c = ready_cell(cfg)

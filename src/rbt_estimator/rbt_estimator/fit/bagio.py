@@ -48,6 +48,10 @@ class CellStateEvent:
     state: int
     test_id: str
     reason: str
+    #: the vehicle and tire of the test in ``test_id`` as the start_test request named them
+    #: ('' = not given, or a bag recorded before CellState had these fields)
+    vehicle_id: str = ""
+    tire_id: str = ""
 
 
 @dataclass
@@ -179,11 +183,13 @@ def read_bag(path: str | Path) -> BagData:
                 st.calibrations.append(_checked(_calibration_of(msg), st))
             elif rel == CELL_STATE:
                 st.states.append(CellStateEvent(_stamp_ns(msg.header), int(msg.state), str(msg.test_id),
-                                                str(msg.reason)))
+                                                str(msg.reason), str(getattr(msg, "vehicle_id", "")).strip(),
+                                                str(getattr(msg, "tire_id", "")).strip()))
             elif rel == TEST_RESULT:
                 st.test_results.append({k: getattr(msg, k) for k in (
                     "test_id", "peak_brake_force", "peak_brake_force_corrected", "peak_efficiency",
-                    "peak_efficiency_corrected", "slip_at_peak", "cutoff_reason", "duration") if hasattr(msg, k)})
+                    "peak_efficiency_corrected", "slip_at_peak", "cutoff_reason", "duration", "vehicle_id",
+                    "tire_id") if hasattr(msg, k)})
         for ns in prefixes:
             st = stations[ns]
             if truth_grid[ns]:

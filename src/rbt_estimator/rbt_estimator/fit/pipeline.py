@@ -46,6 +46,7 @@ from rbt_estimator.fit.sources import (
     resolve_cell,
     tire_identity,
     true_tire_from_metadata,
+    vehicle_and_tire,
 )
 
 FloatArray = npt.NDArray[np.float64]
@@ -116,7 +117,8 @@ class StationRun:
     true_curve_source: str
     cell: CellSource | None = None
     cell_notes: list[str] = field(default_factory=list)
-    #: the recorded identity of the tested tire (None: not recorded; see fit.sources)
+    #: the bag's recorded identity of the tested tire (None: not recorded; see fit.sources); a
+    #: test's own (its start_test request's tire_id) is its report's ``tire_identity``
     tire_identity: str | None = None
     tests: list[dict[str, Any]] = field(default_factory=list)
     #: keyed by the test's unique key (TestWindow.key)
@@ -390,7 +392,9 @@ def process_station(bagd: BagData, st: StationData, cfg: EstimatorConfig, o: Fit
     run.windows = keyed
     run.motor_commands = None if o.use_bag_estimate else st.motor_commands
     for w in keyed:
-        run.tests.append(_test(run, w, o, cfg))
+        t = _test(run, w, o, cfg)
+        t.update(vehicle_and_tire(bagd.custom_data, tt, w.vehicle_id, w.tire_id))  # the test's own, else the bag's
+        run.tests.append(t)
     return run
 
 
@@ -562,7 +566,7 @@ def _test(run: StationRun, w: TestWindow, o: FitOptions, cfg: EstimatorConfig) -
         "wheel_load_n": W, "normal_force_n": N,
         "cell": {"source": run.cell.source if run.cell else None, "notes": run.cell_notes,
                  **(run.cell.cell.as_dict() if run.cell else {})},
-        "tire_identity": run.tire_identity,
+        "vehicle_id": None, "tire_id": None, "tire_identity": run.tire_identity,  # the test's: process_station
         "normalisation": {"mu": "Fx/W braking efficiency (tester verdicts)",
                           "mu_tire": "Fx/N tire-surface friction, N = W/cos(beta/2) (tire models)"},
         "n_points": len(pts),
@@ -689,26 +693,26 @@ class TestRef:
     bag: str = ""
     station: str = ""
     cell: CellConfig | None = None
+    #: the test's known tire identity (fit.sources.tire_identity; None: unknown, never combined)
     tire_identity: str | None = None
-    #: wheel stint within the station: number of times the wheel arrived before the test
-    stint: int = 0
+    #: the vehicle the test belongs to (None: unknown)
+    vehicle_id: str | None = None
     complete: bool = True
 
 
-def wheel_stint(series: Series, start: int) -> int:
-    """How many times the wheel arrived (wheel_present rising) before sample ``start``."""
-    wp = series.wheel_present[:start].astype(np.int8)
-    return int(np.count_nonzero(np.diff(wp) == 1)) if len(wp) > 1 else 0
+#: why a test of an unknown tire is never combined
+UNKNOWN_TIRE = ("tire unknown (no tire_id in the test's start_test request, no metadata rbt.tire_id, no recorded "
+                "plant tire): never combined with another test")
 
 
-def group_basis(r: TestRef) -> tuple[Any, ...]:
-    """Tests with equal bases may be combined: same side, same cell configuration (wheel load
-    included) and the same recorded tire; without a recorded tire, the same wheel stint of one
-    station of one bag (the wheel never left the rollers between the tests)."""
+def group_basis(r: TestRef) -> tuple[Any, ...] | None:
+    """Tests with equal bases may be combined: same cell configuration (wheel load included), same
+    side, same vehicle (None = unknown is a value of its own) and the same **known** tire identity.
+    None: the tire is unknown, the test is never combined (it could be any tire)."""
+    if r.tire_identity is None:
+        return None
     cell = tuple(sorted(r.cell.as_dict().items())) if r.cell is not None else None
-    if r.tire_identity is not None:
-        return ("tire", r.side, cell, r.tire_identity)
-    return ("stint", r.side, cell, r.bag, r.station, r.stint)
+    return ("tire", cell, r.side, r.vehicle_id, r.tire_identity)
 
 
 def combine_groups(refs: list[TestRef]) -> tuple[list[list[TestRef]], list[dict[str, str]]]:
@@ -720,16 +724,17 @@ def combine_groups(refs: list[TestRef]) -> tuple[list[list[TestRef]], list[dict[
         if not r.complete:
             alone.append({"test": r.key, "reason": "incomplete test: not combined"})
             continue
-        groups.setdefault(group_basis(r), []).append(r)
+        basis = group_basis(r)
+        if basis is None:
+            alone.append({"test": r.key, "reason": UNKNOWN_TIRE})
+            continue
+        groups.setdefault(basis, []).append(r)
     out = []
-    for basis, g in groups.items():
+    for g in groups.values():
         if len(g) >= 2:
             out.append(g)
             continue
-        why = ("no other complete test of the same tire (recorded identity) and cell" if basis[0] == "tire" else
-               "tire identity not recorded (metadata rbt.tire_id or a plant tire): only tests of one wheel stint "
-               "of one station of one bag are combined, and this one has none")
-        alone.append({"test": g[0].key, "reason": why})
+        alone.append({"test": g[0].key, "reason": "no other complete test of the same cell, vehicle and known tire"})
     return out, alone
 
 
@@ -744,14 +749,12 @@ def combined_fit(group: list[TestRef], o: FitOptions, index: int) -> tuple[dict[
     corrected_ok = bool(np.all([np.any(np.isfinite(g.points.mu_tire)) for g in group]))
     fits_c, err_c = _fit_set(slip, yc, N, o) if corrected_ok else ({}, {"all": "a test of the group has no Jc"})
     fits_u, err_u = _fit_set(slip, yu, N, o)
-    basis = group_basis(group[0])
     head = _headline(fits_c, slip, yc, W / N) if corrected_ok else _headline(fits_u, slip, yu, W / N)
     out: dict[str, Any] = {"id": f"combined-{index}", "tests": [g.key for g in group], "side": group[0].side,
                            "wheel_load_n": W, "normal_force_n": N, "n_points": len(slip),
-                           "basis": ("same recorded tire (" + str(basis[3])[:80] + ") and cell" if basis[0] == "tire"
-                                     else f"same wheel stint of {group[0].bag}{group[0].station} (tire identity not "
-                                          "recorded) and cell"),
-                           "tire_identity": group[0].tire_identity,
+                           "basis": (f"same cell, side, vehicle ({group[0].vehicle_id or 'unknown'}) and known tire "
+                                     f"({str(group[0].tire_identity)[:80]})"),
+                           "vehicle_id": group[0].vehicle_id, "tire_identity": group[0].tire_identity,
                            "peak": head, "mu_tire_peak": head["mu_tire"], "slip_at_peak": head["slip"],
                            **fits_block(fits_c, err_c, slip, yc), "uncorrected": fits_block(fits_u, err_u, slip, yu)}
     tt = group[0].true_tire

@@ -121,6 +121,10 @@ class TestWindow:
     #: the driver's test mode from the TESTING transition's reason ("inspection", "tire-modelling";
     #: "" unknown, e.g. a detected window)
     mode: str = ""
+    #: the vehicle and tire the test's start_test request named (the TESTING transition's
+    #: CellState; '' = unknown: not given, or a detected window)
+    vehicle_id: str = ""
+    tire_id: str = ""
 
 
 def _runs(mask: BoolArray) -> list[tuple[int, int]]:
@@ -145,7 +149,7 @@ def windows_from_states(series: Series, states: list[CellStateEvent], prefix: st
         mode = next((m for m in TEST_MODES if f"({m} mode)" in e.reason), "")
         if b > a:
             out.append(TestWindow(e.test_id or f"{prefix}-{len(out) + 1}", a, b, "cell/state", reason, end_state,
-                                  mode=mode))
+                                  mode=mode, vehicle_id=e.vehicle_id, tire_id=e.tire_id))
     return out
 
 

@@ -36,7 +36,6 @@ from rbt_estimator.fit.pipeline import (
     combine_groups,
     combined_fit,
     process_bag_full,
-    wheel_stint,
 )
 from rbt_estimator.fit.verdict import DEFAULT_RULES, RuleSet, verdicts
 
@@ -109,11 +108,11 @@ def process_one(path: str, options: FitOptions, out_dir: str, make_plots: bool =
                     and run.calibration_kind in (CAL_SPINUP, CAL_TOPIC)):
                 res.identified.append((run.namespace, run.calibration, run.calibration_source))
             cell = run.cell.cell if run.cell is not None else bag.cell.cell  # a station's own (an axle's)
-            for w, t in zip(run.windows, run.tests, strict=True):
+            for t in run.tests:
                 res.refs.append(TestRef(t["key"], t["id"], run.side, t["wheel_load_n"], t["normal_force_n"],
                                         run.points[t["key"]], "truth" in t, run.true_tire, run.true_curve_source,
                                         bag=run.bag, station=run.namespace, cell=cell,
-                                        tire_identity=run.tire_identity, stint=wheel_stint(run.series, w.start),
+                                        tire_identity=t["tire_identity"], vehicle_id=t["vehicle_id"],
                                         complete=t["status"] == "complete"))
             if make_plots:
                 res.plots.update(_plots_for(run, Path(out_dir), cell.roller_radius_m, cell.idler_radius_m))
@@ -344,9 +343,10 @@ def build_report(outcomes: list[BagOutcome], options: FitOptions, out_dir: Path,
         "calibrations": calibs,
         "tests": tests,
         "combined": combined,
-        "grouping": {"rule": "tests are combined only when they share the side, the cell configuration and a "
-                             "recorded tire identity (metadata rbt.tire_id or the recorded plant tire); without one, "
-                             "only the complete tests of one wheel stint of one station of one bag",
+        "grouping": {"rule": "complete tests are combined only when they share the cell configuration, the side, "
+                             "the vehicle (vehicle_id) and a known tire identity (the test's tire_id, else metadata "
+                             "rbt.tire_id, and a simulated bag's recorded plant tire); a test of an unknown tire is "
+                             "never combined",
                      "groups": [{"id": c["id"], "tests": c["tests"], "basis": c["basis"]} for c in combined],
                      "not_combined": alone},
         "verdicts": verdict,
@@ -504,7 +504,9 @@ def write_html(path: Path, report: dict[str, Any], out_dir: Path) -> None:
         raw = t.get("raw_maximum") or {}
         co = t.get("climb_out") or {}
         parts += [f"<h2>Test {html.escape(t['key'])}</h2>",
-                  f"<p>id {html.escape(t['id'])}, bag {html.escape(t['bag'])}, station {html.escape(t['station'])}; window "
+                  f"<p>id {html.escape(t['id'])}, vehicle {html.escape(str(t.get('vehicle_id') or 'unknown'))}, "
+                  f"tire {html.escape(str(t.get('tire_id') or 'unknown'))}, bag {html.escape(t['bag'])}, "
+                  f"station {html.escape(t['station'])}; window "
                   f"{_fmt(t['window']['start_s'], 3)}-{_fmt(t['window']['stop_s'], 3)} s ({html.escape(t['window']['source'])}, "
                   f"{html.escape(t['window']['end_reason'])}); <b>{html.escape(t['status'])}</b>: "
                   f"{html.escape(t['status_reason'])}; W = {_fmt(t['wheel_load_n'], 1)} N, N = {_fmt(t['normal_force_n'], 1)} N</p>",

@@ -16,9 +16,13 @@ bag records (:data:`BAG_PLANT_KEYS`: ``rbt.plant_yaml`` section ``plant.tire``; 
 ``tire``), built with :func:`rbt_common.tire.tire_params_from_dict`. Absent: no truth comparison
 of fitted curves, and the report says so.
 
-The **tire identity** decides which tests may be combined into one fit: tests share a tire when
-their bags record the same tire (``rbt.tire_id``, else the same recorded plant tire); without a
-recorded identity only the tests of one wheel stint of one station of one bag are combined.
+The **vehicle and tire of a test** decide which tests may be combined into one fit: the
+``vehicle_id`` and ``tire_id`` of the test's start_test request (recorded in the TESTING
+transition's ``cell/state``), else the bag's metadata ``rbt.vehicle_id`` / ``rbt.tire_id`` (an
+operator's ``recorder --metadata``); a simulated bag's recorded plant tire is part of the tire's
+identity too (two labels on different simulated tires are different tires). Tests are combined
+only when their vehicle and their **known** tire identity are equal (pipeline.group_basis): a
+test whose tire is unknown (no id, no recorded plant tire) is never combined with anything.
 """
 
 from __future__ import annotations
@@ -51,6 +55,8 @@ BAG_PLANT_KEYS: tuple[tuple[str, str, str], ...] = (
 )
 #: custom-metadata key of an operator-given tire identifier (e.g. a DOT code or a fleet tire number)
 TIRE_ID_KEY = "rbt.tire_id"
+#: custom-metadata key of an operator-given vehicle identifier (e.g. a VIN or a registration)
+VEHICLE_ID_KEY = "rbt.vehicle_id"
 
 
 @dataclass(frozen=True)
@@ -179,14 +185,27 @@ def true_tire_from_metadata(custom: Mapping[str, str]) -> TrueTire:
     return TrueTire(None, f"no true tire curve: {why}")
 
 
-def tire_identity(custom: Mapping[str, str], true_tire: TrueTire) -> str | None:
-    """A recorded identity of the tested tire (None: not recorded)."""
-    tid = custom.get(TIRE_ID_KEY, "").strip()
-    if tid:
-        return f"{TIRE_ID_KEY} {tid}"
+def tire_identity(custom: Mapping[str, str], true_tire: TrueTire, tire_id: str = "") -> str | None:
+    """The known identity of the tested tire (None: unknown, never combined with anything).
+
+    The test's ``tire_id`` (its start_test request), else the bag's ``rbt.tire_id``; and the
+    recorded plant tire of a simulated bag (its parameters) beside it."""
+    tid = tire_id.strip() or custom.get(TIRE_ID_KEY, "").strip()
+    parts = [f"tire_id {tid}"] if tid else []
     if true_tire.params is not None:
         from dataclasses import asdict
 
         body = json.dumps(asdict(true_tire.params), sort_keys=True)
-        return f"recorded plant tire {type(true_tire.params).__name__} {body}"
-    return None
+        parts.append(f"recorded plant tire {type(true_tire.params).__name__} {body}")
+    return "; ".join(parts) if parts else None
+
+
+def vehicle_and_tire(custom: Mapping[str, str], true_tire: TrueTire, vehicle_id: str = "",
+                  tire_id: str = "") -> dict[str, str | None]:
+    """The report keys of a test's vehicle and tire: ``vehicle_id`` and ``tire_id`` (the test's
+    request, else the bag's metadata; None = unknown) and ``tire_identity`` (:func:`tire_identity`)."""
+    vid = vehicle_id.strip() or custom.get(VEHICLE_ID_KEY, "").strip()
+    tid = tire_id.strip() or custom.get(TIRE_ID_KEY, "").strip()
+    return {"vehicle_id": vid or None, "tire_id": tid or None,
+            "tire_identity": tire_identity(custom, true_tire, tid)}
+

@@ -39,7 +39,9 @@ def test_combined_best_fit_meets_the_targets(batch: tuple[dict, Path]) -> None:
     report, _ = batch
     assert len(report["combined"]) == 1
     c = report["combined"][0]
-    assert len(c["tests"]) == 3 and c["basis"].startswith("same recorded tire")
+    # one simulated tire (the bags' recorded plant tire), vehicle not given
+    assert len(c["tests"]) == 3 and c["basis"].startswith("same cell, side, vehicle (unknown) and known tire "
+                                                          "(recorded plant tire JulienParams")
     e = c["truth"]["fits"][c["best_fit"]]
     assert e["rms_vs_true_curve"] < 0.01
     assert abs(e["peak_mu_tire"] / MU_P - 1.0) < 0.01
@@ -253,3 +255,36 @@ def test_progress_counts_each_pass_to_its_total(demo_bags: dict[str, Path], tmp_
     assert set(finals) == {"fit", "fit (Jc lent by the batch)"}, finals
     assert "2/2" in finals["fit"] and "1/1" in finals["fit (Jc lent by the batch)"]
     assert not any("3/2" in s or "2/1" in s or "bag [" in s for s in states)  # never past a total
+
+
+def test_grouping_by_cell_vehicle_and_known_tire() -> None:
+    """combine_groups on hand-made test references: only complete tests of one cell, side, vehicle
+    and known tire are combined; an unknown tire is never combined, not even with a test of the same
+    bag and wheel stint (the wheel may have been changed: nothing recorded says it was not)."""
+    from dataclasses import replace
+
+    from rbt_common.cell import load_cell
+    from rbt_estimator.fit.pipeline import UNKNOWN_TIRE, TestRef, combine_groups
+    from rbt_estimator.fit.points import MuSlipPoints
+
+    cell = load_cell(Path(__file__).resolve().parents[4] / "src/rbt_common/config/cells/paper_tester.yaml")
+    z = np.zeros(3)
+    base = TestRef("b/rbt/a", "a", "/rbt", 4675.0, 5350.4, MuSlipPoints(z, z, z, z, z, z), False, bag="b",
+                   station="/rbt", cell=cell, tire_identity="tire_id T1", vehicle_id="V1")
+    refs = [base, replace(base, key="b/rbt/b"),  # same bag, same tire: combined
+            replace(base, key="c/rbt/a", bag="c"),  # another bag, same vehicle and tire: combined too
+            replace(base, key="b/rbt/c", tire_identity="tire_id T2"),  # other tire
+            replace(base, key="b/rbt/d", vehicle_id="V2"),  # same tire id on another vehicle
+            replace(base, key="b/rbt/e", cell=replace(cell, wheel_load_n=5000.0)),  # other cell (load)
+            replace(base, key="b/rbt/f", complete=False),
+            replace(base, key="b/rbt/g", tire_identity=None),  # unknown tire, same bag and stint
+            replace(base, key="b/rbt/h", tire_identity=None)]
+    groups, alone = combine_groups(refs)
+    assert [[r.key for r in g] for g in groups] == [["b/rbt/a", "b/rbt/b", "c/rbt/a"]]
+    why = {x["test"]: x["reason"] for x in alone}
+    assert set(why) == {"b/rbt/c", "b/rbt/d", "b/rbt/e", "b/rbt/f", "b/rbt/g", "b/rbt/h"}
+    assert why["b/rbt/g"] == why["b/rbt/h"] == UNKNOWN_TIRE
+    assert why["b/rbt/f"] == "incomplete test: not combined"
+    # an unknown vehicle is a value of its own: two tests of one known tire, vehicle unknown, combine
+    g2, _ = combine_groups([replace(base, vehicle_id=None), replace(base, key="x", vehicle_id=None)])
+    assert len(g2) == 1

@@ -27,15 +27,20 @@ STATES = [(0, 2, "", "motor on"), (int(1.5 * S), 3, "", "speed reached"),
           (int(3.6 * S), 6, "T-0042", "stop requested")]
 
 
-def _with_cell_state(src: Path, out: Path, states: list[tuple[int, int, str, str]]) -> None:
+def _with_cell_state(src: Path, out: Path, states: list[tuple[Any, ...]], drop_meta: tuple[str, ...] = ()) -> None:
+    """``src`` with cell/state transitions (stamp, state, test_id, reason[, vehicle_id, tire_id])
+    written as the driver publishes them (every other CellState field at its zero value), without
+    the custom-metadata keys ``drop_meta``."""
     from rbt_bag.qos import qos_profile
     from rbt_bag.reader import open_bag
+    from rbt_bag.testing import message
     from rbt_bag.types import typestore
     from rbt_bag.writer import BagWriter
 
     store = typestore()
     T = store.types
-    with open_bag(src) as bag, BagWriter(out, custom_metadata=bag.custom_data) as w:
+    with open_bag(src) as bag, BagWriter(out, custom_metadata={k: v for k, v in bag.custom_data.items()
+                                                                if k not in drop_meta}) as w:
         for name, info in bag.topics().items():
             w.add_topic(name, info.msgtype, qos=info.offered_qos_profiles or None)
         w.add_topic("/rbt/cell/state", "rbt_msgs/msg/CellState",
@@ -43,11 +48,12 @@ def _with_cell_state(src: Path, out: Path, states: list[tuple[int, int, str, str
         pending = sorted(states)
         for m in bag.records():  # the stored records: publish times too
             while pending and pending[0][0] <= m.log_time_ns:
-                ns, state, tid, reason = pending.pop(0)
+                ns, state, tid, reason, *tags = pending.pop(0)
+                vehicle, tire = tags if tags else ("", "")
                 hdr = T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=ns // S, nanosec=ns % S),
                                                frame_id="")
-                msg = T["rbt_msgs/msg/CellState"](header=hdr, state=state, wheel_present=True, motor_on=True,
-                                                  test_id=tid, reason=reason)
+                msg = message("rbt_msgs/msg/CellState", header=hdr, state=state, wheel_present=True, motor_on=True,
+                              test_id=tid, reason=reason, vehicle_id=vehicle, tire_id=tire)
                 w.write("/rbt/cell/state", store.serialize_cdr(msg, "rbt_msgs/msg/CellState"), ns, ns)
             w.write(m.topic, m.data, m.log_time_ns, m.publish_time_ns)
 
@@ -171,3 +177,42 @@ def test_repeated_test_ids_get_one_verdict_each(demo_bags: dict[str, Path], tmp_
     keys = [t["key"] for t in report["tests"]]
     assert len(set(keys)) == 2 and set(report["verdicts"]["efficiency"]) == set(keys)
     assert all(t["verdict"]["test"] == t["key"] for t in report["tests"])
+
+
+def _tagged(src: Path, out: Path, test_id: str, vehicle: str, tire: str, *, stop_s: float) -> Path:
+    """``src`` with one TESTING interval 1.95 s .. ``stop_s`` of the given vehicle and tire, and no
+    recorded plant model (the tire's identity is then the request's tire_id alone)."""
+    states = [(int(1.95 * S), STATE_TESTING, test_id, f"test {test_id} started (tire-modelling mode)", vehicle, tire),
+              (int(stop_s * S), 6, test_id, "stop requested", vehicle, tire)]
+    _with_cell_state(src, out, states, drop_meta=("rbt.plant_yaml",))
+    return out
+
+
+def test_tests_are_combined_only_for_the_same_vehicle_and_known_tire(demo_bags: dict[str, Path],
+                                                                     tmp_path: Path) -> None:
+    """The start_test request's vehicle_id and tire_id, recorded in cell/state: the 100 % and 25 %
+    tests of one tire are combined; the same two tests labelled as different tires, or of the same
+    tire on different vehicles, are not (the paper's tire in both bags: only the ids tell them apart)."""
+    def fit(tags_100: tuple[str, str], tags_25: tuple[str, str], name: str) -> dict[str, Any]:
+        a = _tagged(demo_bags["paper_100"], tmp_path / f"{name}_100", "A", *tags_100, stop_s=3.6)
+        b = _tagged(demo_bags["paper_25"], tmp_path / f"{name}_25", "B", *tags_25, stop_s=3.9)
+        rc = fit_main([str(a), str(b), "--out", str(tmp_path / name), "--workers", "1", "--no-plots",
+                       "--no-progress", "--jc", str(JC_TRUE), "--models", "julien"])
+        assert rc == 0
+        return json.loads((tmp_path / name / "report.json").read_text())
+
+    same = fit(("V1", "DOT 4521"), ("V1", "DOT 4521"), "same")
+    assert [(t["vehicle_id"], t["tire_id"], t["tire_identity"]) for t in same["tests"]] == \
+        [("V1", "DOT 4521", "tire_id DOT 4521")] * 2
+    assert all(t["status"] == "complete" for t in same["tests"])
+    (c,) = same["combined"]
+    assert sorted(c["tests"]) == sorted(t["key"] for t in same["tests"])
+    assert c["vehicle_id"] == "V1" and c["tire_identity"] == "tire_id DOT 4521"
+    for name, tags_25 in (("other_tire", ("V1", "DOT 9999")), ("other_vehicle", ("V2", "DOT 4521"))):
+        r = fit(("V1", "DOT 4521"), tags_25, name)
+        assert r["combined"] == [], name
+        reasons = {x["reason"] for x in r["grouping"]["not_combined"]}
+        assert reasons == {"no other complete test of the same cell, vehicle and known tire"}, name
+    unknown = fit(("V1", ""), ("V1", ""), "unknown")  # no tire id, no plant record: the tire is unknown
+    assert unknown["combined"] == [] and [t["tire_identity"] for t in unknown["tests"]] == [None, None]
+    assert all("tire unknown" in x["reason"] for x in unknown["grouping"]["not_combined"])

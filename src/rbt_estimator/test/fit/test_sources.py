@@ -91,4 +91,19 @@ def test_tire_identity() -> None:
     none = S.TrueTire(None, "no")
     assert S.tire_identity({}, brush) != S.tire_identity({}, other)
     assert S.tire_identity({}, none) is None
-    assert S.tire_identity({"rbt.tire_id": " DOT 1234 "}, none) == "rbt.tire_id DOT 1234"
+    assert S.tire_identity({"rbt.tire_id": " DOT 1234 "}, none) == "tire_id DOT 1234"
+    # the test's own tire_id (its start_test request) wins over the bag's; a label on a simulated
+    # tire keeps the plant tire beside it (one label on two simulated tires: two identities)
+    assert S.tire_identity({"rbt.tire_id": "DOT 1234"}, none, " T-7 ") == "tire_id T-7"
+    assert S.tire_identity({}, brush, "T-7") != S.tire_identity({}, other, "T-7")
+    assert str(S.tire_identity({}, brush, "T-7")).startswith("tire_id T-7; recorded plant tire BrushParams")
+
+
+def test_vehicle_and_tire_of_a_test() -> None:
+    none = S.TrueTire(None, "no")
+    bag = {"rbt.vehicle_id": "WVW-1", "rbt.tire_id": "DOT 1234"}
+    assert S.vehicle_and_tire({}, none) == {"vehicle_id": None, "tire_id": None, "tire_identity": None}
+    assert S.vehicle_and_tire(bag, none) == {"vehicle_id": "WVW-1", "tire_id": "DOT 1234",
+                                             "tire_identity": "tire_id DOT 1234"}
+    assert S.vehicle_and_tire(bag, none, "car-9", "front-left") == {
+        "vehicle_id": "car-9", "tire_id": "front-left", "tire_identity": "tire_id front-left"}
