@@ -443,7 +443,7 @@ def _img(out_dir: Path, name: str) -> str:
 
 
 def _fits_table(block: dict[str, Any], truth: dict[str, Any] | None, key: str) -> str:
-    rows = ["<tr><th>model</th><th>rms</th><th>AIC</th><th>BIC</th><th>peak mu_tire</th><th>slip at peak</th>"
+    rows = ["<tr><th>model</th><th>rms</th><th>AIC</th><th>BIC</th><th>peak mu_tire</th><th>slip at peak [%]</th>"
             + ("<th>rms vs true curve</th><th>peak err</th><th>slip-at-peak err</th>" if truth else "")
             + "<th>parameters (95 % CI)</th></tr>"]
     for m, f in block.get("fits", {}).items():
@@ -452,11 +452,16 @@ def _fits_table(block: dict[str, Any], truth: dict[str, Any] | None, key: str) -
         ci = ", ".join(f"{k} {_fmt(v)} [{_fmt(f['ci95'][k][0])}, {_fmt(f['ci95'][k][1])}]"
                        for k, v in f["fitted_variables"].items())
         rows.append(f"<tr><td>{m}{star}</td><td>{_fmt(f['rms'])}</td><td>{_fmt(f['aic'], 6)}</td>"
-                    f"<td>{_fmt(f['bic'], 6)}</td><td>{_fmt(f['peak_mu_tire'])}</td><td>{_fmt(f['slip_at_peak'])}</td>"
+                    f"<td>{_fmt(f['bic'], 6)}</td><td>{_fmt(f['peak_mu_tire'])}</td><td>{_slip_pct(f['slip_at_peak'])}</td>"
                     + (f"<td>{_fmt(tr.get('rms_vs_true_curve'))}</td><td>{_fmt(100 * tr['peak_rel_error'], 3)} %</td>"
                        f"<td>{_fmt(100 * tr['slip_at_peak_rel_error'], 3)} %</td>" if tr else ("<td></td>" * 3 if truth else ""))
                     + f"<td>{ci}</td></tr>")
     return "<table>" + "".join(rows) + "</table>"
+
+
+def _slip_pct(slip: Any) -> str:
+    """A slip [-] of the report shown in percent on the page (report.json keeps fractions)."""
+    return _fmt(100.0 * slip, 3) if isinstance(slip, int | float) and not isinstance(slip, bool) else _fmt(slip)
 
 
 def _peak_cell(pk: dict[str, Any] | None) -> str:
@@ -464,8 +469,8 @@ def _peak_cell(pk: dict[str, Any] | None) -> str:
         return f"- ({html.escape(str((pk or {}).get('reason', 'no fit'))[:160])})"
     ci = pk.get("mu_tire_ci95") or [None, None]
     sci = pk.get("slip_ci95") or [None, None]
-    return (f"{_fmt(pk['mu_tire'])} [{_fmt(ci[0])}, {_fmt(ci[1])}] at slip {_fmt(pk['slip'])} "
-            f"[{_fmt(sci[0])}, {_fmt(sci[1])}] ({html.escape(str(pk.get('model')))})")
+    return (f"{_fmt(pk['mu_tire'])} [{_fmt(ci[0])}, {_fmt(ci[1])}] at slip {_slip_pct(pk['slip'])} "
+            f"[{_slip_pct(sci[0])}, {_slip_pct(sci[1])}] % ({html.escape(str(pk.get('model')))})")
 
 
 def write_html(path: Path, report: dict[str, Any], out_dir: Path) -> None:
@@ -511,9 +516,9 @@ def write_html(path: Path, report: dict[str, Any], out_dir: Path) -> None:
                   f"{html.escape(t['window']['end_reason'])}); <b>{html.escape(t['status'])}</b>: "
                   f"{html.escape(t['status_reason'])}; W = {_fmt(t['wheel_load_n'], 1)} N, N = {_fmt(t['normal_force_n'], 1)} N</p>",
                   "<table><tr><th>peak Fx/W uncorrected</th><th>peak Fx/W corrected</th><th>peak Fx/N [95 % CI] at slip [CI]</th>"
-                  "<th>sliding Fx/N</th><th>raw max Fx/N (single sample) at slip</th><th>efficiency verdict</th></tr>"
+                  "<th>sliding Fx/N</th><th>raw max Fx/N (single sample) at slip [%]</th><th>efficiency verdict</th></tr>"
                   f"<tr><td>{_fmt(t['peak_mu'])}</td><td>{_fmt(t['peak_mu_corrected'])}</td><td>{_peak_cell(t.get('peak'))}</td>"
-                  f"<td>{_fmt(t['mu_tire_sliding'])}</td><td>{_fmt(raw.get('mu_tire'))} at {_fmt(raw.get('slip_at_max'))}</td>"
+                  f"<td>{_fmt(t['mu_tire_sliding'])}</td><td>{_fmt(raw.get('mu_tire'))} at {_slip_pct(raw.get('slip_at_max'))}</td>"
                   f"<td>{html.escape(str(tv.get('severity')))}: {_fmt(tv.get('value'))} "
                   f"{html.escape(str(tv.get('value_source') or ''))} {html.escape(str(tv.get('reason') or ''))}</td></tr></table>",
                   f"<p>Climb-out (Eq. 23-24): mu_p {_fmt(co.get('mu_p'))} vs sin(beta) {_fmt(co.get('sin_beta'))}: "
