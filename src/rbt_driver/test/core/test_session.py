@@ -16,11 +16,13 @@ SHIPPED = Path(__file__).resolve().parents[2] / "config/session_paper.yaml"
 
 def test_shipped_plan_is_the_issue_sequence() -> None:
     plan = load_plan(SHIPPED)
-    assert [s.action for s in plan.steps] == ["wheel", "calibrate", "wheel", "test", "test", "test", "test", "stop"]
+    assert [s.action for s in plan.steps] == ["wheel", "calibrate", "wheel", "test", "test", "test", "test", "test",
+                                             "stop"]
     assert plan.steps[0].present is False and plan.steps[2].present is True
-    assert plan.test_ids == ["paper_100", "paper_25", "paper_2p5", "inspection"]
+    # a commissioning test first: its braking data identify the drive inertia (docs/estimator.md)
+    assert plan.test_ids == ["commissioning", "paper_100", "paper_25", "paper_2p5", "inspection"]
     modes = [s.mode for s in plan.steps if s.action == "test"]
-    assert modes == [Mode.TIRE_MODELLING] * 3 + [Mode.INSPECTION]
+    assert modes == [Mode.TIRE_MODELLING] * 4 + [Mode.INSPECTION]
 
 
 @pytest.mark.parametrize(("doc", "match"), [
