@@ -26,7 +26,7 @@ from rbt_common.cell import CellConfig
 from rbt_estimator.core.calibration import calibrate_run, identify_drive, with_calibration
 from rbt_estimator.core.config import EstimatorTuning, config_from_cell
 from rbt_estimator.core.estimator import run_batch, smooth
-from rbt_estimator.core.types import STATUS_TRANSIENT, Block, EstimateBlock, ForceBlock, MotorEvent, SpeedBlock
+from rbt_estimator.core.types import STATUS_TRANSIENT, Block, EstimateBlock, MotorEvent
 
 ROOT = Path(__file__).resolve().parents[3]
 CELLS = ROOT / "src/rbt_common/config/cells"
@@ -121,17 +121,9 @@ def scenario(kind: str, p: Any) -> Any:
 
 def blocks_of(r: Any, motor_events: list[tuple[float, bool]], block: int = 10) -> list[Block]:
     """The sensor blocks the cell publishes (as sim_plant), plus the controller's motor commands."""
-    dt = r.sample_period_s
-    out: list[Block] = [MotorEvent(round(t * 1e9), on) for t, on in motor_events]
-    for a in range(0, len(r.t_s), block):
-        st = round(float(r.t_s[a]) * 1e9)
-        b = slice(a, a + block)
-        out.append(SpeedBlock("roller", st, a, dt, r.roller_omega_meas_rad_s[b], r.roller_count[b],
-                              r.roller_counts_per_rev))
-        out.append(SpeedBlock("idler", st, a, dt, r.idler_omega_meas_rad_s[b], r.idler_count[b],
-                              r.idler_counts_per_rev))
-        out.append(ForceBlock(st, a, dt, r.load_cell_force_meas_n[b]))
-    return out
+    import sim_util
+
+    return [MotorEvent(round(t * 1e9), on) for t, on in motor_events] + sim_util.blocks_of(r, block)
 
 
 def score(r: Any, est: list[EstimateBlock]) -> Score:
