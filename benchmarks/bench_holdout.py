@@ -42,8 +42,8 @@ def run() -> list[dict[str, object]]:
                 jc_sig = max(abs(r.jc - r.jc_true) / r.jc_sigma for r in results)
                 sig_med = sorted(r.jc_sigma / r.jc_true for r in results)[len(results) // 2]
                 rows.append({"name": f"{group}: Jc |error| max", "value": f"{100 * jc_err:.3f}", "unit": "%",
-                             "note": f"max {jc_sig:.1f} sigma over {len(results)} runs, median sigma {100 * sig_med:.3f} % "
-                             "(target 0.3 %, 3 sigma)"})
+                             "note": f"max {jc_sig:.1f} sigma over {len(results)} runs, median sigma "
+                                     f"{100 * sig_med:.3f} % (target 0.3 %, 3 sigma)"})
                 jd = [r.jd / r.jd_true - 1.0 for r in results]
                 rows.append({"name": f"{group}: drive inertia J_d error", "value": f"{100 * min(jd):+.1f} .. "
                              f"{100 * max(jd):+.1f}", "unit": "%", "note": "from a slip test's braking data"})
