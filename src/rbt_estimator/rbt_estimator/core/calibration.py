@@ -39,7 +39,8 @@ def calibrate_run(blocks: Sequence[EstimateBlock], config: EstimatorConfig, stam
     if math.isfinite(sigma_n):
         notes.append(f"load-cell noise {sigma_n:.3g} N")
     try:
-        free = drive.free_acceleration(smooth(config, blocks, rec.inertia_jc_kg_m2), rec.inertia_jc_kg_m2, zero_nm)
+        free = drive.free_acceleration(smooth(config, blocks, rec.inertia_jc_kg_m2), rec.inertia_jc_kg_m2, zero_nm,
+                                       config.lever_arm_m)
     except IdentificationError as exc:
         notes.append(f"drive characteristic not identified ({exc.reason}: {exc})")
         return replace(rec, load_cell_sigma_n=sigma_n, message="; ".join(notes))

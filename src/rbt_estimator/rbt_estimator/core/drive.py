@@ -130,10 +130,14 @@ def load_cell_noise(blocks: Sequence[EstimateBlock], lever_arm_m: float) -> tupl
     return 1.4826 * mad / math.sqrt(2.0), len(d)
 
 
-def free_acceleration(blocks: Sequence[EstimateBlock], jc_kg_m2: float, zero_nm: float) -> FreeAcceleration:
-    """Fit alpha_free(omega) on a no-wheel spin-up (the blocks of the calibration run)."""
+def free_acceleration(blocks: Sequence[EstimateBlock], jc_kg_m2: float, zero_nm: float,
+                      lever_arm_m: float) -> FreeAcceleration:
+    """Fit alpha_free(omega) on a no-wheel spin-up (the blocks of the calibration run); ``zero_nm`` is
+    the Jc fit's offset of the untared torque (selection.untared_torque_nm)."""
+    from rbt_estimator.core.selection import untared_torque_nm
+
     omega = _concat(blocks, "roller_omega_rad_s")
-    torque = _concat(blocks, "load_torque_nm")
+    torque = untared_torque_nm(blocks, lever_arm_m)
     wheel = np.concatenate([b.wheel_present for b in blocks]) if blocks else np.zeros(0, bool)
     good = _good(blocks) & ~wheel & np.isfinite(omega) & np.isfinite(torque)
     alpha = (torque - zero_nm) / jc_kg_m2

@@ -12,10 +12,18 @@ from rbt_common.stamps import NS_PER_S, sample_stamps_ns
 from rbt_estimator.core.config import EstimatorConfig
 from rbt_estimator.core.errors import InputError
 from rbt_estimator.core.inertia import InertiaSamples
-from rbt_estimator.core.types import STATUS_NOT_MEASURED, STATUS_SATURATED, EstimateBlock
+from rbt_estimator.core.types import STATUS_NOT_MEASURED, STATUS_SATURATED, EstimateBlock, FloatArray
 
 _EMPTY_F = np.zeros(0)
 _EMPTY_U = np.zeros(0, dtype=np.uint32)
+
+
+def untared_torque_nm(blocks: Sequence[EstimateBlock], lever_arm_m: float) -> FloatArray:
+    """L*F_l as measured, the tare added back: one constant zero over a run (the Jc fit has its own
+    offset term), whereas a tare taken at a late switch-on command would step inside the spin-up."""
+    if not blocks:
+        return _EMPTY_F
+    return np.concatenate([b.load_torque_nm + b.load_cell_zero_n * lever_arm_m for b in blocks])
 
 
 def inertia_samples(blocks: Sequence[EstimateBlock], config: EstimatorConfig) -> InertiaSamples:
@@ -26,8 +34,7 @@ def inertia_samples(blocks: Sequence[EstimateBlock], config: EstimatorConfig) ->
     bad = (status & STATUS_NOT_MEASURED) != 0
     dt = blocks[0].sample_period_s if blocks else 1e-3
     return InertiaSamples(dt, np.concatenate([b.roller_angle_rad for b in blocks]) if blocks else _EMPTY_F,
-                          np.concatenate([b.load_torque_nm for b in blocks]) if blocks else _EMPTY_F,
-                          ~wheel & ~sat & ~bad, wheel, sat)
+                          untared_torque_nm(blocks, config.lever_arm_m), ~wheel & ~sat & ~bad, wheel, sat)
 
 
 def blocks_in_interval(blocks: Sequence[EstimateBlock], start_ns: int, end_ns: int) -> list[EstimateBlock]:

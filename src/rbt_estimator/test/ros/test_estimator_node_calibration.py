@@ -240,10 +240,6 @@ def _jc_of_run(node: Any, r: Any, command_late: bool, off_s: float = 3.2) -> Any
     return node._pub_cal.msgs[0]
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "a motor command handled after the samples of its stamp applies from the next emitted sample "
-    "(1.6 s here); since 43ea885 the Jc fit puts no window across a motor event, so the run is cut there "
-    "and the spin-up (1.0-1.6 s) is mostly lost: Jc 3.897 +- 0.030 (late) vs 3.812 +- 0.0057 (on time)"))
 def test_a_late_motor_command_does_not_change_the_calibration(tmp_path: Path, calibration_run: Any) -> None:
     """The same run, the command handled on time or after the data up to 1.6 s: the same Jc within
     the on-time fit's sigma."""
@@ -312,5 +308,10 @@ def test_session_identifies_the_drive_after_the_test(node: Any) -> None:
     # within 5 % of Jm G^2 (the hold-out grid's bound, core/test_calibration.py)
     assert c.valid and abs(c.drive_inertia - JD_TRUE) <= 0.05 * JD_TRUE, c.message
     assert c.inertia_jc == cal[0].inertia_jc and c.drive_inertia_source.startswith("live: braking data")
-    assert node.config.use_drive_model and node.config.drive_inertia_kg_m2 == c.drive_inertia
     assert load_calibration(node._cal_file).drive_inertia_kg_m2 == c.drive_inertia
+    # the motor is still on: the filter is redesigned at the next switch-on (never mid-braking, where a
+    # restart's warm-up would give wrong unflagged values), then the drive model is in use
+    assert not node.config.use_drive_model and node._pending_config is not None
+    _motor(node, False, 7.2)
+    _motor(node, True, 7.3)
+    assert node.config.use_drive_model and node.config.drive_inertia_kg_m2 == c.drive_inertia
