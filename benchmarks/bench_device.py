@@ -48,8 +48,21 @@ WARMUP_S = float(os.environ.get("RBT_BENCH_WARMUP_S", "3"))
 
 
 def _cpu_s(pid: int) -> float:
-    f = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(f[11]) + int(f[12])) / os.sysconf("SC_CLK_TCK")
+    """CPU time [s] of a process and of its live child processes (the device node's I/O worker)."""
+    def own(p: int) -> tuple[float, int]:
+        f = Path(f"/proc/{p}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(f[11]) + int(f[12])) / os.sysconf("SC_CLK_TCK"), int(f[1])
+
+    total = own(pid)[0]
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit() and int(d.name) != pid:
+            try:
+                t, ppid = own(int(d.name))
+            except (OSError, ValueError, IndexError):
+                continue
+            if ppid == pid:
+                total += t
+    return total
 
 
 def _start(pkg: str, exe: str, args: list[str], log_dir: Path, name: str) -> NodeProcess:
@@ -160,7 +173,8 @@ def run() -> list[dict[str, object]]:
         {"name": "poll lateness p50", "value": m["poll_lateness_p50_ms"], "unit": "ms", "note": "10 ms schedule"},
         {"name": "poll lateness p99", "value": m["poll_lateness_p99_ms"], "unit": "ms", "note": ""},
         {"name": "poll lateness max", "value": m["poll_lateness_max_ms"], "unit": "ms", "note": ""},
-        {"name": "daq node CPU", "value": m["node_cpu_pct"], "unit": "% of a core", "note": "incl. publishing"},
+        {"name": "daq node CPU", "value": m["node_cpu_pct"], "unit": "% of a core",
+         "note": "the ROS process (publishing) and its I/O worker (Modbus)"},
         {"name": "emulator CPU", "value": m["emulator_cpu_pct"], "unit": "% of a core",
          "note": f"simulator + Modbus server; its own stalls {m['emulator_stalled_s']:.2f} s"},
         {"name": "lost samples (received index gaps)", "value": m["lost_received"], "unit": "samples",

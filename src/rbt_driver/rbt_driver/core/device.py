@@ -21,9 +21,8 @@ sample the PLC did not deliver. Published sample indices are the PLC's sequence 
 constant offset that changes only when the PLC restarts), so a gap is a jump of ``first_index``
 by exactly the missing count.
 
-The e-stop output (``emergency_stop`` topic): true while the e-stop chain is open, the PLC's
-e-stop latch is set, or a PLC trip (lost heartbeat, contactor fault) holds the motor off against
-the controller's motor-on command; published on every change.
+The e-stop output (``emergency_stop`` topic) is :class:`EStopState`'s, fed by the node with the
+newest sample's bits (:attr:`DevicePoller.last_bits`) and the controller's command.
 
 Everything that went wrong is an :class:`Event` in the cycle's output (the node logs them); no
 exception of the device or the connection escapes :meth:`DevicePoller.cycle`.
@@ -65,6 +64,7 @@ __all__ = [
     "DeviceIOError",
     "DevicePoller",
     "DeviceRefusedError",
+    "EStopState",
     "Event",
     "ForceOut",
     "Level",
@@ -156,11 +156,44 @@ class Output:
     speed: list[SpeedOut] = field(default_factory=list)
     force: list[ForceOut] = field(default_factory=list)
     presence: list[PresenceOut] = field(default_factory=list)
-    estop: bool | None = None  # a new value of the e-stop output
     events: list[Event] = field(default_factory=list)
 
     def say(self, level: Level, key: str, text: str) -> None:
         self.events.append(Event(level, key, text))
+
+
+class EStopState:
+    """The device node's ``emergency_stop`` output: true while the PLC's e-stop chain is open, its
+    e-stop latch is set, or a PLC trip (lost heartbeat, contactor fault) holds the motor off while
+    the controller commands it on -- the last held until the controller commands off (its
+    acknowledgement): the node's own reaction to the e-stop clears the PLC's heartbeat trip, and that
+    must not let the motor start again under a motor-on command the controller never withdrew.
+    Unknown (no change) while the PLC is not connected: a lost connection is a fault of its own.
+    """
+
+    def __init__(self) -> None:
+        self.value: bool | None = None
+        self.reason = ""
+        self._trip_held = False
+
+    def update(self, bits: int, connected: bool, commanded_on: bool) -> bool:
+        """Take the newest bits and the controller's command; True when the output changed."""
+        if not connected:
+            return False
+        tripped = bool(bits & SampleStatus.TRIPPED)
+        if tripped and commanded_on:
+            self._trip_held = True
+        elif not commanded_on and not tripped:
+            self._trip_held = False
+        chain_open = not bits & SampleStatus.ESTOP_CHAIN_CLOSED
+        latched = bool(bits & SampleStatus.ESTOP_LATCHED)
+        value = chain_open or latched or self._trip_held
+        if value == self.value:
+            return False
+        self.value = value
+        self.reason = ("e-stop chain open" if chain_open else "PLC e-stop latch set (reset needed)" if latched
+                       else "PLC trip holds the motor off against the motor-on command" if value else "released")
+        return True
 
 
 class _Assembler:
@@ -248,8 +281,6 @@ class DevicePoller:
         self._asm = {s: _Assembler(c.block_size) for s in Stream}
         self._switch_period = max(1, round(config.wheel_switch_publish_period_s / self.period_s))
         self._switch_last: tuple[int, bool] | None = None  # (index, value) last published
-        self._estop: bool | None = None
-        self._estop_reason = ""
         self._next_connect_ns = 0
         self._last_status_ns = 0
         self._last_ring_ns = 0
@@ -371,7 +402,7 @@ class DevicePoller:
             out.say(Level.WARN, "heartbeat_margin",
                     f"poll period {cfg.poll_period_s * 1e3:g} ms leaves less than 4 heartbeats within the PLC's "
                     f"{ident.heartbeat_timeout_ms} ms timeout")
-        self._evaluate_estop(_bits_of_status(status), out)
+        self._last_bits = _bits_of_status(status)  # the PLC's state until the first sample arrives
         return True
 
     def _mismatch(self, ident: Identity) -> list[str]:
@@ -544,7 +575,6 @@ class DevicePoller:
             self._switch(i, bool(st & SampleStatus.WHEEL_PRESENT), out)
             self._last_index = i
             self._last_bits = st
-        self._evaluate_estop(self._last_bits, out)
 
     def _add(self, stream: Stream, index: int, value: float, count: int, out: Output) -> None:
         a = self._asm[stream]
@@ -577,19 +607,6 @@ class DevicePoller:
             out.presence.append(PresenceOut(self.clock.stamp_ns(index), present))
             self._switch_last = (index, present)
 
-    def _evaluate_estop(self, bits: int, out: Output) -> None:
-        chain_open = not bits & SampleStatus.ESTOP_CHAIN_CLOSED
-        latched = bool(bits & SampleStatus.ESTOP_LATCHED)
-        tripped = bool(bits & SampleStatus.TRIPPED) and self.cmd.motor_enable
-        value = chain_open or latched or tripped
-        if value != self._estop:
-            reason = ("e-stop chain open" if chain_open else "PLC e-stop latch set (reset needed)" if latched
-                      else "PLC trip holds the motor off against the motor-on command" if tripped else "released")
-            self._estop, self._estop_reason = value, reason
-            out.estop = value
-            out.say(Level.WARN if value else Level.INFO, "estop", f"emergency stop {'ACTIVE' if value else 'clear'}: "
-                    f"{reason}")
-
     # ------------------------------------------------------------------ diagnostics
     def status_dict(self) -> dict[str, object]:
         st = self.last_status
@@ -597,7 +614,6 @@ class DevicePoller:
             "connected": self.connected, "owner": self.owner, "token": self.cmd.token,
             "boot_id": self._boot_id, "next_seq": None if self.cursor is None else self.cursor.next_seq,
             "index_offset": self.index_offset, "lost_samples": self.lost_samples,
-            "estop": self._estop, "estop_reason": self._estop_reason,
             "plc_state": None if st is None else _state_text(st.plc_state),
             "trip_reason": None if st is None else _trip_text(st.trip_reason),
             "rejected_writes": None if st is None else st.rejected_writes,

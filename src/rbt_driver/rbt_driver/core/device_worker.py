@@ -73,7 +73,7 @@ def _stats(late: deque[float], dur: deque[float]) -> dict[str, float]:
 
 
 def _busy(out: Output) -> bool:
-    return bool(out.speed or out.force or out.presence or out.events or out.estop is not None)
+    return bool(out.speed or out.force or out.presence or out.events)
 
 
 def run_worker(conn: Connection, cell_values: dict[str, Any], config_values: dict[str, Any], rt_priority: int,

@@ -7,7 +7,8 @@ Publishes (relative names; the same messages, stamps, rates and blocks as ``sim_
 ``daq.wheel_switch_publish_period_s``), all reliable + transient local depth 100, and
 ``emergency_stop`` (std_msgs/Bool, reliable + transient local depth 10: true while the PLC's
 e-stop chain is open, its e-stop latch is set, or a PLC trip holds the motor off against the
-motor-on command). Subscribes ``motor/command`` (MotorCommand, reliable + transient local depth 1),
+motor-on command, held until the controller commands off: ``core.device.EStopState``).
+Subscribes ``motor/command`` (MotorCommand, reliable + transient local depth 1),
 ``motor/heartbeat`` (MotorCommand, the controller's liveness) and ``emergency_stop``: the motor
 authority of docs/driver.md (``rbt_common.motor_auth.MotorGate``, as ``sim_plant`` runs it): only the
 controller session signed with ``motor_key_file`` is obeyed, and only while its heartbeat is
@@ -47,6 +48,8 @@ from __future__ import annotations
 
 import json
 import multiprocessing
+import os
+import signal
 import sys
 import threading
 import time
@@ -68,7 +71,7 @@ from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
 from rbt_driver.core.daq_config import REQUIRED, SECTION, DaqConfig, daq_from_tree
-from rbt_driver.core.device import Level, Output, Stream
+from rbt_driver.core.device import EStopState, Level, Output, Stream
 from rbt_driver.core.device_worker import run_worker
 from rbt_driver.core.errors import ConfigError
 from rbt_msgs.msg import ForceSamples, MotorCommand, MotorStatus, PresenceSwitch, SpeedSamples
@@ -118,6 +121,8 @@ class DaqNode(Node):
         }
         self._pub_switch = self.create_publisher(PresenceSwitch, "sensors/wheel_present", SENSOR_QOS)
         self._pub_estop = self.create_publisher(Bool, "emergency_stop", ESTOP_QOS)
+        self._estop = EStopState()
+        self._estop_lock = threading.Lock()
         self._pub_status = self.create_publisher(MotorStatus, "motor/status", LATCHED_QOS)
         self._status_lock = threading.Lock()
         self._status_key: tuple[Any, ...] | None = None
@@ -137,6 +142,7 @@ class DaqNode(Node):
         self._worker.start()
         child.close()
         self._finished = threading.Event()
+        self.worker_failed = False
         self._reader = threading.Thread(target=self._read_loop, name="daq_publish", daemon=True)
         self._reader.start()
         self.create_subscription(MotorCommand, "motor/command", lambda m: self._on_motor(m, Kind.COMMAND),
@@ -211,20 +217,30 @@ class DaqNode(Node):
         try:
             while True:
                 msg = self._conn.recv()
-                if msg[0] == "out":
-                    self._device = msg[2]
-                    self._publish(msg[1])
-                    self._motor_status(force=False)
-                elif msg[0] == "status":
-                    self.device_status = msg[1]
-                elif msg[0] == "final":
-                    self._device = (0, False, False)
-                    self.device_status = msg[2]
-                    self._publish(msg[1])
-                    return
+                try:
+                    if msg[0] == "out":
+                        self._device = msg[2]
+                        self._publish(msg[1])
+                        self._update_estop()
+                        self._motor_status(force=False)
+                    elif msg[0] == "status":
+                        self.device_status = msg[1]
+                    elif msg[0] == "final":
+                        self._device = (0, False, False)
+                        self.device_status = msg[2]
+                        self._publish(msg[1])
+                        return
+                except Exception as exc:  # one bad message must not end the publishing
+                    if not self.context.ok():
+                        return
+                    self.get_logger().error(f"publishing the device's output failed: {exc!r}",
+                                            throttle_duration_sec=LOG_THROTTLE_S)
         except (EOFError, OSError):
             if self.context.ok() and not self._finished.is_set():
-                self.get_logger().error("the I/O worker ended unexpectedly")
+                # a device node without its I/O is no device node: stop (exit 1), let the launcher see it
+                self.get_logger().error("the I/O worker ended unexpectedly: stopping the node")
+                self.worker_failed = True
+                os.kill(os.getpid(), signal.SIGTERM)
         finally:
             self._finished.set()
 
@@ -238,6 +254,8 @@ class DaqNode(Node):
         elif kind is Kind.COMMAND:
             self.get_logger().info(f"motor command {'on' if msg.enable else 'off'} ({msg.reason})")
         self._apply_motor()
+        if kind is Kind.COMMAND:
+            self._update_estop()
 
     def _on_estop(self, msg: Bool) -> None:
         self._gate.set_estop(bool(msg.data))
@@ -245,7 +263,25 @@ class DaqNode(Node):
 
     def _on_tick(self) -> None:
         self._apply_motor()
+        self._update_estop()
         self._motor_status(force=True)
+
+    def _update_estop(self) -> None:
+        """emergency_stop from the PLC's newest bits and the controller's command (EStopState)."""
+        bits, connected, _ = self._device
+        with self._estop_lock:
+            if not self._estop.update(bits, connected, self._gate.state.enable):
+                return
+            value, reason = bool(self._estop.value), self._estop.reason
+        if value:  # (one logging call per severity: rclpy ties a call site to its severity)
+            self.get_logger().warning(f"emergency stop ACTIVE: {reason}")
+        else:
+            self.get_logger().info(f"emergency stop clear: {reason}")
+        try:
+            self._pub_estop.publish(Bool(data=value))
+        except Exception:  # the context went away under a signal: the node is stopping
+            if self.context.ok():
+                raise
 
     def _apply_motor(self) -> None:
         """The motor-enable bit the PLC gets: what the motor authority allows now."""
@@ -342,8 +378,6 @@ class DaqNode(Node):
                 pm.header.frame_id = "wheel_switch"
                 pm.present = p.present
                 self._pub_switch.publish(pm)
-            if out.estop is not None:
-                self._pub_estop.publish(Bool(data=out.estop))
         except Exception:  # the context went away under a signal: the node is stopping
             if self.context.ok():
                 raise
@@ -375,7 +409,7 @@ class DaqNode(Node):
         self._finished.set()
 
 
-def _at_exit(node: DaqNode) -> None:
+def _at_exit(node: DaqNode) -> int | None:
     node.stop()
     s = node.device_status
     st = s.get("poll", {})
@@ -386,6 +420,7 @@ def _at_exit(node: DaqNode) -> None:
           f"{st.get('duration_p99_s', 0) * 1e3:.2f} ms, max {st.get('duration_max_s', 0) * 1e3:.1f} ms; samples "
           f"{s.get('samples')}, lost {s.get('lost_samples')}, gaps {s.get('stream_gaps')}, requests "
           f"{s.get('requests')}", file=sys.stderr, flush=True)
+    return 1 if node.worker_failed else None
 
 
 def main(args: list[str] | None = None) -> int:

@@ -17,7 +17,16 @@ from typing import Any
 import numpy as np
 from rbt_common.cell import CellConfig, load_cell
 from rbt_driver.core.daq_config import DaqConfig
-from rbt_driver.core.device import DeviceIOError, DevicePoller, DeviceRefusedError, ForceOut, Output, SpeedOut, Stream
+from rbt_driver.core.device import (
+    DeviceIOError,
+    DevicePoller,
+    DeviceRefusedError,
+    EStopState,
+    ForceOut,
+    Output,
+    SpeedOut,
+    Stream,
+)
 from rbt_sim_plant.core.params import shipped_cell_file
 from rbt_sim_plant.core.plc import PlcCore, PlcSettings
 
@@ -98,6 +107,8 @@ class Rig:
         self.t_s = 0.0
         self.outputs: list[Output] = []
         self.motor: list[bool] = []  # contactor state per produced sample
+        self.estop = EStopState()  # the node's e-stop logic, the poller's motor request as the command
+        self.estops: list[bool] = []
 
     def produce_until(self, t_s: float) -> None:
         period = self.cell.sample_period_s
@@ -120,6 +131,9 @@ class Rig:
             now = EPOCH_NS + round(self.t_s * 1e9)
             last = self.poller.cycle(now, lambda: EPOCH_NS + round(self.t_s * 1e9))
             self.outputs.append(last)
+            p = self.poller
+            if self.estop.update(p.last_bits, p.connected, p.cmd.motor_enable):
+                self.estops.append(bool(self.estop.value))
         return last
 
     # ------------------------------------------------------------------ what was published
@@ -140,4 +154,4 @@ class Rig:
         return [e.text for o in self.outputs for e in o.events if e.key == key]
 
     def estop_values(self) -> list[bool]:
-        return [o.estop for o in self.outputs if o.estop is not None]
+        return self.estops

@@ -359,3 +359,23 @@ def test_daq_config_is_strict() -> None:
     with pytest.raises(ValueError, match="host"):
         daq_config(host=" ")
     assert ExceptionCode.DEVICE_BUSY == 6
+
+
+def test_a_plc_trip_is_an_estop_held_until_the_controller_commands_off() -> None:
+    """The node's own reaction to the e-stop (motor-enable 0) acknowledges the PLC's heartbeat trip;
+    the e-stop must stay until the controller withdraws its motor-on command, or the motor would
+    start again on its own."""
+    from rbt_common.plc_map import SampleStatus
+    from rbt_driver.core.device import EStopState
+
+    ch, trip = int(SampleStatus.ESTOP_CHAIN_CLOSED), int(SampleStatus.TRIPPED)
+    e = EStopState()
+    assert e.update(ch, True, True) and e.value is False
+    assert e.update(ch | trip, True, True) and e.value is True and "trip" in e.reason
+    assert not e.update(ch, True, True) and e.value is True  # the trip cleared, the command still on: held
+    assert e.update(ch, True, False) and e.value is False  # the controller commanded off
+    assert not e.update(ch | trip, True, False)  # a trip with the motor commanded off: no e-stop
+    assert not e.update(0, False, False)  # not connected: unknown, nothing published
+    assert e.update(0, True, False) and e.value is True and "chain" in e.reason
+    assert not e.update(ch | int(SampleStatus.ESTOP_LATCHED), True, False) and e.value is True  # the latch holds it
+    assert e.update(ch, True, False) and e.value is False  # reset
