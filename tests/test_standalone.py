@@ -133,7 +133,7 @@ def links(markdown: str) -> list[str]:
 
 def slug(heading: str) -> str:
     """GitHub's anchor of a heading: lower case, markup and punctuation dropped, spaces to hyphens."""
-    text = re.sub(r"[`*_]|<[^>]+>", "", heading.strip().lower())
+    text = re.sub(r"[`*]|<[^>]+>", "", heading.strip().lower())  # underscores stay (GitHub keeps them)
     text = re.sub(r"\[([^\]]*)\]\([^)]*\)", r"\1", text)
     return re.sub(r"[^\w\- ]", "", text).replace(" ", "-")
 
