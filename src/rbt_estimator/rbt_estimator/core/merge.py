@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 from collections.abc import Iterable
+from typing import cast
 
 import numpy as np
 from rbt_common.blocks import Block, ForceBlock, SpeedBlock
@@ -18,20 +19,35 @@ def merge_contiguous(blocks: Iterable[Block]) -> list[Block]:
     per second per stream)."""
     other: list[Block] = []
     streams: dict[str, list[SpeedBlock | ForceBlock]] = {}
-    meta: dict[str, list[tuple[int, int, int, float, int]]] = {}
     for b in blocks:
-        if isinstance(b, SpeedBlock):
-            nb, name, cpr_b = len(b.omega_rad_s), b.sensor, b.counts_per_rev
-        elif isinstance(b, ForceBlock):
-            nb, name, cpr_b = len(b.force_n), "force", 0
+        t = type(b)
+        if t is SpeedBlock or (t is not ForceBlock and isinstance(b, SpeedBlock)):
+            name = cast(SpeedBlock, b).sensor
+        elif t is ForceBlock or isinstance(b, ForceBlock):
+            name = "force"
         else:
             other.append(b)
             continue
-        if nb:
-            if name not in streams:
-                streams[name], meta[name] = [], []
-            streams[name].append(b)
-            meta[name].append((nb, b.first_index, b.stamp_ns, b.sample_period_s, cpr_b))
+        lst = streams.get(name)
+        if lst is None:
+            streams[name] = lst = []
+        lst.append(cast("SpeedBlock | ForceBlock", b))
+    meta: dict[str, list[tuple[int, int, int, float, int]]] = {}
+    for name, lst in list(streams.items()):
+        if name == "force":
+            rows = [(len(x.force_n), x.first_index, x.stamp_ns, x.sample_period_s, 0)
+                    for x in cast("list[ForceBlock]", lst)]
+        else:
+            rows = [(len(x.omega_rad_s), x.first_index, x.stamp_ns, x.sample_period_s, x.counts_per_rev)
+                    for x in cast("list[SpeedBlock]", lst)]
+        keep = [k for k, r in enumerate(rows) if r[0]]  # empty blocks carry nothing
+        if not keep:
+            del streams[name]
+            continue
+        if len(keep) != len(rows):
+            streams[name] = [lst[k] for k in keep]
+            rows = [rows[k] for k in keep]
+        meta[name] = rows
     out: list[Block] = list(other)
     for name, lst in streams.items():
         speed = name != "force"
@@ -52,13 +68,13 @@ def merge_contiguous(blocks: Iterable[Block]) -> list[Block]:
             if s1 - s0 == 1:
                 out.append(g0)
             elif speed:
-                sb = [x for x in lst[s0:s1] if isinstance(x, SpeedBlock)]
+                sb = cast("list[SpeedBlock]", lst[s0:s1])
                 assert isinstance(g0, SpeedBlock)
                 out.append(SpeedBlock(g0.sensor, g0.stamp_ns, g0.first_index, g0.sample_period_s,
                                       np.concatenate([x.omega_rad_s for x in sb]),
                                       np.concatenate([x.count for x in sb]).astype(np.int64), g0.counts_per_rev))
             else:
-                fb = [x for x in lst[s0:s1] if isinstance(x, ForceBlock)]
+                fb = cast("list[ForceBlock]", lst[s0:s1])
                 out.append(ForceBlock(g0.stamp_ns, g0.first_index, g0.sample_period_s,
                                       np.concatenate([x.force_n for x in fb]), fb[0].range_min_n, fb[0].range_max_n))
     return out
