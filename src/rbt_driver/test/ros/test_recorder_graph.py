@@ -225,8 +225,9 @@ def test_mixed_qos_subscribes_best_effort_and_warns(workspace_built: Path, shm_g
             rel.send_signal(signal.SIGINT)
             assert rel.wait(10) == 0
             rel_gone_ns = time.time_ns()
-            # 0.3 s (~30 blocks) of the best-effort publisher alone, as seen by the probe
-            probe.wait_for(lambda: bool(seen) and _stamp_ns(seen[-1]) > rel_gone_ns + 300_000_000, 30,
+            # 1 s (~100 blocks) of the best-effort publisher alone, as seen by the probe (0.3 s left only
+            # 4 recorded blocks once on a loaded machine: the recorder's re-subscription lags the probe)
+            probe.wait_for(lambda: bool(seen) and _stamp_ns(seen[-1]) > rel_gone_ns + 1_000_000_000, 30,
                            "best-effort blocks sent after the reliable publisher exited")
         assert rec.returncode == 0, rec.log()
         assert rec.stop_signals == ["SIGINT"]
