@@ -312,7 +312,8 @@ def test_a_second_driver_process_beside_the_first(cell: Cell) -> None:
                 "the second driver's alarm")
         t0 = cell.now_ns()
         res = c2.trigger("driver2/calibrate")
-        assert not res.success and "alarm" in res.message
+        # refused: by the alarm, or (when its streams are younger than the check) by liveness
+        assert not res.success and ("alarm" in res.message or "has not reported yet" in res.message), res.message
         w = cell.roller_speeds_after(t0, WATCH_S)
         assert np.max(np.abs(w)) < AT_REST_RAD_S
         assert cell.status[-1].session == holder
@@ -380,7 +381,11 @@ def test_a_foreign_command_during_a_test_is_refused_and_the_test_ends_in_fault(c
     pub.publish(m)
     try:
         state = cl.wait_state(CellState.FAULT, timeout_s=5.0, since=i)
-        assert state.reason.startswith("alarm: foreign motor command") and not state.motor_on
+        # either detection path may come first: the foreign command itself, or the plant's report that it
+        # refused a command that is not this controller's
+        assert state.reason.startswith(("alarm: foreign motor command", "alarm: the motor refused commands")), \
+            state.reason
+        assert not state.motor_on
         cell.probe.wait_for(lambda: any("no controller session" in x.last_refused for x in cell.status[n_status:]),
                             5.0, "the refusal on motor/status")
         MEASURED["foreign_enable_TESTING"] = {"published_to_fault_ms": (_ns(state.header.stamp) - t_pub) * 1e-6}
