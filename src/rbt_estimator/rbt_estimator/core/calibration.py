@@ -24,7 +24,10 @@ from rbt_estimator.core.estimator import inertia_samples, run_batch, smooth
 from rbt_estimator.core.inertia import calibrate
 from rbt_estimator.core.types import Block, BoolArray, CalibrationRecord, EstimateBlock, MotorEvent
 
-__all__ = ["calibrate_run", "identify_drive", "with_calibration"]
+__all__ = ["calibrate_run", "identify_drive", "needs_redesign", "with_calibration"]
+
+#: a newly identified drive inertia within this fraction (or 2 sigma) of the one in use keeps the filter
+REDESIGN_RELATIVE = 0.02
 
 
 def calibrate_run(blocks: Sequence[EstimateBlock], config: EstimatorConfig, stamp_ns: int,
@@ -124,3 +127,14 @@ def with_calibration(config: EstimatorConfig, record: CalibrationRecord | None) 
         changes["drive_inertia_kg_m2"] = jd
         changes["drive_damping_nm_s_rad"] = b
     return config.replace(**changes) if changes else config
+
+
+def needs_redesign(current: EstimatorConfig, new: EstimatorConfig, drive_inertia_stddev_kg_m2: float) -> bool:
+    """Whether a running filter must be redesigned for ``new``: not when only the drive inertia moved,
+    and by less than 2 sigma or REDESIGN_RELATIVE of the one in use."""
+    if new == current:
+        return False
+    same_model = (current.use_drive_model and new.use_drive_model
+                  and new.load_cell_sigma_n == current.load_cell_sigma_n)
+    tolerance = max(2.0 * drive_inertia_stddev_kg_m2, REDESIGN_RELATIVE * current.drive_inertia_kg_m2)
+    return not (same_model and abs(new.drive_inertia_kg_m2 - current.drive_inertia_kg_m2) <= tolerance)

@@ -45,7 +45,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from rbt_estimator.core.calibration import calibrate_run, identify_drive, with_calibration
+from rbt_estimator.core.calibration import calibrate_run, identify_drive, needs_redesign, with_calibration
 from rbt_estimator.core.config import EstimatorConfig, EstimatorTuning, config_from_cell
 from rbt_estimator.core.errors import ConfigError, EstimatorError
 from rbt_estimator.core.estimator import Estimator, blocks_in_interval
@@ -65,8 +65,6 @@ RUN_WAIT_S = 2.0
 LOG_THROTTLE_S = 5.0
 
 TESTING = 5  # rbt_msgs/msg/CellState.TESTING
-#: a newly identified drive inertia within this fraction (or 2 sigma) of the one in use keeps the filter
-REDESIGN_RELATIVE = 0.02
 #: input blocks of one test kept for the drive identification (at 1 kHz, 10-sample blocks)
 TEST_INPUT_LIMIT_S = 60.0
 
@@ -344,10 +342,7 @@ class EstimatorNode(Node):
         config = with_calibration(self.base_config, rec)
         self.estimator.set_inertia(rec.inertia_jc_kg_m2)
         cur = self.config
-        if config == cur or (cur.use_drive_model and config.use_drive_model and abs(
-                config.drive_inertia_kg_m2 - cur.drive_inertia_kg_m2) <= max(
-                2.0 * rec.drive_inertia_stddev_kg_m2, REDESIGN_RELATIVE * cur.drive_inertia_kg_m2)
-                and config.load_cell_sigma_n == cur.load_cell_sigma_n):
+        if not needs_redesign(cur, config, rec.drive_inertia_stddev_kg_m2):
             self._pending_config = None  # the same model within its uncertainty: keep the running filter
             return
         if self._motor_on:
